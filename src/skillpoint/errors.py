@@ -1,0 +1,73 @@
+"""Project exceptions: every error a user can cause is one of these, with a message that says what to do."""
+
+from __future__ import annotations
+
+import importlib
+from types import ModuleType
+
+
+class SkillpointError(Exception):
+    """Base class for errors caused by input, configuration or an external service (not by a bug)."""
+
+
+class ConfigError(SkillpointError, ValueError):
+    """A configuration value is not allowed; the message lists what is."""
+
+
+class ModelOutputError(SkillpointError):
+    """A model answered something that cannot be used (malformed, empty, out of range)."""
+
+
+class PointParseError(ModelOutputError):
+    """A pointing model's text holds no parseable point in a known format."""
+
+
+class DecisionError(SkillpointError):
+    """A reasoner could not produce a valid decision within its retry budget.
+
+    Attributes:
+        attempts: the raw model texts of every attempt, oldest first, so nothing is lost.
+    """
+
+    def __init__(self, message: str, attempts: tuple[str, ...] = ()) -> None:
+        super().__init__(message)
+        self.attempts = attempts
+
+
+class BackendUnavailableError(SkillpointError):
+    """A model server could not be reached or kept failing after bounded retries."""
+
+
+class MissingExtraError(SkillpointError, ImportError):
+    """An optional dependency is not installed; the message names the extra that provides it."""
+
+
+class WorkspaceError(SkillpointError):
+    """A motion target lies outside the robot's workspace; it is refused, never driven to."""
+
+
+class CheckpointError(SkillpointError):
+    """A policy checkpoint is missing, corrupt or does not match the code that loads it."""
+
+
+class DatasetError(SkillpointError):
+    """A demonstration store is missing, corrupt or inconsistent."""
+
+
+class ScenePackError(SkillpointError):
+    """A scene pack directory (three images + scene.json) is missing a file or has an invalid field."""
+
+
+def import_optional(module: str, extra: str) -> ModuleType:
+    """Import an optional dependency, or raise `MissingExtraError` naming the extra to install.
+
+    Args:
+        module: the module to import, e.g. ``"openai"``.
+        extra: the skillpoint extra that installs it, e.g. ``"vlm"``.
+    """
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        raise MissingExtraError(
+            f"{module!r} is not installed; install it with: pip install 'skillpoint[{extra}]'"
+        ) from exc
