@@ -1,0 +1,116 @@
+"""Names and dimensions of the simulated assembly cell, in one place (metres, kilograms, radians).
+
+MJCF element names are looked up once by the env; labels (``"large gear"``) are what the pointer is
+asked for and what scene packs store. World frame: +x to the right as seen from the scene camera,
++y away from it, +z up; the table top is the plane z = 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+# --- table and fixture --------------------------------------------------------------------------
+TABLE_HALF = (0.32, 0.26, 0.02)  # half extents of the table box; its top is z = 0
+PLATE_CENTER_XY = (0.0, 0.10)
+PLATE_HALF = (0.135, 0.045, 0.006)
+PLATE_TOP_Z = 2 * PLATE_HALF[2]  # the base plate lies on the table
+
+SHAFT_KEYS = ("left", "middle", "right")
+SHAFT_X = (-0.08, 0.0, 0.08)
+SHAFT_Y = PLATE_CENTER_XY[1]
+SHAFT_RADIUS = 0.0045
+SHAFT_HEIGHT = 0.020  # above the plate top, to the tip of the rounded end
+DEFAULT_CLEARANCE = 0.0005  # radial clearance between bore and shaft
+
+# --- gears -------------------------------------------------------------------------------------
+GEAR_THICKNESS = 0.008  # the toothed disc
+GEAR_HEIGHT = 0.024  # disc + hub, bottom face to hub top
+HUB_RADIUS = 0.009
+GRASP_HEIGHT = 0.016  # tool centre point above the gear's bottom face when grasping the hub
+
+
+@dataclass(frozen=True)
+class GearSpec:
+    """One gear type.
+
+    Attributes:
+        key: short name used in MJCF names (``gear_<key>``).
+        label: the name the pointer is asked for.
+        tip_radius: radius to the tooth tips.
+        teeth: number of teeth.
+        rgba: base colour (jittered per episode).
+        mass: kilograms.
+    """
+
+    key: str
+    label: str
+    tip_radius: float
+    teeth: int
+    rgba: tuple[float, float, float, float]
+    mass: float
+
+    @property
+    def root_radius(self) -> float:
+        """Radius at the tooth roots (the collision disc's radius)."""
+        return self.tip_radius - 0.0025
+
+
+GEARS: dict[str, GearSpec] = {
+    "small": GearSpec("small", "small gear", 0.016, 14, (0.86, 0.18, 0.14, 1.0), 0.012),
+    "medium": GearSpec("medium", "medium gear", 0.023, 20, (0.16, 0.62, 0.26, 1.0), 0.022),
+    "large": GearSpec("large", "large gear", 0.030, 26, (0.16, 0.36, 0.86, 1.0), 0.036),
+}
+
+# --- distractor --------------------------------------------------------------------------------
+DISTRACTOR_HALF = (0.014, 0.014, 0.01)  # a square spacer block
+DISTRACTOR_LABEL = "spacer block"
+
+# --- gripper -----------------------------------------------------------------------------------
+FINGER_MAX = 0.0225  # each finger's travel from the centre line (max opening 45 mm)
+FINGER_HALF = (0.008, 0.004, 0.0205)  # x (width), y (thickness), z (length)
+HOME_POSE = (0.19, -0.10, 0.20, 0.0)  # x, y, z, yaw of the tool centre point
+
+# Where the gripper may be driven (tool centre point). Targets outside are refused.
+WORKSPACE_LOW = (-0.27, -0.22, 0.004)
+WORKSPACE_HIGH = (0.27, 0.22, 0.28)
+
+# Where gears may start on the table (in front of the base plate).
+SPAWN_LOW = (-0.20, -0.17)
+SPAWN_HIGH = (0.20, 0.0)
+
+# --- MJCF names --------------------------------------------------------------------------------
+GRIPPER_JOINTS = ("gripper_x", "gripper_y", "gripper_z", "gripper_yaw")
+FINGER_JOINTS = ("finger_left", "finger_right")
+ARM_ACTUATORS = ("act_x", "act_y", "act_z", "act_yaw")
+FINGER_ACTUATORS = ("act_finger_left", "act_finger_right")
+FINGER_PAD_GEOMS = ("pad_left", "pad_right")
+TCP_SITE = "tcp"
+FT_SITE = "ft_site"
+FORCE_SENSOR = "wrist_force"
+TORQUE_SENSOR = "wrist_torque"
+SCENE_CAMERA = "scene"
+POLICY_CAMERAS = ("wrist", "front", "side")
+
+
+def gear_body(key: str) -> str:
+    """MJCF body name of a gear."""
+    return f"gear_{key}"
+
+
+def shaft_site(key: str) -> str:
+    """MJCF site name at the tip of a shaft."""
+    return f"shaft_{key}_tip"
+
+
+def shaft_label(key: str) -> str:
+    """Pointer label of a shaft (left/middle/right as seen from the scene camera)."""
+    return f"{key} shaft"
+
+
+# Geom groups (MjvOption.geomgroup): what each render shows.
+GROUP_PARTS = 0  # gears (visual)
+GROUP_FIXTURE = 1  # table, plate, shafts (visual)
+GROUP_GRIPPER = 2  # gripper (visual)
+GROUP_COLLISION = 3  # collision geoms (never rendered)
+GROUP_BACKDROP = 4  # neutral background of the object image
+GROUP_CLUTTER = 5  # distractor parts (visual)

@@ -1,0 +1,512 @@
+"""`GearAssemblyEnv`: the gear-assembly cell as a Gymnasium environment."""
+
+from __future__ import annotations
+
+import math
+import weakref
+from dataclasses import dataclass, field, replace
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from skillpoint.geometry import CameraModel
+from skillpoint.sim import constants as C
+from skillpoint.sim import predicates as P
+from skillpoint.sim.scene import SceneConfig, build_model
+from skillpoint.sim.tasks import INSTRUCTION, EpisodeLayout, TaskSpec, get_task, sample_layout
+from skillpoint.types import ImageName, Observation, SceneImages
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Configuration of `GearAssemblyEnv`.
+
+    Attributes:
+        task: a name in `skillpoint.sim.tasks.TASKS`.
+        control_hz: policy rate; each step runs ``1 / (control_hz * timestep)`` physics substeps.
+        max_delta_m: translation per step for an action component of 1.0.
+        max_delta_yaw_rad: rotation per step for an action component of 1.0.
+        clearance_m: bore-to-shaft radial clearance.
+        scene_size: (width, height) of the VLM scene camera.
+        policy_size: (width, height) of the wrist, front and side cameras.
+        render_policy_cameras: render the policy cameras into every observation (off for fast
+            scripted rollouts that need no images).
+    """
+
+    task: str = "gear-3"
+    control_hz: float = 10.0
+    max_delta_m: float = 0.02
+    max_delta_yaw_rad: float = 0.2
+    clearance_m: float = C.DEFAULT_CLEARANCE
+    scene_size: tuple[int, int] = (512, 512)
+    policy_size: tuple[int, int] = (96, 96)
+    render_policy_cameras: bool = True
+
+    def __post_init__(self) -> None:
+        get_task(self.task)
+        if not 1.0 <= self.control_hz <= 100.0:
+            raise ValueError(f"control_hz must be in [1, 100], got {self.control_hz}")
+        if not 0.0 < self.max_delta_m <= 0.05:
+            raise ValueError(f"max_delta_m must be in (0, 0.05], got {self.max_delta_m}")
+
+    def scene_config(self) -> SceneConfig:
+        """The model this configuration needs."""
+        spec = get_task(self.task)
+        return SceneConfig(
+            gears=spec.gears,
+            clearance_m=self.clearance_m,
+            distractor=spec.distractor,
+            scene_size=self.scene_size,
+            policy_size=self.policy_size,
+        )
+
+
+# Force (N) and torque (N m) range of the wrist sensor; readings are clipped to it, like a real sensor.
+WRENCH_LIMIT = np.array([100.0, 100.0, 100.0, 10.0, 10.0, 10.0], dtype=np.float32)
+
+
+@dataclass
+class _Ids:
+    """MJCF ids and addresses, looked up once."""
+
+    arm_joints: np.ndarray
+    arm_qpos: np.ndarray
+    arm_dof: np.ndarray
+    finger_qpos: np.ndarray
+    arm_act: np.ndarray
+    finger_act: np.ndarray
+    gear_body: dict[str, int]
+    gear_qpos: dict[str, int]
+    gear_dof: dict[str, int]
+    gear_geoms: dict[str, set[int]]
+    pads: tuple[int, int]
+    force_adr: int
+    torque_adr: int
+    key_light: int
+    distractor_qpos: int | None
+    gear_materials: dict[str, int] = field(default_factory=dict)
+
+
+def _close_renderers(renderers: dict[tuple[int, int, bool], mujoco.Renderer]) -> None:
+    for r in renderers.values():
+        r.close()
+    renderers.clear()
+
+
+def _quat_z(yaw: float) -> np.ndarray:
+    return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+
+
+class GearAssemblyEnv(gym.Env):
+    """Assemble spur gears onto the three shafts of a base plate with a floating parallel gripper.
+
+    ## Description
+    A table holds a base plate with three vertical shafts (left, middle, right as seen from the scene
+    camera) and 1-3 spur gears (small, medium, large) lying in front of it. Each gear has a goal shaft;
+    it must be picked by its hub, carried over its shaft, inserted until it sits on the plate (0.5 mm
+    radial clearance by default) and released. The gripper floats in x, y, z and yaw under position
+    control with gravity compensation; a force/torque sensor sits between wrist and fingers.
+
+    ## Action Space
+    ``Box(-1, 1, (5,), float32)``: ``(dx, dy, dz, dyaw, grip)``. The first four are end-effector deltas
+    scaled by ``max_delta_m`` (2 cm) and ``max_delta_yaw_rad`` (0.2 rad) per step and integrated into the
+    position controller's target (clipped to the workspace and to 3 cm ahead of the measured pose).
+    ``grip`` is absolute: -1 fully open (45 mm), +1 closed. Control rate 10 Hz, 50 physics substeps.
+
+    ## Observation Space
+    A ``Dict``: ``wrist``, ``front``, ``side``: ``uint8 (H, W, 3)`` images (96x96 by default);
+    ``ee_pose``: ``float32 (4,)`` tool-centre-point x, y, z (m) and yaw (rad); ``gripper``: ``float32 (1,)``
+    finger opening (m); ``wrench``: ``float32 (6,)`` wrist force (N) and torque (N m) in the sensor frame,
+    tared at reset.
+
+    ## Rewards
+    Sparse: 1.0 on a step where the task predicate holds, else 0.0.
+
+    ## Starting State
+    Drawn from the seed (`skillpoint.sim.tasks.sample_layout`): gear poses on the table, the goal
+    assignment (for shuffled variants), colour and lighting jitter, the distractor's pose. The gripper
+    starts open at its home pose. ``options={"layout": EpisodeLayout}`` sets the layout explicitly.
+
+    ## Episode End
+    Terminates when every assigned gear is seated on its goal shaft and released
+    (``info["is_success"]``). The registered id applies a 600-step (60 s) `TimeLimit`.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(
+        self, config: EnvConfig | None = None, render_mode: str | None = None, **overrides: Any
+    ) -> None:
+        self.config = replace(config or EnvConfig(), **overrides)
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.render_mode = render_mode
+        self.task: TaskSpec = get_task(self.config.task)
+        self.model = build_model(self.config.scene_config())
+        self.data = mujoco.MjData(self.model)
+        self._n_substeps = max(1, round(1.0 / (self.config.control_hz * self.model.opt.timestep)))
+        self._ids = self._lookup_ids()
+        self._renderers: dict[tuple[int, int, bool], mujoco.Renderer] = {}
+        self._goal_data = mujoco.MjData(self.model)
+        self._object_data = mujoco.MjData(self.model)
+        self._vlm_cache: dict[str, np.ndarray] = {}
+        self._base_light = self.model.light_diffuse[self._ids.key_light].copy()
+        self._target = np.zeros(4)
+        self._grip_cmd = -1.0
+        self._tare = np.zeros(6)
+        self.layout: EpisodeLayout | None = None
+
+        w, h = self.config.policy_size
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(5,), dtype=np.float32)
+        image = gym.spaces.Box(0, 255, shape=(h, w, 3), dtype=np.uint8)
+        self.observation_space = gym.spaces.Dict(
+            {
+                "wrist": image,
+                "front": image,
+                "side": image,
+                "ee_pose": gym.spaces.Box(
+                    low=np.array([*self.model.jnt_range[self._ids.arm_joints, 0]], dtype=np.float32),
+                    high=np.array([*self.model.jnt_range[self._ids.arm_joints, 1]], dtype=np.float32),
+                    dtype=np.float32,
+                ),
+                "gripper": gym.spaces.Box(0.0, 2 * C.FINGER_MAX + 0.01, shape=(1,), dtype=np.float32),
+                "wrench": gym.spaces.Box(-WRENCH_LIMIT, WRENCH_LIMIT, dtype=np.float32),
+            }
+        )
+
+    # ------------------------------------------------------------------ set-up
+    def _lookup_ids(self) -> _Ids:
+        m = self.model
+        gear_body = {k: m.body(C.gear_body(k)).id for k in self.task.gears}
+        gear_geoms = {k: {g for g in range(m.ngeom) if m.geom_bodyid[g] == b} for k, b in gear_body.items()}
+        return _Ids(
+            arm_joints=np.array([m.joint(j).id for j in C.GRIPPER_JOINTS]),
+            arm_qpos=np.array([m.joint(j).qposadr[0] for j in C.GRIPPER_JOINTS]),
+            arm_dof=np.array([m.joint(j).dofadr[0] for j in C.GRIPPER_JOINTS]),
+            finger_qpos=np.array([m.joint(j).qposadr[0] for j in C.FINGER_JOINTS]),
+            arm_act=np.array([m.actuator(a).id for a in C.ARM_ACTUATORS]),
+            finger_act=np.array([m.actuator(a).id for a in C.FINGER_ACTUATORS]),
+            gear_body=gear_body,
+            gear_qpos={k: m.joint(f"{C.gear_body(k)}_free").qposadr[0] for k in self.task.gears},
+            gear_dof={k: m.joint(f"{C.gear_body(k)}_free").dofadr[0] for k in self.task.gears},
+            gear_geoms=gear_geoms,
+            pads=(m.geom(C.FINGER_PAD_GEOMS[0]).id, m.geom(C.FINGER_PAD_GEOMS[1]).id),
+            force_adr=m.sensor(C.FORCE_SENSOR).adr[0],
+            torque_adr=m.sensor(C.TORQUE_SENSOR).adr[0],
+            key_light=m.light("key").id,
+            distractor_qpos=m.joint("distractor_free").qposadr[0] if self.task.distractor else None,
+            gear_materials={k: m.material(f"gear_{k}").id for k in self.task.gears},
+        )
+
+    def _renderer(self, size: tuple[int, int], shadows: bool) -> mujoco.Renderer:
+        key = (size[0], size[1], shadows)
+        if key not in self._renderers:
+            first = not self._renderers
+            r = mujoco.Renderer(self.model, height=size[1], width=size[0])
+            r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = shadows
+            self._renderers[key] = r
+            if first:
+                # Free GL contexts before EGL is terminated at exit, also when close() is forgotten.
+                # Registered after the first context exists, so it runs before EGL's own atexit hook.
+                weakref.finalize(self, _close_renderers, self._renderers)
+        return self._renderers[key]
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[dict, dict]:
+        """Start an episode; the layout is drawn from the seed unless ``options["layout"]`` gives one."""
+        super().reset(seed=seed)
+        layout = (options or {}).get("layout") or sample_layout(self.task, self.np_random)
+        self.layout = layout
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        for key, mat in self._ids.gear_materials.items():
+            m.mat_rgba[mat] = layout.colours[key]
+        m.light_diffuse[self._ids.key_light] = self._base_light * layout.light_scale
+        m.light_dir[self._ids.key_light] = layout.light_dir
+        for key, (x, y, yaw) in layout.gear_poses.items():
+            self._set_free(d, self._ids.gear_qpos[key], (x, y, 0.0), yaw)
+        if self._ids.distractor_qpos is not None and layout.distractor_pose is not None:
+            x, y, yaw = layout.distractor_pose
+            self._set_free(d, self._ids.distractor_qpos, (x, y, 0.0), yaw)
+        self._set_gripper(d, np.asarray(C.HOME_POSE), opening=2 * C.FINGER_MAX)
+        self._target = np.asarray(C.HOME_POSE, dtype=np.float64).copy()
+        self._grip_cmd = -1.0
+        self._apply_ctrl()
+        mujoco.mj_forward(m, d)
+        for _ in range(self._n_substeps):  # let contacts settle before the first observation
+            mujoco.mj_step(m, d)
+        self._tare = self._raw_wrench()
+        self._vlm_cache.clear()
+        return self._observation(), self._info()
+
+    def step(self, action: np.ndarray) -> tuple[dict, float, bool, bool, dict]:
+        """Apply one 10 Hz action (see the class docstring) and simulate until the next control tick."""
+        a = np.clip(np.asarray(action, dtype=np.float64).reshape(5), -1.0, 1.0)
+        delta = np.concatenate([a[:3] * self.config.max_delta_m, [a[3] * self.config.max_delta_yaw_rad]])
+        target = self._target + delta
+        tcp = self.tcp_pose()
+        # Anti-windup: the target never runs more than 3 cm / 0.5 rad ahead of where the gripper is.
+        target[:3] = tcp[:3] + np.clip(target[:3] - tcp[:3], -0.03, 0.03)
+        target[3] = tcp[3] + np.clip(target[3] - tcp[3], -0.5, 0.5)
+        target[:3] = np.clip(target[:3], C.WORKSPACE_LOW, C.WORKSPACE_HIGH)
+        target[3] = np.clip(target[3], -math.pi, math.pi)
+        self._target = target
+        self._grip_cmd = float(a[4])
+        self._apply_ctrl()
+        for _ in range(self._n_substeps):
+            mujoco.mj_step(self.model, self.data)
+        self._vlm_cache.pop("current", None)
+        info = self._info()
+        success = info["is_success"]
+        return self._observation(), float(success), success, False, info
+
+    def render(self) -> np.ndarray | None:
+        """The scene camera image (``render_mode="rgb_array"``)."""
+        if self.render_mode != "rgb_array":
+            return None
+        return self.render_camera(C.SCENE_CAMERA, self.config.scene_size)
+
+    def close(self) -> None:
+        """Release the GL contexts."""
+        _close_renderers(self._renderers)
+
+    # ------------------------------------------------------------------ state access
+    @staticmethod
+    def _set_free(d: mujoco.MjData, adr: int, pos: tuple[float, float, float], yaw: float) -> None:
+        d.qpos[adr : adr + 3] = pos
+        d.qpos[adr + 3 : adr + 7] = _quat_z(yaw)
+
+    def _set_gripper(self, d: mujoco.MjData, pose: np.ndarray, opening: float) -> None:
+        d.qpos[self._ids.arm_qpos] = pose
+        d.qpos[self._ids.finger_qpos] = opening / 2
+
+    def _apply_ctrl(self) -> None:
+        d = self.data
+        d.ctrl[self._ids.arm_act] = self._target
+        d.ctrl[self._ids.finger_act] = C.FINGER_MAX * (1.0 - self._grip_cmd) / 2.0
+
+    def tcp_pose(self) -> np.ndarray:
+        """(4,) measured tool-centre-point x, y, z, yaw."""
+        return self.data.qpos[self._ids.arm_qpos].copy()
+
+    def target_pose(self) -> np.ndarray:
+        """(4,) the position controller's current target."""
+        return self._target.copy()
+
+    def gripper_opening(self) -> float:
+        """Distance between the finger pads, metres."""
+        return float(self.data.qpos[self._ids.finger_qpos].sum())
+
+    def _raw_wrench(self) -> np.ndarray:
+        s = self.data.sensordata
+        return np.concatenate(
+            [
+                s[self._ids.force_adr : self._ids.force_adr + 3],
+                s[self._ids.torque_adr : self._ids.torque_adr + 3],
+            ]
+        )
+
+    def wrench(self) -> np.ndarray:
+        """(6,) tared wrist force (N) and torque (N m)."""
+        return self._raw_wrench() - self._tare
+
+    def gear_states(self) -> dict[str, P.GearState]:
+        """Pose and finger contacts of every gear, for the predicates."""
+        d = self.data
+        touching: dict[int, set[int]] = {self._ids.pads[0]: set(), self._ids.pads[1]: set()}
+        for i in range(d.ncon):
+            c = d.contact[i]
+            for pad, other in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
+                if pad in touching:
+                    touching[pad].add(int(self.model.geom_bodyid[other]))
+        states = {}
+        for key, body in self._ids.gear_body.items():
+            states[key] = P.GearState(
+                pos=d.xpos[body].copy(),
+                axis=d.xmat[body].reshape(3, 3)[:, 2].copy(),
+                left_contact=body in touching[self._ids.pads[0]],
+                right_contact=body in touching[self._ids.pads[1]],
+            )
+        return states
+
+    def held_gear(self) -> str | None:
+        """The gear both finger pads touch, if any."""
+        for key, state in self.gear_states().items():
+            if P.is_held(state):
+                return key
+        return None
+
+    def shaft_tip(self, shaft: str) -> np.ndarray:
+        """(3,) world position of a shaft's tip."""
+        return np.array([*P.shaft_xy(shaft), C.PLATE_TOP_Z + C.SHAFT_HEIGHT])
+
+    def _info(self) -> dict[str, Any]:
+        assert self.layout is not None, "call reset() first"
+        states = self.gear_states()
+        gears = {}
+        for key, st in states.items():
+            goal = self.layout.assignment[key]
+            gears[key] = {
+                "label": C.GEARS[key].label,
+                "goal_shaft": goal,
+                "on_shaft": P.on_shaft(st),
+                "seated": P.is_seated(st, goal),
+                "held": P.is_held(st),
+                "pos": st.pos.tolist(),
+            }
+        return {"is_success": P.task_success(states, self.layout.assignment), "gears": gears}
+
+    # ------------------------------------------------------------------ observations
+    def _observation(self) -> dict[str, np.ndarray]:
+        obs: dict[str, np.ndarray] = {
+            "ee_pose": self.tcp_pose().astype(np.float32),
+            "gripper": np.array([self.gripper_opening()], dtype=np.float32),
+            "wrench": np.clip(self.wrench(), -WRENCH_LIMIT, WRENCH_LIMIT).astype(np.float32),
+        }
+        w, h = self.config.policy_size
+        for cam in C.POLICY_CAMERAS:
+            obs[cam] = (
+                self.render_camera(cam, self.config.policy_size)
+                if self.config.render_policy_cameras
+                else np.zeros((h, w, 3), np.uint8)
+            )
+        return obs
+
+    def render_camera(
+        self,
+        camera: str,
+        size: tuple[int, int],
+        data: mujoco.MjData | None = None,
+        groups: tuple[int, ...] = (C.GROUP_PARTS, C.GROUP_FIXTURE, C.GROUP_GRIPPER, C.GROUP_CLUTTER),
+        depth: bool = False,
+        shadows: bool | None = None,
+    ) -> np.ndarray:
+        """Render one camera: (H, W, 3) uint8 RGB, or (H, W) float32 metric depth with ``depth=True``.
+
+        Shadows are drawn for the scene camera only by default: the shadow map is re-rendered on every
+        call, which on a CPU rasteriser costs more than the small policy images themselves.
+        """
+        if shadows is None:
+            shadows = camera == C.SCENE_CAMERA and not depth
+        r = self._renderer(size, shadows)
+        opt = mujoco.MjvOption()
+        opt.geomgroup[:] = [1 if g in groups else 0 for g in range(len(opt.geomgroup))]
+        if depth:
+            r.enable_depth_rendering()
+        try:
+            r.update_scene(data if data is not None else self.data, camera=camera, scene_option=opt)
+            out = r.render()
+        finally:
+            if depth:
+                r.disable_depth_rendering()
+        return out.astype(np.float32) if depth else out
+
+    def camera_model(self, camera: str, size: tuple[int, int] | None = None) -> CameraModel:
+        """Intrinsics and extrinsics of a camera at its current pose."""
+        cam = self.model.camera(camera)
+        w, h = size or (self.config.scene_size if camera == C.SCENE_CAMERA else self.config.policy_size)
+        return CameraModel(
+            name=camera,
+            width=w,
+            height=h,
+            fovy_deg=float(self.model.cam_fovy[cam.id]),
+            position=self.data.cam_xpos[cam.id].copy(),
+            rotation=self.data.cam_xmat[cam.id].reshape(3, 3).copy(),
+        )
+
+    def observation(self) -> Observation:
+        """The cross-stage `Observation`: policy cameras plus the scene camera with depth."""
+        raw = self._observation()
+        images = {cam: raw[cam] for cam in C.POLICY_CAMERAS}
+        images[C.SCENE_CAMERA] = self.render_camera(C.SCENE_CAMERA, self.config.scene_size)
+        depth = {C.SCENE_CAMERA: self.render_camera(C.SCENE_CAMERA, self.config.scene_size, depth=True)}
+        cams = {c: self.camera_model(c) for c in (*C.POLICY_CAMERAS, C.SCENE_CAMERA)}
+        return Observation(images, depth, cams, raw["ee_pose"], float(raw["gripper"][0]), raw["wrench"])
+
+    # ------------------------------------------------------------------ the three VLM images
+    def _goal_state(self) -> mujoco.MjData:
+        """Scratch data with every gear seated on its goal shaft and the gripper at home."""
+        assert self.layout is not None, "call reset() first"
+        g = self._goal_data
+        g.qpos[:] = self.data.qpos
+        for key, shaft in self.layout.assignment.items():
+            x, y = P.shaft_xy(shaft)
+            self._set_free(g, self._ids.gear_qpos[key], (x, y, C.PLATE_TOP_Z), self.layout.gear_poses[key][2])
+        self._set_gripper(g, np.asarray(C.HOME_POSE), opening=2 * C.FINGER_MAX)
+        mujoco.mj_kinematics(self.model, g)
+        mujoco.mj_camlight(self.model, g)
+        return g
+
+    def object_positions(self) -> dict[str, np.ndarray]:
+        """Where each gear lies in the object image (a row across the camera's view)."""
+        assert self.layout is not None, "call reset() first"
+        order = self.layout.object_order
+        xs = np.linspace(-0.07, 0.07, len(order)) * (len(order) > 1)
+        return {k: np.array([x * 1.4, -0.02, 0.0]) for k, x in zip(order, xs, strict=True)}
+
+    def _object_state(self) -> mujoco.MjData:
+        """Scratch data with the gears laid out in a row on the neutral backdrop."""
+        o = self._object_data
+        o.qpos[:] = self.data.qpos
+        for key, pos in self.object_positions().items():
+            self._set_free(o, self._ids.gear_qpos[key], tuple(pos), 0.0)
+        mujoco.mj_kinematics(self.model, o)
+        mujoco.mj_camlight(self.model, o)
+        return o
+
+    def scene_images(self) -> SceneImages:
+        """The Stage-1 images: parts (object), now (current), goal; with the current depth and camera."""
+        size = self.config.scene_size
+        if "goal" not in self._vlm_cache:
+            self._vlm_cache["goal"] = self.render_camera(C.SCENE_CAMERA, size, self._goal_state())
+            self._vlm_cache["object"] = self.render_camera(
+                C.SCENE_CAMERA, size, self._object_state(), groups=(C.GROUP_PARTS, C.GROUP_BACKDROP)
+            )
+        if "current" not in self._vlm_cache:
+            self._vlm_cache["current"] = self.render_camera(C.SCENE_CAMERA, size)
+            self._vlm_cache["depth"] = self.render_camera(C.SCENE_CAMERA, size, depth=True)
+        images: dict[ImageName, np.ndarray] = {n: self._vlm_cache[n] for n in ("object", "current", "goal")}
+        return SceneImages(
+            images=images, depth=self._vlm_cache["depth"], camera=self.camera_model(C.SCENE_CAMERA)
+        )
+
+    def ground_truth_points(self) -> dict[ImageName, dict[str, tuple[float, float]]]:
+        """Pixel of every named part and shaft in each Stage-1 image (gear: hub top; shaft: tip).
+
+        Projections of the true 3-D positions; occlusion is not checked.
+        """
+        assert self.layout is not None, "call reset() first"
+        cam = self.camera_model(C.SCENE_CAMERA)
+        lift = np.array([0.0, 0.0, C.GEAR_HEIGHT])
+        states = self.gear_states()
+
+        def project(points: dict[str, np.ndarray]) -> dict[str, tuple[float, float]]:
+            uv, _ = cam.world_to_pixel(np.stack(list(points.values())))
+            return {k: (float(u), float(v)) for k, (u, v) in zip(points, uv, strict=True)}
+
+        shafts = {C.shaft_label(s): self.shaft_tip(s) for s in C.SHAFT_KEYS}
+        current = {C.GEARS[k].label: st.pos + st.axis * C.GEAR_HEIGHT for k, st in states.items()}
+        goal = {
+            C.GEARS[k].label: np.array([*P.shaft_xy(s), C.PLATE_TOP_Z]) + lift
+            for k, s in self.layout.assignment.items()
+        }
+        objects = {C.GEARS[k].label: p + lift for k, p in self.object_positions().items()}
+        return {
+            "object": project(objects),
+            "current": {**project(current), **project(shafts)},
+            "goal": {**project(goal), **project(shafts)},
+        }
+
+    def instruction(self) -> str:
+        """The task in words."""
+        return INSTRUCTION
+
+    def object_labels(self) -> tuple[str, ...]:
+        """Pointer names of the task's parts."""
+        return tuple(C.GEARS[k].label for k in self.task.gears)
+
+    def location_labels(self) -> tuple[str, ...]:
+        """Pointer names of the shafts."""
+        return tuple(C.shaft_label(s) for s in C.SHAFT_KEYS)

@@ -1,0 +1,442 @@
+"""Build the assembly cell with `mujoco.MjSpec`.
+
+Table, base plate with three shafts, spur gears with bores, an optional distractor, a floating
+parallel-jaw gripper with a wrist force/torque sensor, and the cameras.
+
+Contact modelling (see REFERENCE.md): the gear bore is a ring of boxes around a capsule shaft, whose
+rounded tip is the lead-in chamfer. Contacts are stiffer than MuJoCo's default (solref 0.004 s, twice
+the 2 ms timestep) so a resting gear sinks ~0.05 mm rather than ~0.3 mm, the size of the clearance;
+`implicitfast` integration and elliptic cones with impratio 10 keep grasps from slipping. Friction is
+set per surface with geom priority: finger pads grip (1.5), the shaft is smooth (0.15) so a gear
+guided by the chamfer slides down instead of wedging.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from skillpoint.sim import constants as C
+from skillpoint.sim.gears import gear_visual_mesh, ring_of_boxes, tube_mesh
+
+TIMESTEP_S = 0.002
+CONTACT_SOLREF = (0.004, 1.0)
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """What the compiled model contains (episode-level variation is applied later, at reset).
+
+    Attributes:
+        gears: which gear types exist in the model (keys of `constants.GEARS`).
+        clearance_m: radial clearance between bore and shaft.
+        distractor: add a spacer block that is not part of the task.
+        scene_size: (width, height) of the VLM scene camera images.
+        policy_size: (width, height) of the policy cameras (wrist, front, side).
+    """
+
+    gears: tuple[str, ...] = ("small", "medium", "large")
+    clearance_m: float = C.DEFAULT_CLEARANCE
+    distractor: bool = False
+    scene_size: tuple[int, int] = (512, 512)
+    policy_size: tuple[int, int] = (96, 96)
+
+    def __post_init__(self) -> None:
+        unknown = [g for g in self.gears if g not in C.GEARS]
+        if unknown or not self.gears:
+            raise ValueError(f"gears must be a non-empty subset of {list(C.GEARS)}, got {list(self.gears)}")
+        if len(set(self.gears)) != len(self.gears):
+            raise ValueError(f"gears must not repeat, got {list(self.gears)}")
+        if not 0.0001 <= self.clearance_m <= 0.004:
+            raise ValueError(f"clearance_m must be in [0.0001, 0.004] m, got {self.clearance_m}")
+        for name, size in (("scene_size", self.scene_size), ("policy_size", self.policy_size)):
+            if min(size) < 16 or max(size) > 2048:
+                raise ValueError(f"{name} must be within 16..2048 pixels, got {size}")
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    """A fixed camera: position, the point it looks at, vertical field of view."""
+
+    name: str
+    pos: tuple[float, float, float]
+    target: tuple[float, float, float]
+    fovy_deg: float
+
+
+FIXED_CAMERAS: tuple[CameraSpec, ...] = (
+    CameraSpec(C.SCENE_CAMERA, (0.0, -0.50, 0.50), (0.0, -0.03, 0.0), 40.0),
+    CameraSpec("front", (0.0, -0.50, 0.26), (0.0, 0.0, 0.02), 52.0),
+    CameraSpec("side", (0.52, -0.04, 0.28), (0.0, 0.0, 0.02), 52.0),
+)
+# The wrist camera sits on a bracket 8 cm behind the fingers, so it looks past a held gear at what is
+# below the fingertips (in the gripper frame, whose origin is the tool centre point).
+WRIST_CAMERA = CameraSpec("wrist", (-0.10, 0.0, 0.04), (0.0, 0.0, -0.06), 70.0)
+
+
+def look_at_quat(pos: tuple[float, float, float], target: tuple[float, float, float]) -> np.ndarray:
+    """Quaternion (w, x, y, z) of a MuJoCo camera at ``pos`` looking at ``target`` with world +z up."""
+    fwd = np.asarray(target, float) - np.asarray(pos, float)
+    fwd /= np.linalg.norm(fwd)
+    up_hint = np.array([0.0, 0.0, 1.0]) if abs(fwd[2]) < 0.99 else np.array([1.0, 0.0, 0.0])
+    right = np.cross(fwd, up_hint)
+    right /= np.linalg.norm(right)
+    up = np.cross(right, fwd)
+    mat = np.stack([right, up, -fwd], axis=1)  # columns: camera x, y, z in the world
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, mat.reshape(-1))
+    return quat
+
+
+def _contact(geom: mujoco.MjsGeom, friction: float, priority: int = 0, condim: int = 3) -> None:
+    geom.friction = [friction, 0.005, 0.0001]
+    geom.priority = priority
+    geom.condim = condim
+    geom.solref = list(CONTACT_SOLREF)
+    geom.group = C.GROUP_COLLISION
+
+
+def _visual(
+    geom: mujoco.MjsGeom, group: int, rgba: tuple[float, ...] | None = None, material: str = ""
+) -> None:
+    geom.contype = 0
+    geom.conaffinity = 0
+    geom.group = group
+    if rgba is not None:
+        geom.rgba = list(rgba)
+    if material:
+        geom.material = material
+
+
+def _assets(spec: mujoco.MjSpec) -> None:
+    spec.add_texture(
+        name="floor_tex",
+        type=mujoco.mjtTexture.mjTEXTURE_2D,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+        width=256,
+        height=256,
+        rgb1=[0.30, 0.32, 0.35],
+        rgb2=[0.26, 0.28, 0.31],
+    )
+    floor = spec.add_material(name="floor", texrepeat=[8, 8], reflectance=0.0)
+    floor.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "floor_tex"
+    spec.add_material(name="table", rgba=[0.60, 0.61, 0.62, 1], specular=0.1, shininess=0.1)
+    spec.add_material(name="plate", rgba=[0.42, 0.44, 0.47, 1], specular=0.5, shininess=0.5)
+    spec.add_material(name="steel", rgba=[0.82, 0.83, 0.85, 1], specular=0.9, shininess=0.9, reflectance=0.1)
+    spec.add_material(name="gripper_dark", rgba=[0.15, 0.15, 0.17, 1], specular=0.3)
+    spec.add_material(name="gripper_light", rgba=[0.70, 0.71, 0.73, 1], specular=0.5)
+    spec.add_material(name="backdrop", rgba=[0.62, 0.63, 0.64, 1], specular=0.0)
+    for key in C.GEARS:
+        spec.add_material(name=f"gear_{key}", rgba=list(C.GEARS[key].rgba), specular=0.4, shininess=0.4)
+
+
+def _add_fixture(spec: mujoco.MjSpec) -> None:
+    world = spec.worldbody
+    floor = world.add_geom(
+        name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1], pos=[0, 0, -0.75]
+    )
+    _visual(floor, C.GROUP_FIXTURE, material="floor")
+
+    tx, ty, tz = C.TABLE_HALF
+    table = world.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[tx, ty, tz], pos=[0, 0, -tz])
+    _contact(table, friction=0.7, priority=1)
+    table_vis = world.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[tx, ty, tz], pos=[0, 0, -tz])
+    _visual(table_vis, C.GROUP_FIXTURE, material="table")
+    for sx in (-1, 1):
+        for sy in (-1, 1):
+            leg = world.add_geom(
+                type=mujoco.mjtGeom.mjGEOM_BOX,
+                size=[0.02, 0.02, 0.365],
+                pos=[sx * (tx - 0.03), sy * (ty - 0.03), -0.405],
+            )
+            _visual(leg, C.GROUP_FIXTURE, material="gripper_dark")
+
+    px, py = C.PLATE_CENTER_XY
+    hx, hy, hz = C.PLATE_HALF
+    plate = world.add_geom(name="plate", type=mujoco.mjtGeom.mjGEOM_BOX, size=[hx, hy, hz], pos=[px, py, hz])
+    _contact(plate, friction=0.6, priority=1)
+    plate_vis = world.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[hx, hy, hz], pos=[px, py, hz])
+    _visual(plate_vis, C.GROUP_FIXTURE, material="plate")
+    for sx in (-1, 1):  # bolt heads in the plate's corners, for looks
+        for sy in (-1, 1):
+            bolt = world.add_geom(
+                type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                size=[0.004, 0.001],
+                pos=[px + sx * (hx - 0.01), py + sy * (hy - 0.01), C.PLATE_TOP_Z + 0.001],
+            )
+            _visual(bolt, C.GROUP_FIXTURE, material="steel")
+
+    r = C.SHAFT_RADIUS
+    for key, x in zip(C.SHAFT_KEYS, C.SHAFT_X, strict=True):
+        fromto = [x, C.SHAFT_Y, C.PLATE_TOP_Z - 0.003, x, C.SHAFT_Y, C.PLATE_TOP_Z + C.SHAFT_HEIGHT - r]
+        shaft = world.add_geom(
+            name=f"shaft_{key}", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[r, 0, 0], fromto=fromto
+        )
+        _contact(shaft, friction=0.15, priority=2)
+        shaft_vis = world.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[r, 0, 0], fromto=fromto)
+        _visual(shaft_vis, C.GROUP_FIXTURE, material="steel")
+        collar = world.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            size=[r + 0.003, 0.0005],
+            pos=[x, C.SHAFT_Y, C.PLATE_TOP_Z + 0.0005],
+        )
+        _visual(collar, C.GROUP_FIXTURE, material="steel")
+        world.add_site(
+            name=C.shaft_site(key), pos=[x, C.SHAFT_Y, C.PLATE_TOP_Z + C.SHAFT_HEIGHT], size=[0.002, 0, 0]
+        )
+
+    backdrop = world.add_geom(
+        name="backdrop", type=mujoco.mjtGeom.mjGEOM_BOX, size=[1.5, 1.5, 0.001], pos=[0, 0, -0.0011]
+    )
+    _visual(backdrop, C.GROUP_BACKDROP, material="backdrop")
+
+
+def _annulus_inertia(mass: float, r_in: float, r_out: float, height: float) -> tuple[float, float, float]:
+    ixx = mass * (3 * (r_in**2 + r_out**2) + height**2) / 12.0
+    izz = mass * (r_in**2 + r_out**2) / 2.0
+    return ixx, ixx, izz
+
+
+def _add_gear(spec: mujoco.MjSpec, gear: C.GearSpec, bore_radius: float, index: int) -> None:
+    # Parked off the table until reset() places it; a free joint per gear.
+    body = spec.worldbody.add_body(name=C.gear_body(gear.key), pos=[0.5 + 0.1 * index, 0.5, 0.05])
+    body.add_freejoint(name=f"{C.gear_body(gear.key)}_free")
+    body.explicitinertial = True
+    body.mass = gear.mass
+    body.ipos = [0, 0, C.GEAR_HEIGHT * 0.35]
+    body.inertia = list(_annulus_inertia(gear.mass, bore_radius, gear.root_radius, C.GEAR_HEIGHT))
+
+    for i, piece in enumerate(ring_of_boxes(bore_radius, C.HUB_RADIUS, 16, 0.0005, C.GEAR_HEIGHT)):
+        g = body.add_geom(name=f"{body.name}_bore{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(piece.half))
+        g.pos, g.quat = list(piece.pos), list(piece.quat)
+        _contact(g, friction=0.8)
+    n_disc = 10 if gear.root_radius > 0.02 else 8
+    for i, piece in enumerate(
+        ring_of_boxes(
+            C.HUB_RADIUS - 0.001, gear.root_radius, n_disc, 0.0, C.GEAR_THICKNESS, phase=math.pi / n_disc
+        )
+    ):
+        g = body.add_geom(name=f"{body.name}_disc{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(piece.half))
+        g.pos, g.quat = list(piece.pos), list(piece.quat)
+        _contact(g, friction=0.8)
+
+    verts, faces = gear_visual_mesh(
+        gear.tip_radius, gear.root_radius, gear.teeth, bore_radius, C.GEAR_THICKNESS
+    )
+    spec.add_mesh(
+        name=f"{body.name}_mesh", uservert=verts.reshape(-1).tolist(), userface=faces.reshape(-1).tolist()
+    )
+    vis = body.add_geom(
+        name=f"{body.name}_visual", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"{body.name}_mesh"
+    )
+    _visual(vis, C.GROUP_PARTS, material=f"gear_{gear.key}")
+    hv, hf = tube_mesh(C.HUB_RADIUS, bore_radius, C.GEAR_THICKNESS - 0.0005, C.GEAR_HEIGHT)
+    spec.add_mesh(
+        name=f"{body.name}_hub_mesh", uservert=hv.reshape(-1).tolist(), userface=hf.reshape(-1).tolist()
+    )
+    hub = body.add_geom(
+        name=f"{body.name}_hub", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"{body.name}_hub_mesh"
+    )
+    _visual(hub, C.GROUP_PARTS, material=f"gear_{gear.key}")
+    body.add_site(name=f"{body.name}_top", pos=[0, 0, C.GEAR_HEIGHT], size=[0.002, 0, 0])
+
+
+def _add_distractor(spec: mujoco.MjSpec) -> None:
+    body = spec.worldbody.add_body(name="distractor", pos=[0.6, 0.6, 0.05])
+    body.add_freejoint(name="distractor_free")
+    hx, hy, hz = C.DISTRACTOR_HALF
+    g = body.add_geom(
+        name="distractor_box", type=mujoco.mjtGeom.mjGEOM_BOX, size=[hx, hy, hz], pos=[0, 0, hz], mass=0.02
+    )
+    _contact(g, friction=0.8)
+    vis = body.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_BOX, size=[hx, hy, hz], pos=[0, 0, hz], rgba=[0.95, 0.75, 0.1, 1]
+    )
+    _visual(vis, C.GROUP_CLUTTER)
+    vis.mass = 0
+
+
+def _add_gripper(spec: mujoco.MjSpec) -> None:
+    lo, hi = C.WORKSPACE_LOW, C.WORKSPACE_HIGH
+    base = spec.worldbody.add_body(name="gripper", pos=[0, 0, 0], gravcomp=1.0)
+    for name, axis, rng in (
+        ("gripper_x", [1, 0, 0], [lo[0] - 0.01, hi[0] + 0.01]),
+        ("gripper_y", [0, 1, 0], [lo[1] - 0.01, hi[1] + 0.01]),
+        ("gripper_z", [0, 0, 1], [0.0, hi[2] + 0.01]),
+    ):
+        base.add_joint(name=name, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=axis, range=rng, armature=0.05)
+    base.add_joint(
+        name="gripper_yaw",
+        type=mujoco.mjtJoint.mjJNT_HINGE,
+        axis=[0, 0, 1],
+        range=[-3.2, 3.2],
+        armature=0.002,
+    )
+    base.explicitinertial = True
+    base.mass, base.inertia = 0.6, [0.002, 0.002, 0.002]
+    base.add_site(name=C.TCP_SITE, pos=[0, 0, 0], size=[0.003, 0, 0])
+
+    # Joint-less body between wrist and fingers: the force/torque sensor measures what passes through it.
+    ft = base.add_body(name="ft_body", pos=[0, 0, 0.06], gravcomp=1.0)
+    ft.add_site(name=C.FT_SITE, pos=[0, 0, 0], size=[0.004, 0, 0])
+    wrist = ft.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.018, 0.012], pos=[0, 0, 0.012], mass=0.1)
+    _visual(wrist, C.GROUP_GRIPPER, material="gripper_dark")
+    flange = ft.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.026, 0.03], pos=[0, 0, 0.054], mass=0.1)
+    _visual(flange, C.GROUP_GRIPPER, material="gripper_light")
+
+    palm = ft.add_geom(
+        name="palm", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.014, 0.034, 0.011], pos=[0, 0, -0.015], mass=0.15
+    )
+    _contact(palm, friction=0.8)
+    palm_vis = ft.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.014, 0.034, 0.011], pos=[0, 0, -0.015])
+    _visual(palm_vis, C.GROUP_GRIPPER, material="gripper_dark")
+    # Camera bracket from the palm back to the wrist camera.
+    cam_local = np.asarray(WRIST_CAMERA.pos) - np.array([0, 0, 0.06])
+    bracket = ft.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+        size=[0.003, 0, 0],
+        fromto=[-0.012, 0, -0.01, *cam_local],
+        mass=0.01,
+    )
+    _visual(bracket, C.GROUP_GRIPPER, material="gripper_light")
+    cam_box = ft.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.008, 0.012, 0.008], pos=list(cam_local), mass=0.02
+    )
+    _visual(cam_box, C.GROUP_GRIPPER, material="gripper_dark")
+    ft.add_camera(
+        name=WRIST_CAMERA.name,
+        pos=list(cam_local + np.array([0.006, 0, -0.006])),
+        quat=list(
+            look_at_quat(tuple(cam_local), tuple(np.asarray(WRIST_CAMERA.target) - np.array([0, 0, 0.06])))
+        ),
+        fovy=WRIST_CAMERA.fovy_deg,
+    )
+
+    fx, fy, fz = C.FINGER_HALF
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        # Finger frame at the palm's bottom on the centre line; its joint slides it outwards.
+        finger = ft.add_body(name=f"finger_{side}_body", pos=[0, 0, -0.026], gravcomp=1.0)
+        finger.add_joint(
+            name=f"finger_{side}",
+            type=mujoco.mjtJoint.mjJNT_SLIDE,
+            axis=[0, sign, 0],
+            range=[0.0, C.FINGER_MAX],
+            armature=0.01,
+            damping=2.0,
+        )
+        # The pad hangs from the palm (34 mm above the TCP) to 7 mm below it; its inner face is at the
+        # joint position, so the joint value is half the opening.
+        pad_pos = [0, sign * fy, -fz]
+        pad = finger.add_geom(
+            name=f"pad_{side}", type=mujoco.mjtGeom.mjGEOM_BOX, size=[fx, fy, fz], pos=pad_pos, mass=0.03
+        )
+        _contact(pad, friction=1.5, priority=3, condim=4)
+        pad_vis = finger.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[fx, fy, fz], pos=pad_pos)
+        _visual(pad_vis, C.GROUP_GRIPPER, material="gripper_light")
+
+    spec.add_exclude(bodyname1="gripper", bodyname2="ft_body")
+
+
+def _add_actuators(spec: mujoco.MjSpec) -> None:
+    for act, joint, kp in (
+        ("act_x", "gripper_x", 1500.0),
+        ("act_y", "gripper_y", 1500.0),
+        ("act_z", "gripper_z", 1500.0),
+        ("act_yaw", "gripper_yaw", 8.0),
+    ):
+        a = spec.add_actuator(name=act, target=joint, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        a.set_to_position(kp=kp, dampratio=1.0)
+        a.forcerange = [-40.0, 40.0] if act != "act_yaw" else [-2.0, 2.0]
+        a.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+    for side in ("left", "right"):
+        a = spec.add_actuator(
+            name=f"act_finger_{side}", target=f"finger_{side}", trntype=mujoco.mjtTrn.mjTRN_JOINT
+        )
+        a.set_to_position(kp=1000.0, dampratio=1.0)
+        a.ctrlrange = [0.0, C.FINGER_MAX]
+        a.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        a.forcerange = [-12.0, 12.0]
+        a.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+
+
+def _add_sensors(spec: mujoco.MjSpec) -> None:
+    for name, kind in (
+        (C.FORCE_SENSOR, mujoco.mjtSensor.mjSENS_FORCE),
+        (C.TORQUE_SENSOR, mujoco.mjtSensor.mjSENS_TORQUE),
+    ):
+        spec.add_sensor(name=name, type=kind, objtype=mujoco.mjtObj.mjOBJ_SITE, objname=C.FT_SITE)
+
+
+def _add_lights_and_cameras(spec: mujoco.MjSpec, config: SceneConfig) -> None:
+    world = spec.worldbody
+    world.add_light(
+        name="key",
+        pos=[0.1, -0.15, 1.2],
+        dir=[-0.1, 0.15, -1.0],
+        diffuse=[0.65, 0.65, 0.63],
+        specular=[0.2, 0.2, 0.2],
+        castshadow=True,
+        type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+    )
+    world.add_light(
+        name="fill",
+        pos=[-0.5, 0.2, 1.0],
+        dir=[0.4, -0.1, -1.0],
+        diffuse=[0.22, 0.22, 0.24],
+        specular=[0, 0, 0],
+        castshadow=False,
+        type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+    )
+    for cam in FIXED_CAMERAS:
+        world.add_camera(
+            name=cam.name, pos=list(cam.pos), quat=list(look_at_quat(cam.pos, cam.target)), fovy=cam.fovy_deg
+        )
+    spec.visual.headlight.ambient = [0.22, 0.22, 0.22]
+    spec.visual.headlight.diffuse = [0.18, 0.18, 0.18]
+    spec.visual.headlight.specular = [0.0, 0.0, 0.0]
+    spec.visual.global_.offwidth = max(config.scene_size[0], config.policy_size[0], 640)
+    spec.visual.global_.offheight = max(config.scene_size[1], config.policy_size[1], 480)
+    spec.visual.quality.shadowsize = 2048
+    # The floor plane would make the model's extent metres wide; pin it to the work cell so the
+    # directional shadow map (which covers +-shadowclip * extent) resolves millimetre parts.
+    spec.stat.extent = 0.6
+    spec.stat.center = [0.0, 0.0, 0.05]
+    spec.visual.map.shadowclip = 0.7
+
+
+def _hide_sites(spec: mujoco.MjSpec) -> None:
+    for site in spec.sites:
+        site.group = C.GROUP_COLLISION
+
+
+def build_spec(config: SceneConfig) -> mujoco.MjSpec:
+    """The assembly cell as an editable `MjSpec`."""
+    spec = mujoco.MjSpec()
+    spec.modelname = "skillpoint_gear_assembly"
+    spec.compiler.degree = False  # joint ranges in radians (camera fovy stays in degrees)
+    spec.option.timestep = TIMESTEP_S
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    spec.option.impratio = 10.0
+    spec.option.noslip_iterations = 0
+    _assets(spec)
+    _add_fixture(spec)
+    bore = C.SHAFT_RADIUS + config.clearance_m
+    for i, key in enumerate(config.gears):
+        _add_gear(spec, C.GEARS[key], bore, i)
+    if config.distractor:
+        _add_distractor(spec)
+    _add_gripper(spec)
+    _add_actuators(spec)
+    _add_sensors(spec)
+    _add_lights_and_cameras(spec, config)
+    _hide_sites(spec)
+    return spec
+
+
+def build_model(config: SceneConfig | None = None) -> mujoco.MjModel:
+    """Compile the assembly cell."""
+    return build_spec(config or SceneConfig()).compile()

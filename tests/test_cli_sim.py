@@ -1,0 +1,33 @@
+import json
+
+from typer.testing import CliRunner
+
+from skillpoint.cli import app
+from skillpoint.sim.tasks import TASKS
+
+runner = CliRunner()
+
+
+def test_tasks_lists_every_variant():
+    result = runner.invoke(app, ["tasks"], env={"COLUMNS": "200"})
+    assert result.exit_code == 0, result.output
+    for name in TASKS:
+        assert name in result.output
+
+
+def test_scenes_render_writes_images_and_points(tmp_path):
+    out = tmp_path / "scene"
+    args = ["scenes", "render", "--task", "gear-3", "--seed", "0", "--out", str(out)]
+    result = runner.invoke(app, [*args, "--scene-size", "128", "--policy-size", "32"])
+    assert result.exit_code == 0, result.output
+    for name in ("object", "current", "goal", "wrist", "front", "side"):
+        assert (out / f"{name}.png").stat().st_size > 500
+    meta = json.loads((out / "scene_state.json").read_text())
+    assert set(meta["points"]) == {"object", "current", "goal"}
+    assert "left shaft" in meta["points"]["current"]
+
+
+def test_scenes_render_rejects_unknown_task(tmp_path):
+    result = runner.invoke(app, ["scenes", "render", "--task", "nope", "--out", str(tmp_path)])
+    assert result.exit_code != 0
+    assert "gear-3" in result.output
