@@ -86,3 +86,54 @@ def scenes_render(
         raise typer.BadParameter(str(exc.args[0]), param_hint="--task") from None
     for path in render_scene(task, seed, out, scene_size=scene_size, policy_size=policy_size):
         typer.echo(path)
+
+
+# --- learned skills -----------------------------------------------------------------------------
+
+
+@app.command()
+def train(
+    data: Annotated[Path, typer.Option("--data", help="Demonstration store (zarr) from skillpoint collect.")],
+    out: OutDir,
+    steps: Annotated[int, typer.Option(help="Optimisation steps (the paper: 500).")] = 500,
+    batch_size: Annotated[int, typer.Option(help="Samples per step.")] = 64,
+    lr: Annotated[float, typer.Option(help="Peak AdamW learning rate.")] = 1e-4,
+    seed: Annotated[int, typer.Option(help="Seed of init, batches, crops, noise and dropout.")] = 0,
+    encoder: Annotated[str, typer.Option(help="Image encoder: resnet18 | dino.")] = "resnet18",
+    dino_model: Annotated[str, typer.Option(help="DINO weights (HF id or dir) for --encoder dino.")] = "",
+    lowdim_keys: Annotated[str, typer.Option(help="Comma-separated state keys.")] = "ee_pose,gripper,wrench",
+    image_keys: Annotated[str, typer.Option(help="Comma-separated cameras.")] = "wrist,front,side",
+    save_every: Annotated[int, typer.Option(help="Checkpoint every this many steps.")] = 250,
+    val_fraction: Annotated[float, typer.Option(help="Episodes held out for a val loss.")] = 0.0,
+    device: Annotated[str, typer.Option(help="auto | cpu | cuda.")] = "auto",
+    threads: Annotated[int, typer.Option(help="torch CPU threads (0: one per core).")] = 0,
+    resume: Annotated[bool, typer.Option(help="Resume from the latest checkpoint in --out.")] = True,
+    progress: Annotated[bool, typer.Option(help="Show a progress bar.")] = True,
+) -> None:
+    """Train a Diffusion Policy (DiT denoiser) on demonstrations; --out then loads as a checkpoint."""
+    from skillpoint.policy.config import DiffusionPolicyConfig, TrainConfig
+    from skillpoint.policy.train import train_policy
+
+    def keys(text: str) -> tuple[str, ...]:
+        return tuple(k.strip() for k in text.split(",") if k.strip())
+
+    policy = DiffusionPolicyConfig(
+        image_keys=keys(image_keys),
+        lowdim_keys=keys(lowdim_keys),
+        lowdim_dims=(1,) * len(keys(lowdim_keys)),  # resolved from the data
+        encoder=encoder,  # type: ignore[arg-type]
+        dino_model=dino_model,
+    )
+    config = TrainConfig(
+        policy=policy,
+        steps=steps,
+        batch_size=batch_size,
+        lr=lr,
+        seed=seed,
+        save_every=save_every,
+        val_fraction=val_fraction,
+        device=device,  # type: ignore[arg-type]
+        num_threads=threads,
+        resume=resume,
+    )
+    typer.echo(train_policy(data, out, config, progress=progress))
