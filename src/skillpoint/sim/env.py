@@ -11,6 +11,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from skillpoint.errors import SkillpointError
 from skillpoint.geometry import CameraModel
 from skillpoint.sim import constants as C
 from skillpoint.sim import predicates as P
@@ -157,6 +158,8 @@ class GearAssemblyEnv(gym.Env):
         self._grip_cmd = -1.0
         self._tare = np.zeros(6)
         self.layout: EpisodeLayout | None = None
+        self.render_policy_cameras = self.config.render_policy_cameras
+        """Render the policy cameras into observations (can be switched off for unrecorded set-up)."""
 
         w, h = self.config.policy_size
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(5,), dtype=np.float32)
@@ -204,7 +207,14 @@ class GearAssemblyEnv(gym.Env):
         key = (size[0], size[1], shadows)
         if key not in self._renderers:
             first = not self._renderers
-            r = mujoco.Renderer(self.model, height=size[1], width=size[0])
+            try:
+                r = mujoco.Renderer(self.model, height=size[1], width=size[0])
+            except mujoco.FatalError as exc:
+                raise SkillpointError(
+                    f"offscreen rendering failed ({exc}). MuJoCo picks its GL backend when it is first "
+                    "imported: set MUJOCO_GL=egl (or osmesa) in the environment, or import skillpoint.sim "
+                    "before mujoco"
+                ) from exc
             r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = shadows
             self._renderers[key] = r
             if first:
@@ -359,6 +369,10 @@ class GearAssemblyEnv(gym.Env):
         return {"is_success": P.task_success(states, self.layout.assignment), "gears": gears}
 
     # ------------------------------------------------------------------ observations
+    def policy_observation(self) -> dict[str, np.ndarray]:
+        """The observation dict of the current state (what `step` returns), rendered now."""
+        return self._observation()
+
     def _observation(self) -> dict[str, np.ndarray]:
         obs: dict[str, np.ndarray] = {
             "ee_pose": self.tcp_pose().astype(np.float32),
@@ -369,7 +383,7 @@ class GearAssemblyEnv(gym.Env):
         for cam in C.POLICY_CAMERAS:
             obs[cam] = (
                 self.render_camera(cam, self.config.policy_size)
-                if self.config.render_policy_cameras
+                if self.render_policy_cameras
                 else np.zeros((h, w, 3), np.uint8)
             )
         return obs

@@ -1,0 +1,38 @@
+import numpy as np
+import pytest
+
+from skillpoint.data.collect import CollectConfig, collect
+from skillpoint.data.store import DemoStore
+from skillpoint.errors import ConfigError
+from skillpoint.skills.spec import SKILL_SPECS
+
+
+def test_collect_records_fixed_length_primitive_episodes_and_resumes(tmp_path):
+    out = tmp_path / "pick.zarr"
+    store = collect(out, CollectConfig(skill="pick", episodes=1, image_size=24))
+    assert store.n_episodes == 1
+    assert store.episode_lengths.tolist() == [SKILL_SPECS["pick"].steps]
+    ep = store.episode(0)
+    assert ep["wrist"].shape == (SKILL_SPECS["pick"].steps, 24, 24, 3)
+    assert ep["action"].shape == (SKILL_SPECS["pick"].steps, 5)
+    assert np.abs(ep["action"]).max() <= 1.0
+    np.testing.assert_allclose(ep["ee_pose_rel"][0], 0.0, atol=1e-6)  # relative to the first pose
+    assert ep["action"][:, 4].max() == 1.0  # the gripper closes during a pick
+
+    store = collect(out, CollectConfig(skill="pick", episodes=2, image_size=24))
+    again = DemoStore.open(out)
+    assert again.n_episodes == 2
+    assert again.episode_seeds.tolist() == [0, 1]
+    assert again.attrs["config"]["skill"] == "pick"
+
+
+def test_collect_refuses_to_mix_settings(tmp_path):
+    out = tmp_path / "pick.zarr"
+    collect(out, CollectConfig(skill="pick", episodes=1, image_size=24))
+    with pytest.raises(Exception, match="different"):
+        collect(out, CollectConfig(skill="pick", episodes=2, image_size=32))
+
+
+def test_collect_config_validates():
+    with pytest.raises(ConfigError, match="pick, place, insert, task"):
+        CollectConfig(skill="grasp")  # type: ignore[arg-type]

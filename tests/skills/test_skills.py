@@ -1,0 +1,74 @@
+import numpy as np
+import pytest
+
+from skillpoint.errors import WorkspaceError
+from skillpoint.sim import constants as C
+from skillpoint.sim.expert import ScriptedExpert, run
+from skillpoint.skills.handover import HandoverNoise, start_skill
+from skillpoint.skills.move import approach_pose, move
+from skillpoint.skills.scripted import ScriptedSkill
+from skillpoint.skills.spec import SKILL_SPECS
+
+
+def test_approach_pose_adds_the_skill_z_offset():
+    pose = approach_pose("pick", np.array([0.05, -0.1, 0.024]), yaw=0.3)
+    np.testing.assert_allclose(pose, [0.05, -0.1, 0.024 + SKILL_SPECS["pick"].z_offset_m, 0.3])
+
+
+@pytest.mark.parametrize("point", [[0.5, 0.0, 0.02], [0.0, -0.4, 0.02], [0.0, 0.0, 0.5], [np.nan, 0, 0]])
+def test_targets_outside_the_workspace_are_refused_before_moving(blind_env, point):
+    blind_env.reset(seed=0)
+    before = blind_env.tcp_pose()
+    with pytest.raises(WorkspaceError, match="outside the workspace"):
+        pose = approach_pose("pick", np.array(point), yaw=0.0)
+        move(blind_env, pose)
+    np.testing.assert_allclose(blind_env.tcp_pose(), before)
+
+
+def test_handover_puts_the_gripper_near_the_target_within_the_noise(blind_env):
+    noise = HandoverNoise(xy_m=0.02, z_m=0.01)
+    for seed in range(3):
+        blind_env.reset(seed=seed)
+        start = start_skill(blind_env, "pick", np.random.default_rng(seed), noise)
+        tcp = blind_env.tcp_pose()
+        ideal = start.target[:3] + np.array([0, 0, SKILL_SPECS["pick"].z_offset_m])
+        err = tcp[:3] - ideal
+        assert np.all(np.abs(err[:2]) <= noise.xy_m + 0.003)
+        assert abs(err[2]) <= noise.z_m + 0.003
+        np.testing.assert_allclose(tcp[:3], start.pose[:3], atol=0.003)
+
+
+def test_insert_handover_holds_the_gear_over_its_shaft(blind_env):
+    blind_env.reset(seed=2)
+    start = start_skill(blind_env, "insert", np.random.default_rng(0), HandoverNoise())
+    assert blind_env.held_gear() == start.gear
+    shaft = blind_env.layout.assignment[start.gear]
+    np.testing.assert_allclose(start.target, blind_env.shaft_tip(shaft))
+
+
+def test_scripted_skills_run_their_fixed_length_and_report_outcomes(blind_env):
+    blind_env.reset(seed=1)
+    start = start_skill(blind_env, "pick", np.random.default_rng(1), HandoverNoise())
+    result = ScriptedSkill("pick").run(blind_env)
+    assert result.steps == SKILL_SPECS["pick"].steps
+    assert result.trajectory.shape == (SKILL_SPECS["pick"].steps, 4)
+    assert result.success and blind_env.held_gear() == start.gear
+
+    shaft = blind_env.layout.assignment[start.gear]
+    expert = ScriptedExpert(blind_env)
+    run(blind_env, expert.move_to(expert.insert_hover(shaft)))
+    result = ScriptedSkill("insert").run(blind_env)
+    assert result.success, result.note
+    assert "seated" in result.note
+
+
+def test_scripted_pick_far_from_any_gear_fails_with_a_note(blind_env):
+    blind_env.reset(seed=0)
+    empty = np.array([0.22, -0.2, 0.0])
+    assert all(np.linalg.norm(st.pos[:2] - empty[:2]) > 0.05 for st in blind_env.gear_states().values())
+    move(blind_env, approach_pose("pick", empty, 0.0))
+    result = ScriptedSkill("pick").run(blind_env)
+    assert not result.success
+    assert "nothing" in result.note
+    assert blind_env.held_gear() is None
+    assert blind_env.tcp_pose()[2] > C.GEAR_HEIGHT  # it did not crash into the table
