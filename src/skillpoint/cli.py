@@ -45,6 +45,141 @@ def main() -> None:
 OutDir = Annotated[Path, typer.Option("--out", help="Output directory.")]
 
 
+# --- Stage 1 and Stage 2 on one scene pack ------------------------------------------------------
+
+
+@app.command()
+def decide(
+    scene: Annotated[Path, typer.Option("--scene", help="Scene pack directory (three images + scene.json).")],
+    pointer: Annotated[str, typer.Option(help="Stage 1: oracle | molmo | openai.")] = "oracle",
+    reasoner: Annotated[str, typer.Option(help="Stage 2: rule | oracle | openai.")] = "rule",
+    model: Annotated[str, typer.Option(help="Reasoning model (openai reasoner).")] = "gpt-5-mini",
+    base_url: Annotated[
+        str | None, typer.Option(help="OpenAI-compatible server, e.g. http://localhost:8000/v1 (vLLM).")
+    ] = None,
+    api_key_env: Annotated[
+        str, typer.Option(help="Environment variable holding the API key.")
+    ] = "OPENAI_API_KEY",
+    pointer_model: Annotated[
+        str | None, typer.Option(help="Pointing model: HF id/dir (molmo) or served model (openai).")
+    ] = None,
+    pointer_base_url: Annotated[str | None, typer.Option(help="Server of the pointing model.")] = None,
+    point_format: Annotated[
+        str,
+        typer.Option(
+            help="openai pointer format: json-1000 | json-pixel | qwen2.5 | qwen3 | molmo | molmo2."
+        ),
+    ] = "json-1000",
+    votes: Annotated[int, typer.Option(help="Self-consistency samples (majority vote).")] = 1,
+    max_reasks: Annotated[int, typer.Option(help="Re-asks after an invalid answer.")] = 2,
+    reasoning_effort: Annotated[str | None, typer.Option(help="minimal | low | medium | high.")] = None,
+    timeout: Annotated[float, typer.Option(help="Per-request timeout, seconds.")] = 120.0,
+    cache: Annotated[Path | None, typer.Option(help="Response cache directory.")] = None,
+    cache_mode: Annotated[str, typer.Option(help="off | read | write | readwrite.")] = "readwrite",
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Output directory (default: SCENE/decision).")
+    ] = None,
+) -> None:
+    """Run Stage 1, marking and Stage 2 on one scene pack; write marked images, prompt, replies, decision."""
+    import time
+
+    from rich.console import Console
+    from rich.markup import escape
+    from rich.table import Table
+
+    from skillpoint.errors import DecisionError
+    from skillpoint.perception import build_pointer, mark
+    from skillpoint.reasoning import build_reasoner, render_prompt
+    from skillpoint.scenepack import load_scene_pack, score_decision, write_decision_record
+    from skillpoint.vlm import VLMConfig
+
+    spec, images = load_scene_pack(scene)
+    context = spec.context()
+
+    def vlm(name: str, url: str | None) -> VLMConfig:
+        effort = reasoning_effort if reasoner == "openai" and name == model else None
+        return VLMConfig(
+            model=name,
+            base_url=url,
+            api_key_env=api_key_env,
+            timeout_s=timeout,
+            reasoning_effort=effort,
+            cache_dir=cache,
+            cache_mode=cache_mode,
+        )  # type: ignore[arg-type]
+
+    stage1 = build_pointer(
+        pointer,
+        points=spec.points,
+        vlm=vlm(pointer_model or model, pointer_base_url or base_url) if pointer == "openai" else None,
+        point_format=point_format,  # type: ignore[arg-type]
+        molmo_model=pointer_model,
+    )
+    stage2 = build_reasoner(
+        reasoner,
+        vlm=vlm(model, base_url) if reasoner == "openai" else None,
+        votes=votes,
+        max_reasks=max_reasks,
+        accept=spec.accept.model_dump(),
+    )
+    t0 = time.monotonic()
+    points = stage1.point(images, spec.objects, spec.locations)
+    t1 = time.monotonic()
+    marked = mark(images, points, spec.objects, spec.locations)
+    decision, error, attempts = None, None, ()
+    try:
+        decision = stage2.decide(marked, context)
+    except DecisionError as exc:
+        error, attempts = str(exc), exc.attempts
+    t2 = time.monotonic()
+    calls = decision.calls if decision else ()
+    prompt = calls[0].prompt if calls else render_prompt(marked, context)
+    correct = score_decision(decision, marked, spec) if decision else False
+    summary = {
+        "scene": str(scene),
+        "question": spec.question,
+        "pointer": pointer,
+        "reasoner": reasoner,
+        "model": model if reasoner == "openai" else None,
+        "prompt_sent": bool(calls),
+        "error": error,
+        "attempts": list(attempts),
+        "accept": spec.accept.model_dump(),
+        "correct": correct,
+        "missing": [list(m) for m in points.missing],
+        "timings_s": {"pointing": round(t1 - t0, 4), "reasoning": round(t2 - t1, 4)},
+        "tokens": {
+            k: sum(int(c.usage.get(k, 0)) for c in (*points.calls, *calls))
+            for k in ("prompt_tokens", "completion_tokens", "total_tokens")
+        },
+    }
+    record = write_decision_record(
+        out or scene / "decision",
+        marked,
+        prompt,
+        decision,
+        summary,
+        {"pointing": points.calls, "reasoning": calls},
+    )
+
+    console = Console()
+    table = Table("id", "image", "label", "kind", "u", "v", title=f"markers ({scene})")
+    for m in marked.markers:
+        table.add_row(str(m.id), m.image, m.label, m.kind, f"{m.u:.0f}", f"{m.v:.0f}")
+    console.print(table)
+    if points.missing:
+        console.print(f"not found: {', '.join(f'{i}/{n}' for i, n in points.missing)}")
+    if decision is None:
+        console.print(f"[red]no decision[/red]: {escape(error or '')}")
+    else:
+        labels = {m.id: m.label for m in marked.markers}
+        args = ", ".join(
+            f"{i} ({labels.get(i, '?')})" for i in (decision.object_id, decision.target_id) if i is not None
+        )
+        console.print(f"decision: [bold]{decision.skill}[/bold]({args})  {escape(decision.rationale)}")
+    console.print(f"correct: {correct}   written: {record.parent}")
+
+
 # --- the simulated world ------------------------------------------------------------------------
 
 

@@ -1,0 +1,239 @@
+"""Visual marking (Set-of-Mark style): numbered markers drawn at the Stage-1 points. Pure functions.
+
+Each point becomes a marker with one id in a single id space across the three images (assigned in
+point order, so the same points give the same ids). A marker is a dot at the exact pixel (the kind's
+colour inside a black ring and a white halo, visible on light and dark backgrounds) and a number in a
+box beside it, joined by a leader line. Objects (parts) are yellow, locations (places) are cyan.
+Number boxes are kept inside the image and placed apart from other boxes and dots where possible
+(greedy over eight positions around the dot). Same input, same pixels.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from skillpoint.primitives import MarkerKind
+from skillpoint.types import IMAGE_NAMES, ImageName, MarkedScene, Marker, PointingResult, SceneImages
+
+RGB = tuple[int, int, int]
+Box = tuple[int, int, int, int]  # x0, y0, x1, y1 (inclusive-exclusive)
+
+
+@dataclass(frozen=True)
+class MarkerStyle:
+    """How markers look.
+
+    Attributes:
+        font_frac: height of the numbers as a fraction of the image's shorter side.
+        min_font_px: the smallest number height, pixels.
+        object_rgb: fill of object markers.
+        location_rgb: fill of location markers.
+        ink_rgb: numbers, rings and box borders.
+        halo_rgb: the outer halo that separates a marker from a dark background.
+        start_id: the first id.
+    """
+
+    font_frac: float = 0.045
+    min_font_px: int = 12
+    object_rgb: RGB = (255, 221, 0)
+    location_rgb: RGB = (0, 210, 255)
+    ink_rgb: RGB = (0, 0, 0)
+    halo_rgb: RGB = (255, 255, 255)
+    start_id: int = 1
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.font_frac < 0.5:
+            raise ValueError(f"font_frac must be in (0, 0.5), got {self.font_frac}")
+        if self.min_font_px < 6:
+            raise ValueError(f"min_font_px must be >= 6, got {self.min_font_px}")
+        if self.start_id < 0:
+            raise ValueError(f"start_id must be >= 0, got {self.start_id}")
+
+    def font_px(self, width: int, height: int) -> int:
+        """Number height for an image size."""
+        return max(self.min_font_px, round(self.font_frac * min(width, height)))
+
+
+def assign_markers(
+    result: PointingResult, objects: Sequence[str], locations: Sequence[str], start_id: int = 1
+) -> tuple[Marker, ...]:
+    """The marker table: one id per point, in point order, with its kind from the name lists.
+
+    Raises:
+        ValueError: a point's label is in neither list, or in both.
+    """
+    objs, locs = set(objects), set(locations)
+    markers = []
+    for i, p in enumerate(result.points):
+        if (p.label in objs) == (p.label in locs):
+            raise ValueError(f"label {p.label!r} must be in exactly one of objects / locations")
+        kind: MarkerKind = "object" if p.label in objs else "location"
+        markers.append(Marker(id=start_id + i, image=p.image, label=p.label, u=p.u, v=p.v, kind=kind))
+    return tuple(markers)
+
+
+@functools.lru_cache(maxsize=32)
+def _font(size_px: int) -> Any:
+    """Pillow's bundled scalable font (FreeType; Pillow >= 10.1), so no font file is needed offline."""
+    from PIL import ImageFont
+
+    return ImageFont.load_default(size=size_px)
+
+
+def _overlap(a: Box, b: Box) -> int:
+    w = min(a[2], b[2]) - max(a[0], b[0])
+    h = min(a[3], b[3]) - max(a[1], b[1])
+    return max(0, w) * max(0, h)
+
+
+def _clamp(box: Box, width: int, height: int) -> Box:
+    w, h = box[2] - box[0], box[3] - box[1]
+    x0 = min(max(0, box[0]), max(0, width - w))
+    y0 = min(max(0, box[1]), max(0, height - h))
+    return x0, y0, x0 + w, y0 + h
+
+
+def layout_labels(
+    points: Sequence[tuple[float, float]], sizes: Sequence[tuple[int, int]], width: int, height: int, gap: int
+) -> list[Box]:
+    """Where each number box goes: inside the image, away from other boxes and dots where possible.
+
+    Greedy in input order: of eight positions around the point (NE, NW, SE, SW, E, W, N, S), take the
+    one with the least overlap with boxes already placed and with every dot (first wins ties); a
+    position that leaves the image is clamped back in and counts against itself by the area it lost.
+
+    Args:
+        points: (u, v) of each marker.
+        sizes: (width, height) of each box.
+        width: image width.
+        height: image height.
+        gap: distance from the point to the nearest box edge, pixels.
+    """
+    dots = [(round(u) - gap, round(v) - gap, round(u) + gap + 1, round(v) + gap + 1) for u, v in points]
+    placed: list[Box] = []
+    for (u, v), (bw, bh) in zip(points, sizes, strict=True):
+        cu, cv = round(u), round(v)
+        left, right, top, bottom = cu - gap - bw, cu + gap, cv - gap - bh, cv + gap
+        candidates = [
+            (right, top),  # NE
+            (left, top),  # NW
+            (right, bottom),  # SE
+            (left, bottom),  # SW
+            (right, cv - bh // 2),  # E
+            (left, cv - bh // 2),  # W
+            (cu - bw // 2, top),  # N
+            (cu - bw // 2, bottom),  # S
+        ]
+        best: tuple[int, int, Box] | None = None
+        for rank, (x0, y0) in enumerate(candidates):
+            raw: Box = (x0, y0, x0 + bw, y0 + bh)
+            box = _clamp(raw, width, height)
+            cost = (bw * bh - _overlap(raw, (0, 0, width, height))) * 4
+            cost += sum(_overlap(box, other) for other in placed) * 2
+            cost += sum(_overlap(box, dot) for dot in dots)
+            if best is None or (cost, rank) < best[:2]:
+                best = (cost, rank, box)
+        assert best is not None
+        placed.append(best[2])
+    return placed
+
+
+def draw_markers(
+    image: np.ndarray, markers: Sequence[Marker], style: MarkerStyle | None = None
+) -> np.ndarray:
+    """A copy of one image with its markers drawn.
+
+    Args:
+        image: (H, W, 3) uint8 RGB; not modified.
+        markers: the markers on this image.
+        style: colours and sizes.
+
+    Returns:
+        (H, W, 3) uint8 RGB.
+    """
+    from PIL import Image, ImageDraw
+
+    style = style or MarkerStyle()
+    height, width = image.shape[:2]
+    font_px = style.font_px(width, height)
+    font = _font(font_px)
+    pad = max(2, font_px // 5)
+    border = max(1, font_px // 10)
+    dot_r = max(3, round(font_px * 0.28))
+    gap = dot_r + 2 * border + 2
+
+    texts = [str(m.id) for m in markers]
+    sizes = []
+    for text in texts:
+        x0, y0, x1, y1 = font.getbbox(text)
+        sizes.append((x1 - x0 + 2 * (pad + border), y1 - y0 + 2 * (pad + border)))
+    boxes = layout_labels([(m.u, m.v) for m in markers], sizes, width, height, gap)
+
+    canvas = Image.fromarray(np.ascontiguousarray(image))
+    draw = ImageDraw.Draw(canvas)
+    fill_of = {"object": style.object_rgb, "location": style.location_rgb}
+    for m, box in zip(markers, boxes, strict=True):  # leader lines under everything
+        cu, cv = round(m.u), round(m.v)
+        bx, by = min(max(cu, box[0]), box[2] - 1), min(max(cv, box[1]), box[3] - 1)
+        draw.line([(cu, cv), (bx, by)], fill=style.halo_rgb, width=3 * border + 2)
+        draw.line([(cu, cv), (bx, by)], fill=style.ink_rgb, width=border + 1)
+    for m in markers:
+        cu, cv = round(m.u), round(m.v)
+        for r, colour in (
+            (dot_r + 2 * border, style.halo_rgb),
+            (dot_r + border, style.ink_rgb),
+            (dot_r, fill_of[m.kind]),
+        ):
+            draw.ellipse([cu - r, cv - r, cu + r, cv + r], fill=colour)
+    for m, box, text in zip(markers, boxes, texts, strict=True):
+        x0, y0, x1, y1 = box
+        draw.rectangle([x0, y0, x1 - 1, y1 - 1], fill=style.halo_rgb)
+        draw.rectangle([x0 + border, y0 + border, x1 - 1 - border, y1 - 1 - border], fill=style.ink_rgb)
+        draw.rectangle(
+            [x0 + 2 * border, y0 + 2 * border, x1 - 1 - 2 * border, y1 - 1 - 2 * border], fill=fill_of[m.kind]
+        )
+        draw.text(((x0 + x1) / 2, (y0 + y1) / 2), text, fill=style.ink_rgb, font=font, anchor="mm")
+    return np.asarray(canvas, dtype=np.uint8).copy()
+
+
+def mark(
+    images: SceneImages,
+    result: PointingResult,
+    objects: Sequence[str],
+    locations: Sequence[str],
+    style: MarkerStyle | None = None,
+) -> MarkedScene:
+    """Draw numbered markers for a Stage-1 result on the three images.
+
+    Args:
+        images: the unmarked images.
+        result: the points (their order fixes the ids).
+        objects: part names (markers of kind ``object``).
+        locations: place names (markers of kind ``location``).
+        style: colours and sizes.
+
+    Returns:
+        The marked images, the marker table (ordered by id) and the source images.
+
+    Raises:
+        ValueError: a point lies outside its image or has a label in neither name list.
+    """
+    style = style or MarkerStyle()
+    markers = assign_markers(result, objects, locations, style.start_id)
+    drawn: dict[ImageName, np.ndarray] = {}
+    for name in IMAGE_NAMES:
+        img = images.images[name]
+        h, w = img.shape[:2]
+        on_image = [m for m in markers if m.image == name]
+        for m in on_image:
+            if not (-0.5 <= m.u <= w - 0.5 and -0.5 <= m.v <= h - 0.5):
+                raise ValueError(
+                    f"marker {m.id} ({m.label}) at ({m.u:.1f}, {m.v:.1f}) is outside the {w}x{h} image"
+                )
+        drawn[name] = draw_markers(img, on_image, style)
+    return MarkedScene(images=drawn, markers=markers, source=images)
