@@ -1,0 +1,191 @@
+import numpy as np
+import pytest
+
+from skillpoint.errors import DecisionError, ModelOutputError
+from skillpoint.perception import mark
+from skillpoint.primitives import PRIMITIVES
+from skillpoint.reasoning import (
+    REASONERS,
+    LabelAnswer,
+    OracleReasoner,
+    RuleConfig,
+    RuleReasoner,
+    check_decision,
+    make_reasoner,
+    parse_decision,
+)
+from skillpoint.types import DecisionContext, Point, PointingResult, SceneImages
+
+OBJECTS = ("small gear", "medium gear", "large gear")
+LOCATIONS = ("left shaft", "middle shaft", "right shaft")
+SHAFTS = {"left shaft": (180.0, 140.0), "middle shaft": (256.0, 140.0), "right shaft": (332.0, 140.0)}
+GOAL = {"small gear": "left shaft", "medium gear": "middle shaft", "large gear": "right shaft"}
+
+
+def scene(current_parts, goal=GOAL, size=512):
+    """A marked scene: parts at pixels on the current image, on their shafts on the goal image."""
+    img = np.full((size, size, 3), 128, np.uint8)
+    pts = [Point("object", o, 60.0 + 100 * i, 60.0) for i, o in enumerate(OBJECTS)]
+    pts += [Point("current", o, *uv) for o, uv in current_parts.items()]
+    pts += [Point("current", s, *uv) for s, uv in SHAFTS.items()]
+    pts += [Point("goal", o, *SHAFTS[s]) for o, s in goal.items()]
+    pts += [Point("goal", s, *uv) for s, uv in SHAFTS.items()]
+    images = SceneImages({"object": img, "current": img, "goal": img})
+    return mark(images, PointingResult(points=tuple(pts)), OBJECTS, LOCATIONS)
+
+
+def ctx(holding=None):
+    return DecisionContext("Assemble the gears.", OBJECTS, LOCATIONS, holding=holding)
+
+
+def marker_id(sc, image, label):
+    return next(m.id for m in sc.in_image(image) if m.label == label)
+
+
+ON_TABLE = {"small gear": (100.0, 400.0), "medium gear": (250.0, 420.0), "large gear": (400.0, 400.0)}
+
+
+def test_registry_and_unknown_name():
+    assert set(REASONERS) == {"openai", "rule", "oracle"}
+    with pytest.raises(Exception, match="openai, rule, oracle"):
+        make_reasoner("llama")
+
+
+def test_rule_picks_the_first_unfinished_part_in_task_order():
+    sc = scene(ON_TABLE)
+    d = RuleReasoner().decide(sc, ctx())
+    assert (d.skill, d.object_id, d.target_id) == ("pick", marker_id(sc, "current", "small gear"), None)
+    assert d.rationale.startswith("[rule baseline]")
+    assert check_decision(d.skill, d.object_id, d.target_id, sc, None) == []
+
+
+def test_rule_skips_finished_parts():
+    parts = {**ON_TABLE, "small gear": (181.0, 141.0)}  # within tolerance of its shaft
+    sc = scene(parts)
+    assert RuleReasoner().decide(sc, ctx()).object_id == marker_id(sc, "current", "medium gear")
+
+
+def test_rule_inserts_a_held_gear_at_the_location_nearest_its_goal():
+    parts = {**ON_TABLE, "large gear": (300.0, 250.0)}  # in the gripper, in the air
+    sc = scene(parts)
+    d = RuleReasoner().decide(sc, ctx(holding="large gear"))
+    assert d.skill == "insert"
+    assert d.target_id == marker_id(sc, "current", "right shaft")
+    assert d.object_id == marker_id(sc, "current", "large gear")
+    assert check_decision(d.skill, d.object_id, d.target_id, sc, "large gear") == []
+    assert RuleReasoner(RuleConfig(held_skill="place")).decide(sc, ctx(holding="large gear")).skill == "place"
+
+
+def test_rule_says_done_when_every_part_is_at_its_goal():
+    parts = {o: SHAFTS[s] for o, s in GOAL.items()}
+    d = RuleReasoner().decide(scene(parts), ctx())
+    assert (d.skill, d.object_id, d.target_id) == ("done", None, None)
+
+
+def test_rule_moves_a_gear_off_the_wrong_shaft_first():
+    # the small gear sits on the large gear's shaft: it must come off before the large gear can go there
+    parts = {
+        "small gear": SHAFTS["right shaft"],
+        "medium gear": SHAFTS["middle shaft"],
+        "large gear": (400.0, 400.0),
+    }
+    sc = scene(parts)
+    d = RuleReasoner().decide(sc, ctx())
+    assert d.object_id == marker_id(sc, "current", "small gear")
+    assert "large gear" in d.rationale
+
+
+def test_rule_gear_resting_unseated_on_its_shaft_is_not_done():
+    # about the shift of a gear resting on the shaft tip in the default camera (15 px)
+    parts = {o: SHAFTS[s] for o, s in GOAL.items()} | {"large gear": (332.0, 125.0)}
+    sc = scene(parts)
+    d = RuleReasoner().decide(sc, ctx())
+    assert (d.skill, d.object_id) == ("pick", marker_id(sc, "current", "large gear"))
+
+
+def test_rule_cannot_decide_without_the_markers_it_needs():
+    parts = dict(ON_TABLE)
+    del parts["medium gear"]
+    with pytest.raises(DecisionError, match="medium gear"):
+        RuleReasoner().decide(scene(parts), ctx())
+    with pytest.raises(DecisionError, match="no marker on the goal image"):
+        RuleReasoner().decide(scene(ON_TABLE, goal={"small gear": "left shaft"}), ctx(holding="large gear"))
+
+
+def test_validation_messages():
+    sc = scene(ON_TABLE)
+    small = marker_id(sc, "current", "small gear")
+    shaft = marker_id(sc, "current", "left shaft")
+    goal_small = marker_id(sc, "goal", "small gear")
+    assert check_decision("pick", small, None, sc, None) == []
+    assert "not a primitive" in check_decision("grasp", small, None, sc, None)[0]
+    (err,) = check_decision("pick", goal_small, None, sc, None)
+    assert (
+        "not a marker on the current image (it is on another image)" in err and f"{small} (small gear" in err
+    )
+    (err,) = check_decision("pick", shaft, None, sc, None)
+    assert "a location" in err and "needs an object marker" in err
+    assert "needs object_id" in check_decision("pick", None, None, sc, None)[0]
+    assert "takes no object_id" in check_decision("done", small, None, sc, None)[0]
+    assert "empty gripper" in check_decision("pick", small, None, sc, "large gear")[0]
+    assert "needs a held part" in check_decision("insert", None, shaft, sc, None)[0]
+    assert "needs target_id" in check_decision("insert", None, None, sc, "small gear")[0]
+    assert "not a marker" in check_decision("insert", None, 999, sc, "small gear")[0]
+
+
+def test_parse_decision_accepts_prose_and_digit_strings():
+    sc = scene(ON_TABLE)
+    small = marker_id(sc, "current", "small gear")
+    d = parse_decision(
+        f'I will pick it.\n```json\n{{"skill": "PICK", "object_id": "{small}", "target_id": null, '
+        '"reasoning": "small first"}\n```',
+        sc,
+        None,
+    )
+    assert (d.skill, d.object_id, d.rationale) == ("pick", small, "small first")
+    for bad in [
+        '{"skill": "pick", "object_id": true}',
+        '{"object_id": 3}',
+        '{"skill": "pick", "object_id": 2.5}',
+        "",
+    ]:
+        with pytest.raises(ModelOutputError):
+            parse_decision(bad, sc, None)
+
+
+def test_oracle_maps_labels_to_current_marker_ids():
+    sc = scene(ON_TABLE)
+    seen = []
+
+    def answer(context):
+        seen.append(context.holding)
+        return LabelAnswer("insert", "large gear", "right shaft")
+
+    d = OracleReasoner(answer).decide(sc, ctx(holding="large gear"))
+    assert (d.skill, d.object_id, d.target_id) == (
+        "insert",
+        marker_id(sc, "current", "large gear"),
+        marker_id(sc, "current", "right shaft"),
+    )
+    assert seen == ["large gear"] and d.rationale.startswith("[oracle baseline]")
+    pick = OracleReasoner.from_accept({"skill": ["pick"], "object": ["medium gear"], "target": None})
+    assert pick.decide(sc, ctx()).object_id == marker_id(sc, "current", "medium gear")
+
+
+def test_oracle_fails_clearly_when_the_pointer_missed_the_part():
+    parts = dict(ON_TABLE)
+    del parts["medium gear"]
+    oracle = OracleReasoner(lambda c: ("pick", "medium gear", None))
+    with pytest.raises(DecisionError, match="no object marker for the medium gear"):
+        oracle.decide(scene(parts), ctx())
+    with pytest.raises(DecisionError, match="empty gripper"):
+        oracle.decide(scene(ON_TABLE), ctx(holding="small gear"))
+
+
+def test_every_primitive_has_a_validation_path():
+    sc = scene(ON_TABLE)
+    for name, p in PRIMITIVES.items():
+        obj = marker_id(sc, "current", "small gear") if p.object_id == "required" else None
+        tgt = marker_id(sc, "current", "left shaft") if p.target_id == "required" else None
+        holding = "small gear" if p.needs_held_object else None
+        assert check_decision(name, obj, tgt, sc, holding) == [], name
