@@ -30,9 +30,11 @@ Layout of a pack directory::
       "metadata": {}                         # free-form (seed, episode, step, ...)
     }
 
-``accept`` lists the labels that count as a right answer; ``null`` means that part of the answer is not
-scored. ``points`` is optional ground truth in original-image pixels (the ``oracle`` pointer uses it).
-Unknown keys are an error, so a typo is caught rather than ignored.
+``objects`` are listed in assembly order: the ``rule`` baseline picks the first part not yet at its
+goal (a part blocking another part's goal first). ``accept`` lists the labels that count as a right
+answer (for a pick question, every part that may sensibly be picked next); ``null`` means that part of
+the answer is not scored. ``points`` is optional ground truth in original-image pixels (the
+``oracle`` pointer uses it). Unknown keys are an error, so a typo is caught rather than ignored.
 """
 
 from __future__ import annotations
