@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from skillpoint.perception.pointing import inside
 from skillpoint.primitives import MarkerKind
 from skillpoint.types import IMAGE_NAMES, ImageName, MarkedScene, Marker, PointingResult, SceneImages
 
@@ -231,7 +232,7 @@ def mark(
         h, w = img.shape[:2]
         on_image = [m for m in markers if m.image == name]
         for m in on_image:
-            if not (-0.5 <= m.u <= w - 0.5 and -0.5 <= m.v <= h - 0.5):
+            if not inside(m.u, m.v, w, h):
                 raise ValueError(
                     f"marker {m.id} ({m.label}) at ({m.u:.1f}, {m.v:.1f}) is outside the {w}x{h} image"
                 )
