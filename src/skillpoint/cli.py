@@ -272,3 +272,109 @@ def train(
         resume=resume,
     )
     typer.echo(train_policy(data, out, config, progress=progress))
+
+
+@scenes_app.command("export")
+def scenes_export(
+    out: OutDir,
+    task: Annotated[str, typer.Option(help="Task variant (see `skillpoint tasks`).")] = "gear-3",
+    count: Annotated[int, typer.Option(help="Number of scene packs to write.")] = 20,
+    seed: Annotated[int, typer.Option(help="Seed of the first episode.")] = 0,
+    image_size: Annotated[int, typer.Option(help="Scene camera size (square), pixels.")] = 512,
+) -> None:
+    """Write scene packs (three images + scene.json) at the expert's pick and insert decision points."""
+    from skillpoint.sim.export import export_scene_packs
+    from skillpoint.sim.tasks import get_task
+
+    try:
+        get_task(task)
+    except KeyError as exc:
+        raise typer.BadParameter(str(exc.args[0]), param_hint="--task") from None
+    packs = export_scene_packs(task, count, out, first_seed=seed, image_size=image_size)
+    typer.echo(f"wrote {len(packs)} scene packs under {out}")
+
+
+# --- demonstrations -----------------------------------------------------------------------------
+
+
+@app.command()
+def collect(
+    skill: Annotated[str, typer.Option(help="pick | place | insert, or task (whole assemblies).")],
+    out: OutDir,
+    episodes: Annotated[int, typer.Option(help="Successful episodes the store should hold.")] = 10,
+    seed: Annotated[int, typer.Option(help="Env seed of the first episode.")] = 0,
+    task: Annotated[str, typer.Option(help="Task variant scenes are drawn from.")] = "gear-3-shuffled",
+    image_size: Annotated[int, typer.Option(help="Policy camera size (square), pixels.")] = 96,
+    noise_xy: Annotated[float, typer.Option(help="+- Move-target noise in x and y, metres.")] = 0.02,
+) -> None:
+    """Record scripted-expert demonstrations into a zarr store (resumes an existing one)."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from skillpoint.data.collect import CollectConfig
+    from skillpoint.data.collect import collect as run_collect
+    from skillpoint.skills.handover import HandoverNoise
+
+    config = CollectConfig(
+        skill=skill,  # type: ignore[arg-type]  (validated by CollectConfig)
+        episodes=episodes,
+        seed=seed,
+        task=task,
+        image_size=image_size,
+        noise=HandoverNoise(xy_m=noise_xy),
+    )
+    columns = (TextColumn(f"collect {skill}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with Progress(*columns) as progress:
+        bar = progress.add_task(skill, total=episodes)
+        store = run_collect(out, config, on_episode=lambda n, total: progress.update(bar, completed=n))
+        progress.update(bar, completed=store.n_episodes)
+    typer.echo(f"{store.path}: {store.n_episodes} episodes, {store.n_steps} steps")
+
+
+@app.command("eval-skill")
+def eval_skill(
+    skill: Annotated[str, typer.Option(help="pick | place | insert.")],
+    ckpt: Annotated[Path, typer.Option(help="Checkpoint directory of the learned policy.")],
+    episodes: Annotated[int, typer.Option(help="Held-out episodes (seeds 100000, 100001, ...).")] = 50,
+    task: Annotated[str, typer.Option(help="Task variant scenes are drawn from.")] = "gear-3-shuffled",
+    noise_xy: Annotated[float, typer.Option(help="+- Move-target noise in x and y, metres.")] = 0.02,
+    scripted: Annotated[bool, typer.Option(help="Also run the scripted expert on the same seeds.")] = True,
+    out: Annotated[Path | None, typer.Option(help="Write per-seed results here (JSON).")] = None,
+) -> None:
+    """Success of a learned primitive from the post-Move start distribution, beside the scripted expert."""
+    import json
+
+    from rich.console import Console
+    from rich.progress import Progress
+    from rich.table import Table
+
+    from skillpoint.policy.checkpoint import read_checkpoint_config
+    from skillpoint.skills.evaluate import evaluate_skill
+    from skillpoint.skills.handover import HandoverNoise
+    from skillpoint.skills.learned import LearnedSkill
+    from skillpoint.skills.scripted import ScriptedSkill
+    from skillpoint.stats import format_rate
+
+    image_size = int(read_checkpoint_config(ckpt)["policy"]["image_shape"][0])
+    rows = {f"learned ({ckpt})": LearnedSkill(skill, ckpt)}
+    if scripted:
+        rows["scripted expert"] = ScriptedSkill(skill)
+    with Progress() as progress:
+        bar = progress.add_task(f"eval {skill}", total=episodes * len(rows))
+        results = evaluate_skill(
+            skill,
+            rows,
+            episodes,
+            task=task,
+            noise=HandoverNoise(xy_m=noise_xy),
+            image_size=image_size,
+            on_trial=lambda *_: progress.advance(bar),
+        )
+    table = Table(title=f"{skill}: held-out seeds from 100000, Move noise +-{noise_xy * 100:.1f} cm")
+    table.add_column("skill")
+    table.add_column("success k/n (%) [Wilson 95%]")
+    for label, trials in results.items():
+        table.add_row(label, format_rate(trials.k, trials.n, interval=True))
+    Console().print(table)
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps({k: vars(v) for k, v in results.items()}, indent=2))

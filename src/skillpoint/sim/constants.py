@@ -68,7 +68,12 @@ DISTRACTOR_LABEL = "spacer block"
 # --- gripper -----------------------------------------------------------------------------------
 FINGER_MAX = 0.0225  # each finger's travel from the centre line (max opening 45 mm)
 FINGER_HALF = (0.008, 0.004, 0.0205)  # x (width), y (thickness), z (length)
-HOME_POSE = (0.19, -0.10, 0.20, 0.0)  # x, y, z, yaw of the tool centre point
+HOME_POSE = (
+    0.20,
+    0.06,
+    0.16,
+    0.0,
+)  # top-right of the scene view, clear of plate and parts  # x, y, z, yaw of the tool centre point
 
 # Where the gripper may be driven (tool centre point). Targets outside are refused.
 WORKSPACE_LOW = (-0.27, -0.22, 0.004)

@@ -404,7 +404,7 @@ def _add_lights_and_cameras(spec: mujoco.MjSpec, config: SceneConfig) -> None:
     # directional shadow map (which covers +-shadowclip * extent) resolves millimetre parts.
     spec.stat.extent = 0.6
     spec.stat.center = [0.0, 0.0, 0.05]
-    spec.visual.map.shadowclip = 0.7
+    spec.visual.map.shadowclip = 1.5  # smaller values show shadow acne on the table at some light angles
 
 
 def _hide_sites(spec: mujoco.MjSpec) -> None:

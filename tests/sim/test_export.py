@@ -1,0 +1,22 @@
+from skillpoint.perception.markers import mark
+from skillpoint.perception.oracle import OraclePointer
+from skillpoint.reasoning.rule import RuleReasoner
+from skillpoint.scenepack import load_scene_pack, score_decision
+from skillpoint.sim.export import export_scene_packs
+
+
+def test_exported_packs_load_and_the_rule_baseline_scores_them(tmp_path):
+    packs = export_scene_packs("gear-3-shuffled", 4, tmp_path, first_seed=2, image_size=160)
+    assert [p.name.split("-")[-1] for p in packs] == ["pick", "insert", "pick", "insert"]
+    for pack in packs:
+        spec, images = load_scene_pack(pack)
+        assert images.depth is not None and images.camera is not None
+        assert spec.question in ("pick", "insert")
+        if spec.question == "insert":
+            assert spec.holding is not None and len(spec.accept.target) == 1
+        else:
+            assert spec.holding is None and spec.accept.object
+        result = OraclePointer(spec.points).point(images, spec.objects, spec.locations)
+        scene = mark(images, result, spec.objects, spec.locations)
+        decision = RuleReasoner().decide(scene, spec.context())
+        assert score_decision(decision, scene, spec), (pack.name, decision)
