@@ -81,86 +81,42 @@ def decide(
     ] = None,
 ) -> None:
     """Run Stage 1, marking and Stage 2 on one scene pack; write marked images, prompt, replies, decision."""
-    import time
-
     from rich.console import Console
     from rich.markup import escape
     from rich.table import Table
 
-    from skillpoint.errors import DecisionError
-    from skillpoint.perception import build_pointer, mark
-    from skillpoint.reasoning import build_reasoner, render_prompt
-    from skillpoint.scenepack import load_scene_pack, score_decision, write_decision_record
-    from skillpoint.vlm import VLMConfig
+    from skillpoint.decide import StageOptions, Stages, decide_pack, write_pack_decision
+    from skillpoint.scenepack import load_scene_pack
 
-    spec, images = load_scene_pack(scene)
-    context = spec.context()
-
-    def vlm(name: str, url: str | None) -> VLMConfig:
-        effort = reasoning_effort if reasoner == "openai" and name == model else None
-        return VLMConfig(
-            model=name,
-            base_url=url,
-            api_key_env=api_key_env,
-            timeout_s=timeout,
-            reasoning_effort=effort,
-            cache_dir=cache,
-            cache_mode=cache_mode,
-        )  # type: ignore[arg-type]
-
-    stage1 = build_pointer(
-        pointer,
-        points=spec.points,
-        vlm=vlm(pointer_model or model, pointer_base_url or base_url) if pointer == "openai" else None,
-        point_format=point_format,  # type: ignore[arg-type]
-        molmo_model=pointer_model,
-    )
-    stage2 = build_reasoner(
-        reasoner,
-        vlm=vlm(model, base_url) if reasoner == "openai" else None,
+    options = StageOptions(
+        pointer=pointer,
+        reasoner=reasoner,
+        model=model,
+        base_url=base_url,
+        api_key_env=api_key_env,
+        pointer_model=pointer_model,
+        pointer_base_url=pointer_base_url,
+        point_format=point_format,  # type: ignore[arg-type]  (validated by StageOptions)
         votes=votes,
         max_reasks=max_reasks,
-        accept=spec.accept.model_dump(),
+        reasoning_effort=reasoning_effort,  # type: ignore[arg-type]
+        timeout_s=timeout,
+        cache_dir=cache,
+        cache_mode=cache_mode,  # type: ignore[arg-type]
     )
-    t0 = time.monotonic()
-    points = stage1.point(images, spec.objects, spec.locations)
-    t1 = time.monotonic()
-    marked = mark(images, points, spec.objects, spec.locations)
-    decision, error, attempts = None, None, ()
-    try:
-        decision = stage2.decide(marked, context)
-    except DecisionError as exc:
-        error, attempts = str(exc), exc.attempts
-    t2 = time.monotonic()
-    calls = decision.calls if decision else ()
-    prompt = calls[0].prompt if calls else render_prompt(marked, context)
-    correct = score_decision(decision, marked, spec) if decision else False
-    summary = {
-        "scene": str(scene),
-        "question": spec.question,
-        "pointer": pointer,
-        "reasoner": reasoner,
-        "model": model if reasoner == "openai" else None,
-        "prompt_sent": bool(calls),
-        "error": error,
-        "attempts": list(attempts),
-        "accept": spec.accept.model_dump(),
-        "correct": correct,
-        "missing": [list(m) for m in points.missing],
-        "timings_s": {"pointing": round(t1 - t0, 4), "reasoning": round(t2 - t1, 4)},
-        "tokens": {
-            k: sum(int(c.usage.get(k, 0)) for c in (*points.calls, *calls))
-            for k in ("prompt_tokens", "completion_tokens", "total_tokens")
-        },
-    }
-    record = write_decision_record(
+    spec, images = load_scene_pack(scene)
+    stages = Stages(options)
+    result = decide_pack(spec, images, stages.pointer(spec), stages.reasoner(spec))
+    record = write_pack_decision(
         out or scene / "decision",
-        marked,
-        prompt,
-        decision,
-        summary,
-        {"pointing": points.calls, "reasoning": calls},
+        result,
+        scene=str(scene),
+        pointer=pointer,
+        reasoner=reasoner,
+        model=model if reasoner == "openai" else None,
     )
+    marked, points, decision = result.scene, result.points, result.decision
+    error, correct = result.error, result.correct
 
     console = Console()
     table = Table("id", "image", "label", "kind", "u", "v", title=f"markers ({scene})")
