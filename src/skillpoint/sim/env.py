@@ -524,3 +524,33 @@ class GearAssemblyEnv(gym.Env):
     def location_labels(self) -> tuple[str, ...]:
         """Pointer names of the shafts."""
         return tuple(C.shaft_label(s) for s in C.SHAFT_KEYS)
+
+
+def next_step_answer(env: GearAssemblyEnv) -> tuple[str, str | None, str | None]:
+    """The ground-truth next decision in labels (the ``oracle`` reasoner's answer for the simulator).
+
+    Holding a gear: insert it on its goal shaft. Otherwise pick the largest gear not yet seated on its
+    goal shaft (the order the scripted expert uses); when all are seated: done.
+    """
+    assert env.layout is not None, "call reset() first"
+    info = env._info()
+    held = env.held_gear()
+    if held is not None:
+        return "insert", C.GEARS[held].label, C.shaft_label(env.layout.assignment[held])
+    todo = [k for k, g in info["gears"].items() if not g["seated"]]
+    if not todo:
+        return "done", None, None
+    gear = max(todo, key=lambda k: C.GEARS[k].tip_radius)
+    return "pick", C.GEARS[gear].label, None
+
+
+def true_point(env: GearAssemblyEnv, label: str) -> np.ndarray:
+    """(3,) where a named thing really is now: a gear's hub top or a shaft's tip (the oracle's locate)."""
+    for key, gear in C.GEARS.items():
+        if gear.label == label and key in env.task.gears:
+            st = env.gear_states()[key]
+            return st.pos + st.axis * C.GEAR_HEIGHT
+    for key in C.SHAFT_KEYS:
+        if C.shaft_label(key) == label:
+            return env.shaft_tip(key)
+    raise KeyError(f"nothing called {label!r} in this scene")

@@ -1,0 +1,153 @@
+"""Turn a run directory into one self-contained HTML page (images embedded; opens offline).
+
+For each iteration the page shows the three marked images, the decision with its marker labels, the
+reasoner's rationale, the 3-D target, the outcome and the timings; at the top, the run's settings and
+result, and the episode video (``episode.mp4`` beside the page).
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import json
+from pathlib import Path
+from typing import Any
+
+from PIL import Image
+
+from skillpoint.types import IMAGE_NAMES
+
+_CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,sans-serif;margin:24px;color:#1b1f24;background:#f6f7f9}
+h1{font-size:22px;margin:0 0 4px} h2{font-size:17px;margin:0 0 8px}
+.meta,.step{background:#fff;border:1px solid #d8dde3;border-radius:8px;padding:14px 16px;margin:0 0 16px}
+.imgs{display:flex;gap:8px;flex-wrap:wrap} .imgs figure{margin:0} .imgs img{width:300px;border-radius:4px}
+figcaption{font-size:12px;color:#57606a;text-align:center}
+.ok{color:#1a7f37;font-weight:600} .bad{color:#cf222e;font-weight:600} .skip{color:#6e7781;font-weight:600}
+table{border-collapse:collapse;font-size:13px}
+td,th{padding:2px 10px 2px 0;text-align:left;vertical-align:top}
+code,pre{font-family:ui-monospace,Menlo,monospace;font-size:12px} pre{white-space:pre-wrap;margin:6px 0}
+details summary{cursor:pointer;color:#0969da}
+"""
+
+
+def _data_url(path: Path, width: int = 420) -> str:
+    with Image.open(path) as img:
+        img = img.convert("RGB")
+        if img.width > width:
+            img = img.resize((width, round(img.height * width / img.width)), Image.LANCZOS)
+        buf = io.BytesIO()
+        img.save(buf, format="JPEG", quality=85)
+    return "data:image/jpeg;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def _read_json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _outcome_class(outcome: str | None) -> str:
+    return {"success": "ok", "skipped": "skip"}.get(outcome or "", "bad")
+
+
+def _step_html(step_dir: Path) -> str:
+    rec = _read_json(step_dir / "decision.json") or {}
+    summary = rec if "outcome" in rec else {**rec, **(rec.get("summary") or {})}
+    decision = rec.get("decision") if isinstance(rec.get("decision"), dict) else None
+    outcome = summary.get("outcome")
+    esc = html.escape
+    figs = []
+    for name in IMAGE_NAMES:
+        for candidate in (step_dir / f"marked_{name}.png", step_dir / f"raw_{name}.png"):
+            if candidate.is_file():
+                img = f'<img alt="{name}" src="{_data_url(candidate)}">'
+                figs.append(f"<figure>{img}<figcaption>{name}</figcaption></figure>")
+                break
+    if decision:
+        d = {
+            k: esc(str(decision.get(k)))
+            for k in ("skill", "object_id", "object_label", "target_id", "target_label")
+        }
+        what = (
+            f"<code>{d['skill']}</code> object <b>{d['object_id']}</b> ({d['object_label']})"
+            f" target <b>{d['target_id']}</b> ({d['target_label']})"
+        )
+        rationale = esc(str(decision.get("rationale") or ""))
+    else:
+        what, rationale = "<i>no valid decision</i>", ""
+    rows = [
+        ("decision", what),
+        ("rationale", rationale),
+        ("outcome", f'<span class="{_outcome_class(outcome)}">{esc(str(outcome))}</span>'),
+    ]
+    if summary.get("error"):
+        rows.append(("what happened", esc(str(summary["error"]))))
+    if summary.get("target_world"):
+        rows.append(("3-D target (m)", esc(", ".join(f"{v:.3f}" for v in summary["target_world"]))))
+    if summary.get("missing"):
+        rows.append(("not found by the pointer", esc(", ".join(f"{i}: {n}" for i, n in summary["missing"]))))
+    timings = summary.get("timings_s") or {}
+    if timings:
+        rows.append(("timings (s)", esc(", ".join(f"{k} {v:.2f}" for k, v in timings.items()))))
+    if summary.get("tokens"):
+        rows.append(("tokens", esc(json.dumps(summary["tokens"]))))
+    table = "".join(f"<tr><th>{k}</th><td>{v}</td></tr>" for k, v in rows)
+    prompt = (step_dir / "prompt.txt").read_text() if (step_dir / "prompt.txt").is_file() else ""
+    responses = _read_json(step_dir / "responses.json") or []
+    raw = "\n\n".join(str(r.get("response", "")) for r in responses if isinstance(r, dict))
+    attempts = "\n\n".join(summary.get("attempts") or [])
+    extra = ""
+    if prompt:
+        extra += f"<details><summary>prompt</summary><pre>{esc(prompt)}</pre></details>"
+    if raw.strip():
+        extra += f"<details><summary>raw model responses</summary><pre>{esc(raw)}</pre></details>"
+    if attempts.strip():
+        extra += f"<details><summary>rejected attempts</summary><pre>{esc(attempts)}</pre></details>"
+    return (
+        f'<div class="step"><h2>Iteration {int(summary.get("iteration", 0)) + 1}</h2>'
+        f'<div class="imgs">{"".join(figs)}</div><table>{table}</table>{extra}</div>'
+    )
+
+
+def render_report(run_dir: str | Path) -> Path:
+    """Write ``report.html`` for a run directory and return its path."""
+    run_dir = Path(run_dir)
+    meta = _read_json(run_dir / "run.json") or {}
+    episode = _read_json(run_dir / "episode.json")
+    esc = html.escape
+    if episode is None:
+        status = '<span class="bad">incomplete: the run stopped before it ended</span>'
+    else:
+        ok = episode.get("success")
+        status = (
+            f'<span class="{"ok" if ok else "bad"}">{"success" if ok else "not assembled"}</span>'
+            f" (ended by {esc(str(episode.get('ended_by')))} after {episode.get('iterations')} iterations)"
+        )
+        parts = episode.get("part_status") or {}
+        if parts:
+            status += "<br>" + ", ".join(
+                f'{esc(k)}: <span class="{"ok" if v else "bad"}">{"seated" if v else "not seated"}</span>'
+                for k, v in parts.items()
+            )
+    shown = {k: v if isinstance(v, str) else json.dumps(v) for k, v in meta.items()}
+    settings = "".join(
+        f"<tr><th>{esc(str(k))}</th><td><code>{esc(v)}</code></td></tr>" for k, v in shown.items()
+    )
+    video = (
+        '<video src="episode.mp4" controls width="480"></video>'
+        if (run_dir / "episode.mp4").is_file()
+        else ""
+    )
+    steps = "".join(_step_html(d) for d in sorted((run_dir / "steps").glob("[0-9][0-9][0-9]")) if d.is_dir())
+    title = f"skillpoint run: {esc(str(meta.get('task', '')))} seed {esc(str(meta.get('seed', '')))}"
+    page = (
+        f"<!doctype html><html><head><meta charset='utf-8'><title>{title}</title><style>{_CSS}</style></head>"
+        f"<body><div class='meta'><h1>{title}</h1><p>{status}</p><table>{settings}</table>{video}</div>"
+        f"{steps or '<p>No iteration was recorded.</p>'}</body></html>"
+    )
+    path = run_dir / "report.html"
+    path.write_text(page, encoding="utf-8")
+    return path

@@ -1,0 +1,158 @@
+"""Write a run's trace as it happens: per iteration, everything that went into and came out of it.
+
+Layout of a run directory::
+
+    run.json                  what was run: task, seed, pointer, reasoner, skills, config, versions
+    steps/000/                one directory per iteration
+      raw_object.png ...      the three Stage-1 images as observed
+      marked_object.png ...   the same with the numbered markers
+      markers.json            the marker table (id, image, label, pixel, kind)
+      prompt.txt              the Stage-2 prompt (sent, or what a non-model reasoner would get)
+      responses.json          every model call (prompt, raw response, latency, tokens, cache hit)
+      decision.json           the decision, its labels, outcome, 3-D target, timings, tokens, error
+      trajectory.json         tool-centre-point poses during Move and the skill
+    episode.mp4               the scene camera at 10 Hz over the whole episode
+    episode.json              success, how it ended, per-part status, per-step summary
+    report.html               the self-contained report (`skillpoint.report.html`)
+
+Each iteration is written when it ends, so a run that fails half-way keeps what it did. No API key
+or other secret is ever written: model calls are recorded as the client reports them (`ModelCall`).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from PIL import Image
+
+from skillpoint.agent import IterationTrace
+from skillpoint.scenepack import write_decision_record
+from skillpoint.sim import constants as C
+from skillpoint.sim.env import GearAssemblyEnv
+from skillpoint.types import IMAGE_NAMES, EpisodeResult, StepRecord
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+
+
+def step_summary(record: StepRecord) -> dict[str, Any]:
+    """JSON-ready summary of one step record."""
+    d = record.decision
+    return {
+        "iteration": record.iteration,
+        "skill": d.skill if d else None,
+        "object_id": d.object_id if d else None,
+        "target_id": d.target_id if d else None,
+        "object_label": record.object_label,
+        "target_label": record.target_label,
+        "rationale": d.rationale if d else None,
+        "target_world": None if record.target_world is None else np.round(record.target_world, 5).tolist(),
+        "outcome": record.outcome,
+        "error": record.error,
+        "timings_s": {k: round(v, 4) for k, v in record.timings_s.items()},
+        "tokens": dict(record.tokens),
+    }
+
+
+class TraceWriter:
+    """A `skillpoint.agent.Recorder` that writes the run directory described in the module docstring.
+
+    Args:
+        out: the run directory (created; an existing trace in it is overwritten file by file).
+        meta: what was run (written to ``run.json``).
+        video_size: (width, height) of the episode video, or None for no video.
+    """
+
+    def __init__(
+        self, out: str | Path, meta: dict[str, Any], video_size: tuple[int, int] | None = (320, 320)
+    ) -> None:
+        self.out = Path(out)
+        (self.out / "steps").mkdir(parents=True, exist_ok=True)
+        (self.out / "run.json").write_text(json.dumps(meta, indent=2, default=_json_default) + "\n")
+        self.video_size = video_size
+        self._video: Any = None
+        self._frames = 0
+        self._closed = False
+        self.meta = meta
+
+    # ------------------------------------------------------------------ Recorder
+    def on_iteration(self, trace: IterationTrace) -> None:
+        """Write one iteration's directory."""
+        step_dir = self.out / "steps" / f"{trace.iteration:03d}"
+        step_dir.mkdir(parents=True, exist_ok=True)
+        if trace.images is not None:
+            for name in IMAGE_NAMES:
+                Image.fromarray(trace.images.images[name]).save(step_dir / f"raw_{name}.png")
+        summary = step_summary(trace.record) if trace.record is not None else {"iteration": trace.iteration}
+        summary["attempts"] = list(trace.attempts)
+        summary["missing"] = [list(m) for m in trace.pointing.missing] if trace.pointing else []
+        if trace.scene is not None:
+            write_decision_record(step_dir, trace.scene, trace.prompt, trace.decision, summary, trace.calls())
+        else:
+            (step_dir / "decision.json").write_text(
+                json.dumps(summary, indent=2, default=_json_default) + "\n"
+            )
+        traj = np.asarray(trace.trajectory).reshape(-1, 4)
+        (step_dir / "trajectory.json").write_text(json.dumps(np.round(traj, 5).tolist()) + "\n")
+
+    def on_frame(self, env: GearAssemblyEnv) -> None:
+        """Append the scene camera's view to the episode video."""
+        if self.video_size is None or self._closed:
+            return
+        if self._video is None:
+            import imageio.v2 as imageio
+
+            self._video = imageio.get_writer(
+                self.out / "episode.mp4",
+                fps=int(env.config.control_hz),
+                codec="libx264",
+                quality=7,
+                macro_block_size=16,
+            )
+        frame = env.render_camera(C.SCENE_CAMERA, self.video_size, shadows=False)
+        self._video.append_data(frame)
+        self._frames += 1
+
+    def on_end(self, result: EpisodeResult) -> None:
+        """Write ``episode.json``, close the video and build the HTML report."""
+        body = {
+            "success": result.success,
+            "ended_by": result.ended_by,
+            "part_status": dict(result.part_status),
+            "iterations": len(result.steps),
+            "video_frames": self._frames,
+            "steps": [step_summary(s) for s in result.steps],
+        }
+        (self.out / "episode.json").write_text(json.dumps(body, indent=2, default=_json_default) + "\n")
+        self.close()
+
+    def close(self) -> Path:
+        """Finish the video and (re)build ``report.html`` from whatever the trace holds; idempotent."""
+        from skillpoint.report.html import render_report
+
+        if self._video is not None:
+            self._video.close()
+            self._video = None
+        self._closed = True
+        return render_report(self.out)
+
+
+def result_dict(result: EpisodeResult) -> dict[str, Any]:
+    """JSON-ready form of an episode result (for benches)."""
+    return {
+        "success": result.success,
+        "ended_by": result.ended_by,
+        "part_status": dict(result.part_status),
+        "steps": [step_summary(s) for s in result.steps],
+    }
+
+
+__all__ = ["TraceWriter", "result_dict", "step_summary"]

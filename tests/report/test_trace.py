@@ -1,0 +1,61 @@
+import json
+
+import imageio.v2 as imageio
+import pytest
+
+from skillpoint.agent import AssemblyAgent, sim_stages
+from skillpoint.report.html import render_report
+from skillpoint.report.trace import TraceWriter
+from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
+from skillpoint.skills import load_skills
+
+
+@pytest.fixture
+def env():
+    e = GearAssemblyEnv(EnvConfig(task="gear-1", scene_size=(128, 128), render_policy_cameras=False))
+    e.reset(seed=1)
+    yield e
+    e.close()
+
+
+def test_a_run_writes_its_trace_video_and_a_self_contained_report(env, tmp_path):
+    pointer, reasoner, locate = sim_stages(env, "oracle", "rule")
+    writer = TraceWriter(tmp_path, {"task": "gear-1", "seed": 1, "reasoner": "rule"}, video_size=(64, 64))
+    result = AssemblyAgent(
+        env, pointer, reasoner, load_skills("scripted"), locate=locate, recorder=writer
+    ).run()
+    assert result.success
+    steps = sorted(p.name for p in (tmp_path / "steps").iterdir())
+    assert steps == ["000", "001", "002"]
+    first = tmp_path / "steps" / "000"
+    for name in (
+        "raw_current.png",
+        "marked_current.png",
+        "markers.json",
+        "prompt.txt",
+        "decision.json",
+        "trajectory.json",
+    ):
+        assert (first / name).is_file(), name
+    decision = json.loads((first / "decision.json").read_text())
+    assert decision["decision"]["skill"] == "pick" and decision["outcome"] == "success"
+    assert len(json.loads((first / "trajectory.json").read_text())) > 10
+    episode = json.loads((tmp_path / "episode.json").read_text())
+    assert episode["success"] and episode["ended_by"] == "done"
+    frames = imageio.mimread(tmp_path / "episode.mp4", memtest=False)
+    assert len(frames) == episode["video_frames"] > 20
+    page = (tmp_path / "report.html").read_text()
+    assert page.count("<h2>Iteration") == 3
+    assert page.count("data:image/jpeg;base64,") == 9  # three marked images per iteration, embedded
+    assert "[rule baseline]" in page and "success" in page
+    assert 'src="http' not in page  # nothing fetched from the network
+
+
+def test_a_half_written_trace_still_renders_as_incomplete(tmp_path):
+    (tmp_path / "steps" / "000").mkdir(parents=True)
+    (tmp_path / "steps" / "000" / "decision.json").write_text(
+        json.dumps({"iteration": 0, "outcome": "failed"})
+    )
+    (tmp_path / "run.json").write_text(json.dumps({"task": "gear-3", "seed": 0}))
+    page = render_report(tmp_path).read_text()
+    assert "incomplete" in page and "<h2>Iteration 1</h2>" in page
