@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from skillpoint.agent import AgentConfig, AssemblyAgent, sim_stages
+from skillpoint.decide import StageOptions
 from skillpoint.errors import BackendUnavailableError, DecisionError
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.skills import load_skills
@@ -48,7 +49,7 @@ class FailingSkill:
 
 
 def test_oracle_stages_and_scripted_skills_assemble_and_end_on_done(env):
-    pointer, reasoner, locate = sim_stages(env, "oracle", "oracle")
+    pointer, reasoner, locate = sim_stages(env, StageOptions(reasoner="oracle"))
     result = AssemblyAgent(env, pointer, reasoner, load_skills("scripted"), locate=locate).run()
     assert result.success and result.ended_by == "done"
     assert [s.decision.skill for s in result.steps] == ["pick", "insert", "done"]
@@ -58,14 +59,14 @@ def test_oracle_stages_and_scripted_skills_assemble_and_end_on_done(env):
 
 
 def test_rule_reasoner_with_depth_locate_assembles(env):
-    pointer, reasoner, _ = sim_stages(env, "oracle", "rule")
+    pointer, reasoner, _ = sim_stages(env)
     # Locate through the depth image instead of the oracle's true positions.
     result = AssemblyAgent(env, pointer, reasoner, load_skills("scripted")).run()
     assert result.success, [(s.decision and s.decision.skill, s.outcome, s.error) for s in result.steps]
 
 
 def test_budget_is_respected_and_every_step_recorded(env):
-    pointer, _, locate = sim_stages(env, "oracle", "rule")
+    pointer, _, locate = sim_stages(env)
     reasoner = ScriptedReasoner([("init", None, None)] * 10)
     result = AssemblyAgent(env, pointer, reasoner, {}, AgentConfig(max_iterations=3), locate=locate).run()
     assert result.ended_by == "budget" and len(result.steps) == 3
@@ -74,7 +75,7 @@ def test_budget_is_respected_and_every_step_recorded(env):
 
 
 def test_a_failed_skill_reaches_the_history(env):
-    pointer, _, locate = sim_stages(env, "oracle", "rule")
+    pointer, _, locate = sim_stages(env)
     reasoner = ScriptedReasoner([("pick", "medium gear", None), ("done", None, None)])
     skill = FailingSkill()
     result = AssemblyAgent(env, pointer, reasoner, {"pick": skill}, locate=locate).run()
@@ -86,7 +87,7 @@ def test_a_failed_skill_reaches_the_history(env):
 
 
 def test_out_of_workspace_target_is_refused_and_not_driven_to(env):
-    pointer, _, _ = sim_stages(env, "oracle", "rule")
+    pointer, _, _ = sim_stages(env)
     reasoner = ScriptedReasoner([("pick", "medium gear", None), ("done", None, None)])
     skill = FailingSkill()
     agent = AssemblyAgent(
@@ -100,7 +101,7 @@ def test_out_of_workspace_target_is_refused_and_not_driven_to(env):
 
 
 def test_invalid_decisions_are_recorded_and_the_loop_goes_on(env):
-    pointer, _, locate = sim_stages(env, "oracle", "rule")
+    pointer, _, locate = sim_stages(env)
     reasoner = ScriptedReasoner([DecisionError("skill 'grab' is not a primitive", attempts=("{bad}",))])
     result = AssemblyAgent(env, pointer, reasoner, {}, locate=locate).run()
     assert [s.outcome for s in result.steps] == ["invalid", "skipped"]
@@ -108,7 +109,7 @@ def test_invalid_decisions_are_recorded_and_the_loop_goes_on(env):
 
 
 def test_unreachable_server_ends_the_episode_with_an_error(env):
-    pointer, _, locate = sim_stages(env, "oracle", "rule")
+    pointer, _, locate = sim_stages(env)
     reasoner = ScriptedReasoner([BackendUnavailableError("cannot reach http://localhost:9/v1")])
     result = AssemblyAgent(env, pointer, reasoner, {}, locate=locate).run()
     assert result.ended_by == "error" and len(result.steps) == 1

@@ -17,6 +17,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from skillpoint.decide import StageOptions
 from skillpoint.errors import BackendUnavailableError, DecisionError, WorkspaceError
 from skillpoint.geometry import surface_depth
 from skillpoint.perception import mark
@@ -342,53 +343,39 @@ class AssemblyAgent:
 
 
 def sim_stages(
-    env: GearAssemblyEnv,
-    pointer: str = "oracle",
-    reasoner: str = "rule",
-    *,
-    reasoner_vlm: Any = None,
-    pointer_vlm: Any = None,
-    point_format: str = "json-1000",
-    molmo_model: str | None = None,
-    votes: int = 1,
-    max_reasks: int = 2,
+    env: GearAssemblyEnv, options: StageOptions | None = None
 ) -> tuple[Pointer, Reasoner, LocateFn]:
-    """Build Stage 1, Stage 2 and the locate function for a simulated run from registry names.
+    """Build Stage 1, Stage 2 and the locate function for a simulated run.
 
     The ``oracle`` pointer projects the simulator's true part positions and locates a marker at the
     true position of what it labels; model pointers locate through the depth image. The ``oracle``
-    reasoner answers from the simulator's task state (`next_step_answer`).
+    reasoner answers from the simulator's task state (`next_step_answer`). Model backends take their
+    server, model and sampling settings from ``options`` (as ``skillpoint decide`` does).
 
     Args:
         env: the environment the stages observe.
-        pointer: a name in `skillpoint.perception.POINTERS`.
-        reasoner: a name in `skillpoint.reasoning.REASONERS`.
-        reasoner_vlm: `skillpoint.vlm.VLMConfig` of the ``openai`` reasoner.
-        pointer_vlm: `skillpoint.vlm.VLMConfig` of the ``openai`` pointer.
-        point_format: the ``openai`` pointer's output format.
-        molmo_model: Hub id or directory of the ``molmo`` pointer.
-        votes: self-consistency samples of the ``openai`` reasoner.
-        max_reasks: re-asks after an invalid answer.
+        options: the stage choices (default: ``oracle`` pointer, ``rule`` reasoner).
     """
     from skillpoint.perception import build_pointer
     from skillpoint.reasoning import build_reasoner
     from skillpoint.sim.env import next_step_answer, true_point
 
+    o = options or StageOptions()
     stage1 = build_pointer(
-        pointer,
+        o.pointer,
         points=env.ground_truth_points,
-        vlm=pointer_vlm,
-        point_format=point_format,  # type: ignore[arg-type]
-        molmo_model=molmo_model,
+        vlm=o.pointer_vlm(),
+        point_format=o.point_format,
+        molmo_model=o.pointer_model,
     )
     stage2 = build_reasoner(
-        reasoner,
-        vlm=reasoner_vlm,
-        votes=votes,
-        max_reasks=max_reasks,
+        o.reasoner,
+        vlm=o.reasoner_vlm(),
+        votes=o.votes,
+        max_reasks=o.max_reasks,
         answer=lambda _context: next_step_answer(env),
     )
-    if pointer == "oracle":
+    if o.pointer == "oracle":
 
         def locate(marker: Marker, images: SceneImages) -> np.ndarray:
             return true_point(env, marker.label)

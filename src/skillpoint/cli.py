@@ -334,3 +334,67 @@ def eval_skill(
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps({k: vars(v) for k, v in results.items()}, indent=2))
+
+
+# --- the loop -----------------------------------------------------------------------------------
+
+
+@app.command()
+def run(
+    out: OutDir,
+    task: Annotated[str, typer.Option(help="Task variant (see `skillpoint tasks`).")] = "gear-3",
+    seed: Annotated[int, typer.Option(help="Episode seed.")] = 0,
+    skills: Annotated[
+        str, typer.Option(help="scripted | learned:DIR (checkpoints DIR/pick, DIR/insert, ...).")
+    ] = "scripted",
+    pointer: Annotated[str, typer.Option(help="Stage 1: oracle | molmo | openai.")] = "oracle",
+    reasoner: Annotated[str, typer.Option(help="Stage 2: rule | oracle | openai.")] = "rule",
+    model: Annotated[str, typer.Option(help="Reasoning model (openai reasoner).")] = "gpt-5-mini",
+    base_url: Annotated[
+        str | None, typer.Option(help="OpenAI-compatible server of the reasoning model.")
+    ] = None,
+    api_key_env: Annotated[
+        str, typer.Option(help="Environment variable holding the API key.")
+    ] = "OPENAI_API_KEY",
+    pointer_model: Annotated[
+        str | None, typer.Option(help="Pointing model (molmo HF id/dir, or served model).")
+    ] = None,
+    pointer_base_url: Annotated[str | None, typer.Option(help="Server of the pointing model.")] = None,
+    point_format: Annotated[str, typer.Option(help="openai pointer output format.")] = "json-1000",
+    reasoning_effort: Annotated[str | None, typer.Option(help="minimal | low | medium | high.")] = None,
+    timeout: Annotated[float, typer.Option(help="Per-request timeout, seconds.")] = 120.0,
+    cache: Annotated[Path | None, typer.Option(help="Response cache directory.")] = None,
+    max_iterations: Annotated[int, typer.Option(help="Iteration budget.")] = 12,
+    video_size: Annotated[int, typer.Option(help="Episode video size in pixels (0: no video).")] = 320,
+    scene_size: Annotated[int, typer.Option(help="Scene camera size (the VLM images), pixels.")] = 512,
+) -> None:
+    """Run the assembly loop once: trace, episode video and HTML report in --out."""
+    from skillpoint.agent import AgentConfig
+    from skillpoint.decide import StageOptions
+    from skillpoint.runs import RunConfig, run_episode
+
+    stages = StageOptions(
+        pointer=pointer,
+        reasoner=reasoner,
+        model=model,
+        base_url=base_url,
+        api_key_env=api_key_env,
+        pointer_model=pointer_model,
+        pointer_base_url=pointer_base_url,
+        point_format=point_format,  # type: ignore[arg-type]  (validated by StageOptions)
+        reasoning_effort=reasoning_effort,  # type: ignore[arg-type]
+        timeout_s=timeout,
+        cache_dir=cache,
+    )
+    config = RunConfig(
+        task=task,
+        seed=seed,
+        stages=stages,
+        skills=skills,
+        agent=AgentConfig(max_iterations=max_iterations),
+        video_size=video_size,
+        scene_size=scene_size,
+    )
+    result = run_episode(config, out, echo=typer.echo)
+    verdict = "assembled" if result.success else "not assembled"
+    typer.echo(f"{verdict} (ended by {result.ended_by}); report: {out / 'report.html'}")

@@ -19,7 +19,7 @@ def env():
 
 
 def test_a_run_writes_its_trace_video_and_a_self_contained_report(env, tmp_path):
-    pointer, reasoner, locate = sim_stages(env, "oracle", "rule")
+    pointer, reasoner, locate = sim_stages(env)
     writer = TraceWriter(tmp_path, {"task": "gear-1", "seed": 1, "reasoner": "rule"}, video_size=(64, 64))
     result = AssemblyAgent(
         env, pointer, reasoner, load_skills("scripted"), locate=locate, recorder=writer

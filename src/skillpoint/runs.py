@@ -1,0 +1,121 @@
+"""One traced run of the loop in the simulator: what `skillpoint run`, the demo and the benches call."""
+
+from __future__ import annotations
+
+import platform
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from skillpoint import __version__
+from skillpoint.agent import AgentConfig, AssemblyAgent, IterationTrace, sim_stages
+from skillpoint.decide import StageOptions
+from skillpoint.report.trace import TraceWriter
+from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
+from skillpoint.skills import load_skills
+from skillpoint.types import EpisodeResult
+
+
+def skills_image_size(skills_spec: str) -> int:
+    """The policy camera size the skills need (a learned checkpoint fixes it; scripted: 96)."""
+    kind, _, root = skills_spec.partition(":")
+    if kind != "learned":
+        return 96
+    from skillpoint.policy.checkpoint import read_checkpoint_config
+
+    return int(read_checkpoint_config(Path(root) / "pick")["policy"]["image_shape"][0])
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """One episode of the loop.
+
+    Attributes:
+        task: simulated task variant.
+        seed: episode seed.
+        stages: Stage-1/Stage-2 choices and model settings.
+        skills: ``scripted`` or ``learned:DIR``.
+        agent: loop settings.
+        scene_size: scene camera size (square) for the VLM images.
+        video_size: episode video size (square), 0 for no video.
+    """
+
+    task: str = "gear-3"
+    seed: int = 0
+    stages: StageOptions = field(default_factory=StageOptions)
+    skills: str = "scripted"
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    scene_size: int = 512
+    video_size: int = 320
+
+    def meta(self) -> dict[str, Any]:
+        """What ``run.json`` records."""
+        return {
+            "task": self.task,
+            "seed": self.seed,
+            **self.stages.settings(),
+            "skills": self.skills,
+            "max_iterations": self.agent.max_iterations,
+            "scene_size": self.scene_size,
+            "skillpoint": __version__,
+            "python": platform.python_version(),
+        }
+
+
+class _Echo:
+    """Forwards to a `TraceWriter` and reports each iteration as a line (progress while it runs)."""
+
+    def __init__(self, writer: TraceWriter, echo: Callable[[str], None]) -> None:
+        self.writer, self.echo = writer, echo
+
+    def on_iteration(self, trace: IterationTrace) -> None:
+        self.writer.on_iteration(trace)
+        r = trace.record
+        if r is None:
+            return
+        d = r.decision
+        what = (
+            f"{d.skill}({r.object_label or ''}{' -> ' + r.target_label if r.target_label else ''})"
+            if d
+            else "-"
+        )
+        tail = f": {r.error}" if r.error else ""
+        self.echo(f"[{r.iteration + 1}] {what} {r.outcome}{tail}")
+
+    def on_frame(self, env: GearAssemblyEnv) -> None:
+        self.writer.on_frame(env)
+
+    def on_end(self, result: EpisodeResult) -> None:
+        self.writer.on_end(result)
+
+
+def run_episode(
+    config: RunConfig, out: str | Path, echo: Callable[[str], None] | None = None
+) -> EpisodeResult:
+    """Run one traced episode into ``out`` (trace, ``episode.mp4``, ``report.html``).
+
+    The trace is written iteration by iteration; if the run stops with an error, the report is still
+    built from what was recorded, and the error is raised.
+    """
+    image_size = skills_image_size(config.skills)
+    skills = load_skills(config.skills)
+    env = GearAssemblyEnv(
+        EnvConfig(
+            task=config.task,
+            scene_size=(config.scene_size, config.scene_size),
+            policy_size=(image_size, image_size),
+        )
+    )
+    writer = TraceWriter(
+        out, config.meta(), video_size=(config.video_size,) * 2 if config.video_size else None
+    )
+    recorder = _Echo(writer, echo) if echo is not None else writer
+    try:
+        env.reset(seed=config.seed)
+        pointer, reasoner, locate = sim_stages(env, config.stages)
+        agent = AssemblyAgent(env, pointer, reasoner, skills, config.agent, locate=locate, recorder=recorder)
+        return agent.run()
+    finally:
+        writer.close()
+        env.close()
