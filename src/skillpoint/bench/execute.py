@@ -1,0 +1,245 @@
+"""Experiment 2: does the loop with learned primitives assemble where one monolithic policy does not?
+
+Rows, all on the same held-out seeds: (a) the proposed system, a reasoner choosing primitives that
+learned skills execute; (b) the monolithic baseline, one policy of the same architecture trained on
+whole-task demonstrations with the same budget; (c) the same reasoner with scripted skills (the upper
+bound of execution). Each episode's outcome is appended to ``episodes.jsonl`` as soon as it ends, so an
+interrupted bench continues where it stopped; ``results.json`` holds the summary table.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from skillpoint.agent import AgentConfig, AssemblyAgent, sim_stages
+from skillpoint.bench.monolithic import MONOLITHIC_MAX_STEPS, MonolithicPolicy
+from skillpoint.decide import StageOptions
+from skillpoint.errors import ConfigError
+from skillpoint.runs import skills_image_size
+from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
+from skillpoint.skills import load_skills
+from skillpoint.skills.evaluate import HELD_OUT_SEED
+from skillpoint.stats import format_rate, wilson_interval
+
+
+@dataclass(frozen=True)
+class ExecuteConfig:
+    """What experiment 2 runs.
+
+    Attributes:
+        task: simulated task variant.
+        episodes: held-out episodes per row.
+        first_seed: seed of the first episode (the same seeds for every row).
+        stages: the proposed system's Stage 1 / Stage 2.
+        skills: ``learned:DIR`` for row (a), or None to leave it out.
+        monolithic: checkpoint of the whole-task policy for row (b), or None.
+        scripted: include row (c).
+        max_iterations: the loop's iteration budget.
+        monolithic_max_steps: control-step budget of the monolithic policy.
+        scene_size: scene camera size for the VLM images.
+    """
+
+    task: str = "gear-3"
+    episodes: int = 50
+    first_seed: int = HELD_OUT_SEED
+    stages: StageOptions = field(default_factory=StageOptions)
+    skills: str | None = None
+    monolithic: str | None = None
+    scripted: bool = True
+    max_iterations: int = 12
+    monolithic_max_steps: int = MONOLITHIC_MAX_STEPS
+    scene_size: int = 256
+
+    def __post_init__(self) -> None:
+        if self.episodes < 1:
+            raise ConfigError(f"episodes must be >= 1, got {self.episodes}")
+        if self.skills is not None and not self.skills.startswith("learned:"):
+            raise ConfigError(f"skills must be learned:DIR for the proposed row, got {self.skills!r}")
+        if self.skills is None and self.monolithic is None and not self.scripted:
+            raise ConfigError(
+                "nothing to run: give --skills learned:DIR, --monolithic CKPT or keep --scripted"
+            )
+
+    def rows(self) -> list[str]:
+        """Row labels, in table order."""
+        reasoner = f"{self.stages.reasoner} reasoner" + (
+            f" ({self.stages.model})" if self.stages.uses_model else ""
+        )
+        rows = []
+        if self.skills:
+            rows.append(f"{reasoner} + learned skills")
+        if self.monolithic:
+            rows.append("monolithic policy (no VLM)")
+        if self.scripted:
+            rows.append(f"{reasoner} + scripted skills (upper bound)")
+        return rows
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON form (the resume check compares it)."""
+        data = asdict(self)
+        data["stages"] = self.stages.settings()
+        data.pop("episodes")
+        return data
+
+
+@dataclass
+class Row:
+    """Outcomes of one row."""
+
+    label: str
+    episodes: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def k(self) -> int:
+        """Fully assembled episodes."""
+        return sum(bool(e["success"]) for e in self.episodes)
+
+    @property
+    def n(self) -> int:
+        """Episodes run."""
+        return len(self.episodes)
+
+    def parts(self) -> dict[str, tuple[int, int]]:
+        """Part label -> (seated count, episodes)."""
+        out: dict[str, tuple[int, int]] = {}
+        for e in self.episodes:
+            for label, ok in e["parts"].items():
+                k, n = out.get(label, (0, 0))
+                out[label] = (k + bool(ok), n + 1)
+        return out
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready summary."""
+        lo, hi = wilson_interval(self.k, self.n) if self.n else (0.0, 1.0)
+        return {
+            "row": self.label,
+            "k": self.k,
+            "n": self.n,
+            "rate": self.k / self.n if self.n else None,
+            "wilson95": [lo, hi],
+            "parts": {
+                p: {"k": k, "n": n, "wilson95": list(wilson_interval(k, n))}
+                for p, (k, n) in self.parts().items()
+            },
+        }
+
+
+class _EpisodeRunner:
+    """Runs one row's episode on a seed; keeps envs (one per image size), skills and policies loaded."""
+
+    def __init__(self, config: ExecuteConfig) -> None:
+        self.config = config
+        self.envs: dict[int, GearAssemblyEnv] = {}
+        self.skills: dict[str, dict[str, Any]] = {}
+        self.monolithic: MonolithicPolicy | None = None
+
+    def _env(self, size: int) -> GearAssemblyEnv:
+        if size not in self.envs:
+            self.envs[size] = GearAssemblyEnv(
+                EnvConfig(
+                    task=self.config.task, scene_size=(self.config.scene_size,) * 2, policy_size=(size, size)
+                )
+            )
+        return self.envs[size]
+
+    def close(self) -> None:
+        for env in self.envs.values():
+            env.close()
+
+    def run(self, row: str, seed: int) -> dict[str, Any]:
+        """One episode of ``row`` on ``seed``: success, per-part status and what it took."""
+        cfg = self.config
+        t = time.perf_counter()
+        if row.startswith("monolithic"):
+            from skillpoint.policy.checkpoint import read_checkpoint_config
+
+            assert cfg.monolithic is not None
+            if self.monolithic is None:
+                self.monolithic = MonolithicPolicy(Path(cfg.monolithic), max_steps=cfg.monolithic_max_steps)
+            size = int(read_checkpoint_config(cfg.monolithic)["policy"]["image_shape"][0])
+            env = self._env(size)
+            env.reset(seed=seed)
+            success, parts, steps = self.monolithic.run(env)
+            return {"success": success, "parts": parts, "steps": steps, "wall_s": time.perf_counter() - t}
+        spec = cfg.skills if row.endswith("learned skills") and cfg.skills else "scripted"
+        if spec not in self.skills:
+            self.skills[spec] = load_skills(spec)
+        env = self._env(skills_image_size(spec))
+        env.reset(seed=seed)
+        pointer, reasoner, locate = sim_stages(env, cfg.stages)
+        agent_cfg = AgentConfig(max_iterations=cfg.max_iterations)
+        result = AssemblyAgent(env, pointer, reasoner, self.skills[spec], agent_cfg, locate=locate).run()
+        return {
+            "success": result.success,
+            "parts": dict(result.part_status),
+            "iterations": len(result.steps),
+            "ended_by": result.ended_by,
+            "failed_skills": sum(s.outcome == "failed" for s in result.steps),
+            "wall_s": time.perf_counter() - t,
+        }
+
+
+def run_execute(
+    config: ExecuteConfig,
+    out: str | Path,
+    on_episode: Callable[[str, int, dict[str, Any]], None] | None = None,
+) -> list[Row]:
+    """Run (or continue) experiment 2 into ``out``; returns the rows.
+
+    Raises:
+        ConfigError: ``out`` holds a bench run with other settings.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg_path, log_path = out / "config.json", out / "episodes.jsonl"
+    wanted = config.to_json()
+    if cfg_path.is_file():
+        if json.loads(cfg_path.read_text()) != json.loads(json.dumps(wanted)):
+            raise ConfigError(f"{out} holds an execute bench with other settings; use another --out")
+    else:
+        cfg_path.write_text(json.dumps(wanted, indent=2) + "\n")
+    rows = {label: Row(label) for label in config.rows()}
+    done: set[tuple[str, int]] = set()
+    if log_path.is_file():
+        for line in log_path.read_text().splitlines():
+            try:
+                rec = json.loads(line)
+            except ValueError:
+                continue  # a line cut by an interruption
+            if rec.get("row") in rows and rec["seed"] < config.first_seed + config.episodes:
+                rows[rec["row"]].episodes.append(rec)
+                done.add((rec["row"], rec["seed"]))
+    runner = _EpisodeRunner(config)
+    try:
+        with log_path.open("a") as log:
+            for i in range(config.episodes):
+                seed = config.first_seed + i
+                for label in rows:
+                    if (label, seed) in done:
+                        continue
+                    rec = {"row": label, "seed": seed, **runner.run(label, seed)}
+                    log.write(json.dumps(rec) + "\n")
+                    log.flush()
+                    rows[label].episodes.append(rec)
+                    if on_episode is not None:
+                        on_episode(label, seed, rec)
+    finally:
+        runner.close()
+    summary = {"config": wanted, "episodes": config.episodes, "rows": [r.summary() for r in rows.values()]}
+    (out / "results.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return list(rows.values())
+
+
+def format_table(rows: list[Row]) -> list[list[str]]:
+    """Table cells: row, full-task success, then per-part success."""
+    parts = sorted({p for r in rows for p in r.parts()})
+    table = [["system", "full task", *parts]]
+    for r in rows:
+        cells = [format_rate(*r.parts().get(p, (0, 0)), interval=True) for p in parts]
+        table.append([r.label, format_rate(r.k, r.n, interval=True), *cells])
+    return table
