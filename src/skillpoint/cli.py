@@ -8,11 +8,14 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
 from skillpoint.errors import SkillpointError
+
+if TYPE_CHECKING:
+    from skillpoint.decide import StageOptions
 
 app = typer.Typer(
     name="skillpoint",
@@ -47,6 +50,33 @@ OutDir = Annotated[Path, typer.Option("--out", help="Output directory.")]
 
 # --- Stage 1 and Stage 2 on one scene pack ------------------------------------------------------
 
+# Model, server and cache options shared by `decide` and `bench select`.
+BaseUrlOpt = Annotated[
+    str | None, typer.Option(help="OpenAI-compatible server, e.g. http://localhost:8000/v1 (vLLM).")
+]
+ApiKeyEnvOpt = Annotated[str, typer.Option(help="Environment variable holding the API key.")]
+PointerModelOpt = Annotated[
+    str | None, typer.Option(help="Pointing model: HF id/dir (molmo) or served model (openai).")
+]
+PointerBaseUrlOpt = Annotated[str | None, typer.Option(help="Server of the pointing model.")]
+PointFormatOpt = Annotated[
+    str,
+    typer.Option(help="openai pointer format: json-1000 | json-pixel | qwen2.5 | qwen3 | molmo | molmo2."),
+]
+VotesOpt = Annotated[int, typer.Option(help="Self-consistency samples (majority vote).")]
+MaxReasksOpt = Annotated[int, typer.Option(help="Re-asks after an invalid answer.")]
+EffortOpt = Annotated[str | None, typer.Option(help="minimal | low | medium | high (reasoning models only).")]
+TimeoutOpt = Annotated[float, typer.Option(help="Per-request timeout, seconds.")]
+CacheOpt = Annotated[Path | None, typer.Option(help="Response cache directory.")]
+CacheModeOpt = Annotated[str, typer.Option(help="off | read | write | readwrite.")]
+
+
+def _stage_options(*, timeout: float, cache: Path | None, **options: Any) -> StageOptions:
+    """The stage options of a command (validated: a bad choice is a `ConfigError` naming the valid ones)."""
+    from skillpoint.decide import StageOptions
+
+    return StageOptions(timeout_s=timeout, cache_dir=cache, **options)
+
 
 @app.command()
 def decide(
@@ -54,28 +84,17 @@ def decide(
     pointer: Annotated[str, typer.Option(help="Stage 1: oracle | molmo | openai.")] = "oracle",
     reasoner: Annotated[str, typer.Option(help="Stage 2: rule | oracle | openai.")] = "rule",
     model: Annotated[str, typer.Option(help="Reasoning model (openai reasoner).")] = "gpt-5-mini",
-    base_url: Annotated[
-        str | None, typer.Option(help="OpenAI-compatible server, e.g. http://localhost:8000/v1 (vLLM).")
-    ] = None,
-    api_key_env: Annotated[
-        str, typer.Option(help="Environment variable holding the API key.")
-    ] = "OPENAI_API_KEY",
-    pointer_model: Annotated[
-        str | None, typer.Option(help="Pointing model: HF id/dir (molmo) or served model (openai).")
-    ] = None,
-    pointer_base_url: Annotated[str | None, typer.Option(help="Server of the pointing model.")] = None,
-    point_format: Annotated[
-        str,
-        typer.Option(
-            help="openai pointer format: json-1000 | json-pixel | qwen2.5 | qwen3 | molmo | molmo2."
-        ),
-    ] = "json-1000",
-    votes: Annotated[int, typer.Option(help="Self-consistency samples (majority vote).")] = 1,
-    max_reasks: Annotated[int, typer.Option(help="Re-asks after an invalid answer.")] = 2,
-    reasoning_effort: Annotated[str | None, typer.Option(help="minimal | low | medium | high.")] = None,
-    timeout: Annotated[float, typer.Option(help="Per-request timeout, seconds.")] = 120.0,
-    cache: Annotated[Path | None, typer.Option(help="Response cache directory.")] = None,
-    cache_mode: Annotated[str, typer.Option(help="off | read | write | readwrite.")] = "readwrite",
+    base_url: BaseUrlOpt = None,
+    api_key_env: ApiKeyEnvOpt = "OPENAI_API_KEY",
+    pointer_model: PointerModelOpt = None,
+    pointer_base_url: PointerBaseUrlOpt = None,
+    point_format: PointFormatOpt = "json-1000",
+    votes: VotesOpt = 1,
+    max_reasks: MaxReasksOpt = 2,
+    reasoning_effort: EffortOpt = None,
+    timeout: TimeoutOpt = 120.0,
+    cache: CacheOpt = None,
+    cache_mode: CacheModeOpt = "readwrite",
     out: Annotated[
         Path | None, typer.Option("--out", help="Output directory (default: SCENE/decision).")
     ] = None,
@@ -85,10 +104,10 @@ def decide(
     from rich.markup import escape
     from rich.table import Table
 
-    from skillpoint.decide import StageOptions, Stages, decide_pack, write_pack_decision
+    from skillpoint.decide import Stages, decide_pack, write_pack_decision
     from skillpoint.scenepack import load_scene_pack
 
-    options = StageOptions(
+    options = _stage_options(
         pointer=pointer,
         reasoner=reasoner,
         model=model,
@@ -96,13 +115,13 @@ def decide(
         api_key_env=api_key_env,
         pointer_model=pointer_model,
         pointer_base_url=pointer_base_url,
-        point_format=point_format,  # type: ignore[arg-type]  (validated by StageOptions)
+        point_format=point_format,
         votes=votes,
         max_reasks=max_reasks,
-        reasoning_effort=reasoning_effort,  # type: ignore[arg-type]
-        timeout_s=timeout,
-        cache_dir=cache,
-        cache_mode=cache_mode,  # type: ignore[arg-type]
+        reasoning_effort=reasoning_effort,
+        timeout=timeout,
+        cache=cache,
+        cache_mode=cache_mode,
     )
     spec, images = load_scene_pack(scene)
     stages = Stages(options)
@@ -134,6 +153,99 @@ def decide(
         )
         console.print(f"decision: [bold]{decision.skill}[/bold]({args})  {escape(decision.rationale)}")
     console.print(f"correct: {correct}   written: {record.parent}")
+
+
+# --- experiment 1: primitive selection ---------------------------------------------------------
+
+
+@bench_app.command("select")
+def bench_select(
+    packs: Annotated[
+        list[Path], typer.Option("--packs", help="Scene-pack root (searched recursively); repeat for more.")
+    ],
+    out: OutDir,
+    pointer: Annotated[
+        list[str] | None, typer.Option("--pointer", help="Stage 1: oracle | molmo | openai; repeatable.")
+    ] = None,
+    reasoner: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--reasoner",
+            help="Stage 2: rule | oracle | openai | openai:MODEL; repeat for one column group each.",
+        ),
+    ] = None,
+    model: Annotated[
+        str, typer.Option(help="Model of --reasoner openai and the openai pointer.")
+    ] = "gpt-5-mini",
+    trials: Annotated[int, typer.Option(help="Trials per pack and column.")] = 10,
+    workers: Annotated[int, typer.Option(help="Trials run at once (for slow model servers).")] = 1,
+    base_url: BaseUrlOpt = None,
+    api_key_env: ApiKeyEnvOpt = "OPENAI_API_KEY",
+    pointer_model: PointerModelOpt = None,
+    pointer_base_url: PointerBaseUrlOpt = None,
+    point_format: PointFormatOpt = "json-1000",
+    votes: VotesOpt = 1,
+    max_reasks: MaxReasksOpt = 2,
+    reasoning_effort: EffortOpt = None,
+    timeout: TimeoutOpt = 120.0,
+    cache: CacheOpt = None,
+    cache_mode: CacheModeOpt = "readwrite",
+) -> None:
+    """Experiment 1: score pointer + reasoner choices on scene packs (the paper's Table 1); resumes."""
+    from rich.console import Console
+    from rich.markup import escape
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from skillpoint.bench.select import RESULTS_FILE, SelectConfig, render_table, run_select
+
+    config = SelectConfig(
+        packs=tuple(packs),
+        pointers=tuple(pointer or ("oracle",)),
+        reasoners=tuple(reasoner or ("rule",)),  # type: ignore[arg-type]  (parsed by SelectConfig)
+        trials=trials,
+        workers=workers,
+        stages=_stage_options(
+            model=model,
+            base_url=base_url,
+            api_key_env=api_key_env,
+            pointer_model=pointer_model,
+            pointer_base_url=pointer_base_url,
+            point_format=point_format,
+            votes=votes,
+            max_reasks=max_reasks,
+            reasoning_effort=reasoning_effort,
+            timeout=timeout,
+            cache=cache,
+            cache_mode=cache_mode,
+        ),
+    )
+    console = Console()
+    columns = (TextColumn("bench select"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    try:
+        with Progress(*columns, console=console, transient=True) as progress:
+            bar = progress.add_task("trials", total=None)
+            results = run_select(
+                config,
+                out,
+                on_trial=lambda _r, done, total: progress.update(bar, completed=done, total=total),
+            )
+    except KeyboardInterrupt:
+        console.print(
+            f"interrupted: finished trials are kept in {out}; rerun the same command to continue",
+            soft_wrap=True,
+        )
+        raise typer.Exit(130) from None
+    console.print(render_table(results))
+    for column, reason in results.unavailable.items():
+        console.print(
+            f"[red]{escape(column)} unavailable[/red], its remaining trials skipped: {escape(reason)}",
+            soft_wrap=True,
+        )
+    done = len(results.records)
+    console.print(f"{done}/{results.expected} trials finished; written: {out / RESULTS_FILE}", soft_wrap=True)
+    if not results.complete:
+        console.print("rerun the same command to run the missing trials")
+        raise typer.Exit(1)
 
 
 # --- the simulated world ------------------------------------------------------------------------
@@ -398,3 +510,53 @@ def run(
     result = run_episode(config, out, echo=typer.echo)
     verdict = "assembled" if result.success else "not assembled"
     typer.echo(f"{verdict} (ended by {result.ended_by}); report: {out / 'report.html'}")
+
+
+@bench_app.command("execute")
+def bench_execute(
+    out: OutDir,
+    task: Annotated[str, typer.Option(help="Task variant.")] = "gear-3",
+    episodes: Annotated[int, typer.Option(help="Held-out episodes per row (seeds from 100000).")] = 50,
+    skills: Annotated[str | None, typer.Option(help="learned:DIR for the proposed system's row.")] = None,
+    monolithic: Annotated[
+        str | None, typer.Option(help="Whole-task policy checkpoint (baseline row).")
+    ] = None,
+    scripted: Annotated[bool, typer.Option(help="Include the scripted-skills upper bound.")] = True,
+    pointer: Annotated[str, typer.Option(help="Stage 1: oracle | molmo | openai.")] = "oracle",
+    reasoner: Annotated[str, typer.Option(help="Stage 2: rule | oracle | openai.")] = "rule",
+    model: Annotated[str, typer.Option(help="Reasoning model (openai reasoner).")] = "gpt-5-mini",
+    base_url: Annotated[
+        str | None, typer.Option(help="OpenAI-compatible server of the reasoning model.")
+    ] = None,
+    max_iterations: Annotated[int, typer.Option(help="The loop's iteration budget.")] = 12,
+) -> None:
+    """Experiment 2: full-task and per-gear success of reasoner + learned skills vs a monolithic policy."""
+    from rich.console import Console
+    from rich.progress import Progress
+    from rich.table import Table
+
+    from skillpoint.bench.execute import ExecuteConfig, format_table, run_execute
+    from skillpoint.decide import StageOptions
+
+    config = ExecuteConfig(
+        task=task,
+        episodes=episodes,
+        stages=StageOptions(pointer=pointer, reasoner=reasoner, model=model, base_url=base_url),
+        skills=skills,
+        monolithic=monolithic,
+        scripted=scripted,
+        max_iterations=max_iterations,
+    )
+    with Progress() as progress:
+        bar = progress.add_task("episodes", total=episodes * len(config.rows()))
+        rows = run_execute(config, out, on_episode=lambda *_: progress.advance(bar))
+        progress.update(bar, completed=episodes * len(config.rows()))
+    cells = format_table(rows)
+    table = Table(
+        *cells[0],
+        title=f"Experiment 2 ({task}, seeds {config.first_seed}..{config.first_seed + episodes - 1})",
+    )
+    for row in cells[1:]:
+        table.add_row(*row)
+    Console().print(table)
+    typer.echo(f"results: {out / 'results.json'}")

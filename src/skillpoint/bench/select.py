@@ -1,0 +1,779 @@
+"""Experiment 1 of the paper: primitive selection on scene packs (``skillpoint bench select``).
+
+Scene packs (exported from the simulator, or a user's real photo packs in the same format) x columns
+(a pointer and a reasoner, e.g. ``oracle`` + ``openai:gpt-4.1``) x trials. Each trial runs Stage 1,
+marking and Stage 2 on one pack (`skillpoint.decide.decide_pack`) and scores the decision against the
+pack's ``accept`` (`skillpoint.scenepack.score_decision`). A reasoner that gives no valid decision
+counts as wrong, with its error recorded. The table is the paper's Table 1: rows are the packs'
+``environment`` ("sim", "real-1", ...), columns are (pointer + reasoner) x the packs' ``question``
+(Pick, Insert), cells ``k/n (p%)`` with the Wilson 95 % interval.
+
+The output directory::
+
+    bench.json      what it holds: each column's settings, each pack's digest (refuses a mismatch)
+    trials.jsonl    one line per finished trial, appended as it finishes (the resume log)
+    results.json    config, per-cell k/n and interval, every trial of this request
+    table.md        the table as Markdown
+    traces/<column>/<pack>/trial-NN/   marked images, prompt, model replies, decision.json
+
+Resume: trials are keyed by (column, pack, trial index). A rerun into the same ``--out`` skips the
+trials already in ``trials.jsonl`` and runs the rest, so an interrupted bench continues where it
+stopped and ``--trials 10`` after ``--trials 5`` runs only trials 5-9. Columns and packs may be added
+to an existing output directory; a column whose settings differ from the stored ones under the same
+name (another server, votes, effort, point format, ...) or a pack whose files changed is refused.
+
+An unreachable model server (or a missing API key or extra) does not stop the bench: that column is
+marked unavailable with the server's message, its remaining trials are skipped, the other columns
+run, and a rerun retries the skipped trials.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import re
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from skillpoint.decide import PackDecision, StageOptions, Stages, decide_pack, write_pack_decision
+from skillpoint.errors import BackendUnavailableError, ConfigError, MissingExtraError
+from skillpoint.perception import POINTERS
+from skillpoint.primitives import PRIMITIVES
+from skillpoint.reasoning import REASONERS
+from skillpoint.scenepack import ScenePackSpec, find_scene_packs, load_scene_pack, read_spec
+from skillpoint.stats import format_rate, median, wilson_interval
+from skillpoint.types import IMAGE_NAMES
+from skillpoint.vlm.profiles import is_reasoning_model
+
+log = logging.getLogger(__name__)
+
+BENCH_FILE = "bench.json"
+TRIALS_FILE = "trials.jsonl"
+RESULTS_FILE = "results.json"
+TABLE_FILE = "table.md"
+TRACES_DIR = "traces"
+FORMAT = 1
+"""Version of ``bench.json``, ``trials.jsonl`` and ``results.json``."""
+
+BASELINES: dict[str, str] = {
+    "rule": "baseline: geometric rule on the marker table, no model",
+    "oracle": "baseline: the pack's accepted answer (upper bound), no model",
+}
+"""Reasoners that are not VLMs, with how the table and JSON describe them."""
+
+
+@dataclass(frozen=True)
+class ReasonerSpec:
+    """A Stage-2 choice of one column: a reasoner name and, for ``openai``, a model.
+
+    Attributes:
+        name: a key of `skillpoint.reasoning.REASONERS`.
+        model: the model id (``openai`` only); None takes the bench's ``--model``.
+    """
+
+    name: str
+    model: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.name not in REASONERS:
+            raise ConfigError(f"unknown reasoner {self.name!r}; valid: {', '.join(REASONERS)}")
+        if self.model is not None and self.name != "openai":
+            raise ConfigError(f"reasoner {self.name!r} takes no model (got {self.model!r}); only openai does")
+        if self.model is not None and not self.model.strip():
+            raise ConfigError("an empty model id; write openai:MODEL, e.g. openai:gpt-4.1")
+
+    @classmethod
+    def parse(cls, text: str) -> ReasonerSpec:
+        """Read ``NAME`` or ``NAME:MODEL`` (split at the first colon: ``openai:qwen2.5vl:7b`` works).
+
+        Raises:
+            ConfigError: an unknown name, or a model for a reasoner that takes none.
+        """
+        name, sep, model = text.strip().partition(":")
+        return cls(name, model if sep else None)
+
+    def __str__(self) -> str:
+        return self.name if self.model is None else f"{self.name}:{self.model}"
+
+
+@dataclass(frozen=True)
+class Column:
+    """One column group of the table: a pointer and a reasoner with their resolved settings.
+
+    Attributes:
+        id: the name in the table, JSON and trace paths, e.g. ``oracle+openai:gpt-4.1``.
+        options: the resolved stage options of every trial in this column.
+    """
+
+    id: str
+    options: StageOptions
+
+    @property
+    def baseline(self) -> bool:
+        """Whether Stage 2 is a baseline without a model (``rule``, ``oracle``)."""
+        return self.options.reasoner in BASELINES
+
+    @property
+    def description(self) -> str:
+        """What the column is, in words (baselines say so)."""
+        o = self.options
+        stage1 = "ground-truth points" if o.pointer == "oracle" else f"{o.pointer} pointer"
+        if o.pointer in ("openai", "molmo") and o.settings()["pointer_model"]:
+            stage1 += f" ({o.settings()['pointer_model']})"
+        if o.reasoner in BASELINES:
+            stage2 = f"{o.reasoner} {BASELINES[o.reasoner]}"
+        elif o.uses_model:
+            stage2 = f"VLM {o.model}" + (f" at {o.base_url}" if o.base_url else "")
+        else:
+            stage2 = f"reasoner {o.reasoner}"
+        return f"{stage1}; {stage2}"
+
+    def header(self) -> str:
+        """The column group's name as the table prints it."""
+        return f"{self.id} [baseline]" if self.baseline else self.id
+
+    def to_json(self) -> dict[str, Any]:
+        """The column in ``results.json`` and ``bench.json``."""
+        return {
+            "id": self.id,
+            "baseline": self.baseline,
+            "description": self.description,
+            "settings": self.options.settings(),
+        }
+
+
+@dataclass(frozen=True)
+class SelectConfig:
+    """What experiment 1 runs.
+
+    Attributes:
+        packs: scene-pack roots (each is searched recursively; a root may itself be a pack).
+        pointers: Stage-1 names (keys of `skillpoint.perception.POINTERS`).
+        reasoners: Stage-2 choices (`ReasonerSpec`, or ``"NAME[:MODEL]"`` strings).
+        trials: trials per pack and column (VLMs are stochastic; baselines are still counted).
+        stages: the model, server, sampling and cache options shared by every column; its
+            ``pointer``, ``reasoner`` and ``model`` are set per column.
+        workers: trials run at once (model requests are slow; baselines gain nothing).
+    """
+
+    packs: tuple[Path, ...]
+    pointers: tuple[str, ...] = ("oracle",)
+    reasoners: tuple[ReasonerSpec, ...] = (ReasonerSpec("rule"),)
+    trials: int = 10
+    stages: StageOptions = field(default_factory=StageOptions)
+    workers: int = 1
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "packs", tuple(Path(p) for p in self.packs))
+        object.__setattr__(
+            self,
+            "reasoners",
+            tuple(r if isinstance(r, ReasonerSpec) else ReasonerSpec.parse(r) for r in self.reasoners),
+        )
+        object.__setattr__(self, "pointers", tuple(self.pointers))
+        if not self.packs:
+            raise ConfigError("no scene-pack roots; give at least one --packs DIR")
+        if not self.pointers:
+            raise ConfigError(f"no pointer; give at least one --pointer ({', '.join(POINTERS)})")
+        if not self.reasoners:
+            raise ConfigError(f"no reasoner; give at least one --reasoner ({', '.join(REASONERS)})")
+        unknown = [p for p in self.pointers if p not in POINTERS]
+        if unknown:
+            raise ConfigError(f"unknown pointers {unknown}; valid: {', '.join(POINTERS)}")
+        if self.trials < 1:
+            raise ConfigError(f"trials must be >= 1, got {self.trials}")
+        if self.workers < 1:
+            raise ConfigError(f"workers must be >= 1, got {self.workers}")
+        ids = [c.id for c in self.columns()]
+        dupes = sorted({i for i in ids if ids.count(i) > 1})
+        if dupes:
+            raise ConfigError(f"columns given twice: {dupes}; give each pointer and reasoner once")
+
+    def columns(self) -> tuple[Column, ...]:
+        """Every (pointer, reasoner) combination, pointers outermost, with resolved options.
+
+        The ``openai`` reasoner's model is the spec's, else ``stages.model``; the effort applies to
+        reasoning models only. The ``openai`` pointer's model is ``stages.pointer_model``, else
+        ``stages.model``, in every column.
+        """
+        base = self.stages
+        columns = []
+        for pointer in self.pointers:
+            for spec in self.reasoners:
+                model = spec.model or base.model
+                is_vlm = spec.name == "openai"
+                options = replace(
+                    base,
+                    pointer=pointer,
+                    reasoner=spec.name,
+                    model=model,
+                    pointer_model=base.pointer_model or (base.model if pointer == "openai" else None),
+                    reasoning_effort=base.reasoning_effort if is_vlm and is_reasoning_model(model) else None,
+                )
+                stage1 = pointer
+                if pointer in ("openai", "molmo") and options.settings()["pointer_model"]:
+                    stage1 = f"{pointer}:{options.settings()['pointer_model']}"
+                stage2 = f"openai:{model}" if is_vlm else spec.name
+                columns.append(Column(f"{stage1}+{stage2}", options))
+        return tuple(columns)
+
+
+@dataclass(frozen=True)
+class PackRef:
+    """A scene pack in the bench.
+
+    Attributes:
+        id: ``<root name>/<path under the root>``: the pack's name in the JSON and trace paths.
+        path: its directory.
+        spec: its ``scene.json``.
+        digest: SHA-256 of ``scene.json`` and the three images (a changed pack is detected).
+    """
+
+    id: str
+    path: Path
+    spec: ScenePackSpec
+    digest: str
+
+    @property
+    def environment(self) -> str:
+        """The table row it counts in."""
+        return self.spec.environment
+
+    @property
+    def question(self) -> str:
+        """The decision point (the table sub-column): ``pick``, ``insert``, ..."""
+        return self.spec.question
+
+
+def _digest(directory: Path, spec: ScenePackSpec) -> str:
+    h = hashlib.sha256()
+    for name in ("scene.json", *(getattr(spec.images, n) for n in IMAGE_NAMES)):
+        h.update(name.encode("utf-8") + b"\0")
+        h.update((directory / name).read_bytes())
+    return h.hexdigest()
+
+
+def discover_packs(roots: Iterable[str | Path]) -> list[PackRef]:
+    """Every scene pack under the roots, validated, in root order then path order.
+
+    Raises:
+        ConfigError: a root is missing or holds no pack, or two packs would share an id (roots with
+            the same directory name).
+        ScenePackError: a ``scene.json`` is invalid (the file and field are named).
+    """
+    packs: list[PackRef] = []
+    seen: dict[Path, str] = {}
+    for root in map(Path, roots):
+        if not root.is_dir():
+            raise ConfigError(f"--packs {root}: no such directory")
+        found = find_scene_packs(root)
+        if not found:
+            raise ConfigError(
+                f"--packs {root}: no scene packs (directories with scene.json); export some with "
+                f"`skillpoint scenes export --task gear-3-shuffled --count 40 --out {root}`"
+            )
+        prefix = root.resolve().name or "packs"
+        for directory in found:
+            resolved = directory.resolve()
+            if resolved in seen:
+                continue  # the same pack reached through two roots
+            rel = directory.relative_to(root).as_posix()
+            pack_id = prefix if rel == "." else f"{prefix}/{rel}"
+            clash = next((p for p in packs if p.id == pack_id), None)
+            if clash is not None:
+                raise ConfigError(
+                    f"packs {clash.path} and {directory} would both be named {pack_id!r}; "
+                    "give pack roots with different directory names"
+                )
+            spec = read_spec(directory)
+            seen[resolved] = pack_id
+            packs.append(PackRef(pack_id, directory, spec, _digest(directory, spec)))
+    return packs
+
+
+def question_order(questions: Iterable[str]) -> tuple[str, ...]:
+    """Pick and insert first (the paper's columns), then any other primitive in registry order."""
+    order = ["pick", "insert", *(p for p in PRIMITIVES if p not in ("pick", "insert"))]
+    present = set(questions)
+    return tuple(q for q in order if q in present)
+
+
+def environment_order(environments: Iterable[str]) -> tuple[str, ...]:
+    """``sim`` first, then the others alphabetically (``real-1``, ``real-2``, ...)."""
+    return tuple(sorted(set(environments), key=lambda e: (e != "sim", e)))
+
+
+def slug(text: str) -> str:
+    """A directory name for a column id (``openai:Qwen/Qwen2.5-VL`` -> ``openai_Qwen_Qwen2.5-VL``)."""
+    return re.sub(r"[^A-Za-z0-9._+-]+", "_", text).strip("_") or "column"
+
+
+TrialKey = tuple[str, str, int]
+"""(column id, pack id, trial index)."""
+
+
+def _key(record: Mapping[str, Any]) -> TrialKey:
+    return (str(record["column"]), str(record["pack"]), int(record["trial"]))
+
+
+def _write_json(path: Path, data: Any) -> None:
+    """Write JSON atomically (a crash leaves the old file or the new one, never half of one)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=str) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+
+
+class TrialLog:
+    """The append-only log of finished trials (``trials.jsonl``): the bench's resume state.
+
+    Each line is written whole and flushed to disk before the next trial starts. A last line cut
+    short by a crash is dropped when the log is opened (that trial runs again).
+
+    Args:
+        path: the ``trials.jsonl`` file.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.records: dict[TrialKey, dict[str, Any]] = {}
+        if path.is_file():
+            data = path.read_bytes()
+            end = data.rfind(b"\n") + 1
+            if end < len(data):
+                log.warning("%s: dropping a trial record cut short (%d bytes)", path, len(data) - end)
+                with path.open("r+b") as f:
+                    f.truncate(end)
+            for number, line in enumerate(data[:end].decode("utf-8").splitlines(), 1):
+                if not line.strip():
+                    continue
+                try:
+                    record = json.loads(line)
+                    self.records[_key(record)] = record
+                except (ValueError, KeyError, TypeError):
+                    log.warning("%s:%d: unreadable trial record skipped (it runs again)", path, number)
+
+    def __contains__(self, key: TrialKey) -> bool:
+        return key in self.records
+
+    def append(self, record: dict[str, Any]) -> None:
+        """Add a finished trial (durably, before returning)."""
+        with self.path.open("a", encoding="utf-8") as f:
+            f.write(json.dumps(record, default=str) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        self.records[_key(record)] = record
+
+
+def _open_output(out: Path, columns: Sequence[Column], packs: Sequence[PackRef]) -> TrialLog:
+    """Create ``bench.json`` or check the request against it; add new columns and packs.
+
+    A column or pack without a finished trial takes the new settings or files.
+
+    Returns:
+        The trial log of ``out``.
+
+    Raises:
+        ConfigError: a column id with other settings, a pack id with other files, or a log without
+            its ``bench.json``.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / BENCH_FILE
+    state: dict[str, Any] = {"format": FORMAT, "experiment": "select", "columns": {}, "packs": {}}
+    if path.is_file():
+        try:
+            state = json.loads(path.read_text(encoding="utf-8"))
+        except ValueError as exc:
+            raise ConfigError(f"{path} is not valid JSON ({exc}); use a new --out") from None
+        if state.get("experiment") != "select" or state.get("format") != FORMAT:
+            raise ConfigError(f"{out} holds another bench (see {path}); use a new --out")
+    elif (out / TRIALS_FILE).exists():
+        raise ConfigError(f"{out} has {TRIALS_FILE} but no {BENCH_FILE}; use a new --out")
+    trial_log = TrialLog(out / TRIALS_FILE)
+    logged_columns = {c for c, _, _ in trial_log.records}
+    logged_packs = {p for _, p, _ in trial_log.records}
+    problems = []
+    for column in columns:
+        stored = state["columns"].get(column.id)
+        now = column.options.settings()
+        if stored is not None and stored != now and column.id in logged_columns:
+            diff = ", ".join(
+                f"{k}: {stored.get(k)!r} there, {now.get(k)!r} now"
+                for k in sorted(set(stored) | set(now))
+                if stored.get(k) != now.get(k)
+            )
+            problems.append(f"column {column.id} was run with other settings ({diff})")
+        state["columns"][column.id] = now
+    for pack in packs:
+        stored = state["packs"].get(pack.id)
+        if stored is not None and stored["digest"] != pack.digest and pack.id in logged_packs:
+            problems.append(f"pack {pack.id} ({pack.path}) changed since it was benched")
+        state["packs"][pack.id] = {"path": str(pack.path), "digest": pack.digest}
+    if problems:
+        raise ConfigError(
+            f"{out} already holds trials that this run would not reproduce: {'; '.join(problems)}. "
+            "Use a new --out, or rerun with the stored settings (see bench.json)"
+        )
+    _write_json(path, state)
+    return trial_log
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One table cell: k right out of n trials.
+
+    Attributes:
+        k: trials scored right.
+        n: trials finished.
+        errors: trials without a valid decision (counted wrong, included in n).
+        expected: trials requested.
+    """
+
+    k: int
+    n: int
+    errors: int
+    expected: int
+
+    @property
+    def rate(self) -> float | None:
+        """k/n, None when nothing finished."""
+        return self.k / self.n if self.n else None
+
+    @property
+    def interval(self) -> tuple[float, float]:
+        """Wilson 95 % interval of the rate."""
+        return wilson_interval(self.k, self.n)
+
+    def text(self) -> str:
+        """``k/n (p%) [lo-hi]``, ``-`` when nothing finished."""
+        return format_rate(self.k, self.n, interval=True) if self.n else "-"
+
+    def to_json(self) -> dict[str, Any]:
+        """The cell in ``results.json``."""
+        lo, hi = self.interval
+        return {
+            "k": self.k,
+            "n": self.n,
+            "rate": self.rate,
+            "wilson95": [round(lo, 4), round(hi, 4)],
+            "errors": self.errors,
+            "expected": self.expected,
+            "text": self.text(),
+        }
+
+
+@dataclass(frozen=True)
+class SelectResults:
+    """The finished trials of one request, and the table they make.
+
+    Attributes:
+        columns: the column groups, in order.
+        packs: the packs.
+        trials_per_pack: trials requested per pack and column.
+        records: every finished trial of the request (column, pack, trial, decision, score, ...).
+        unavailable: column id -> why its remaining trials were skipped (server unreachable, ...).
+        config: the request as JSON.
+    """
+
+    columns: tuple[Column, ...]
+    packs: tuple[PackRef, ...]
+    trials_per_pack: int
+    records: tuple[dict[str, Any], ...]
+    unavailable: Mapping[str, str] = field(default_factory=dict)
+    config: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def environments(self) -> tuple[str, ...]:
+        """The table's rows."""
+        return environment_order(p.environment for p in self.packs)
+
+    @property
+    def questions(self) -> tuple[str, ...]:
+        """The sub-columns of every column group."""
+        return question_order(p.question for p in self.packs)
+
+    @property
+    def expected(self) -> int:
+        """Trials requested in all."""
+        return len(self.columns) * len(self.packs) * self.trials_per_pack
+
+    @property
+    def complete(self) -> bool:
+        """Whether every requested trial has finished."""
+        return len(self.records) == self.expected
+
+    def cell(self, environment: str, column: str, question: str) -> Cell | None:
+        """The cell, or None when no pack has this environment and question."""
+        packs = [p for p in self.packs if p.environment == environment and p.question == question]
+        if not packs:
+            return None
+        ids = {p.id for p in packs}
+        rows = [r for r in self.records if r["column"] == column and r["pack"] in ids]
+        return Cell(
+            k=sum(bool(r["correct"]) for r in rows),
+            n=len(rows),
+            errors=sum(r["decision"] is None for r in rows),
+            expected=len(packs) * self.trials_per_pack,
+        )
+
+    def column_summary(self, column: str) -> dict[str, Any]:
+        """Median latency and summed tokens of a column's finished trials."""
+        rows = [r for r in self.records if r["column"] == column]
+        tokens = {k: sum(int(r["tokens"].get(k, 0)) for r in rows) for k in ("prompt_tokens", "total_tokens")}
+        return {
+            "trials": len(rows),
+            "median_latency_s": round(median(r["latency_s"] for r in rows), 4) if rows else None,
+            "tokens": tokens,
+            "unavailable": self.unavailable.get(column),
+        }
+
+    def to_json(self) -> dict[str, Any]:
+        """``results.json``: config, columns, per-cell k/n with intervals, every trial."""
+        table: dict[str, Any] = {}
+        for env in self.environments:
+            table[env] = {}
+            for column in self.columns:
+                table[env][column.id] = {}
+                for q in self.questions:
+                    cell = self.cell(env, column.id, q)
+                    table[env][column.id][q] = None if cell is None else cell.to_json()
+        packs: dict[str, dict[str, int]] = {}
+        for p in self.packs:
+            packs.setdefault(p.environment, {}).setdefault(p.question, 0)
+            packs[p.environment][p.question] += 1
+        return {
+            "format": FORMAT,
+            "experiment": "select",
+            "complete": self.complete,
+            "trials_finished": len(self.records),
+            "trials_expected": self.expected,
+            "config": dict(self.config),
+            "environments": list(self.environments),
+            "questions": list(self.questions),
+            "columns": [{**c.to_json(), **self.column_summary(c.id)} for c in self.columns],
+            "packs": packs,
+            "table": table,
+            "trials": sorted(self.records, key=lambda r: (r["column"], r["pack"], r["trial"])),
+        }
+
+
+def render_table(results: SelectResults) -> Any:
+    """The paper's Table 1 as a rich table (rows: environments; columns: column x question)."""
+    from rich.table import Table
+    from rich.text import Text
+
+    table = Table(
+        title="Experiment 1: primitive selection, k/n (p%) [Wilson 95 %]",
+        caption=Text("; ".join(f"{c.id}: {c.description}" for c in results.columns)),
+        show_lines=True,
+    )
+    table.add_column("Env.")
+    for column in results.columns:
+        for q in results.questions:
+            table.add_column(Text(f"{column.header()}\n{q.capitalize()}"), justify="center", overflow="fold")
+    for env in results.environments:
+        cells = []
+        for column in results.columns:
+            for q in results.questions:
+                cell = results.cell(env, column.id, q)
+                cells.append(Text("" if cell is None else cell.text()))
+        table.add_row(Text(env), *cells)
+    return table
+
+
+def markdown_table(results: SelectResults) -> str:
+    """The table as Markdown (one header row: ``column Question``)."""
+    heads = [f"{c.header()} {q.capitalize()}" for c in results.columns for q in results.questions]
+    lines = ["| Env. | " + " | ".join(heads) + " |", "|---|" + "---|" * len(heads)]
+    for env in results.environments:
+        cells = []
+        for column in results.columns:
+            for q in results.questions:
+                cell = results.cell(env, column.id, q)
+                cells.append("" if cell is None else cell.text())
+        lines.append(f"| {env} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _record(column: Column, pack: PackRef, trial: int, result: PackDecision, trace: str) -> dict[str, Any]:
+    d = result.decision
+    decision = None
+    if d is not None:
+        labels = result.labels()
+        decision = {
+            "skill": d.skill,
+            "object_id": d.object_id,
+            "target_id": d.target_id,
+            "object_label": labels["object"],
+            "target_label": labels["target"],
+            "rationale": d.rationale,
+        }
+    return {
+        "column": column.id,
+        "pack": pack.id,
+        "trial": trial,
+        "path": str(pack.path),
+        "environment": pack.environment,
+        "question": pack.question,
+        "baseline": column.baseline,
+        "decision": decision,
+        "correct": result.correct,
+        "error": result.error,
+        "missing": [list(m) for m in result.points.missing],
+        "latency_s": round(result.latency_s, 4),
+        "timings_s": dict(result.timings_s),
+        "tokens": dict(result.tokens),
+        "calls": sum(len(c) for c in result.calls.values()),
+        "cached_calls": sum(c.cached for cs in result.calls.values() for c in cs),
+        "trace": trace,
+    }
+
+
+_UNAVAILABLE = (BackendUnavailableError, MissingExtraError, ConfigError)
+"""Errors of a model backend at request time (unreachable, no key, extra missing): skip its column."""
+
+OnTrial = Callable[[dict[str, Any], int, int], None]
+"""Progress callback: (the finished trial's record, trials finished, trials requested)."""
+
+
+def run_select(config: SelectConfig, out: str | Path, on_trial: OnTrial | None = None) -> SelectResults:
+    """Run experiment 1, resuming the trials already in ``out``.
+
+    Trials run trial-major (every column and pack at trial 0, then trial 1, ...), so an interrupted
+    bench has even coverage. Each finished trial's trace is written, then its record appended to
+    ``trials.jsonl``; ``results.json`` and ``table.md`` are rewritten at the end, also when the run
+    is interrupted (KeyboardInterrupt propagates after that).
+
+    Args:
+        config: packs, columns and trials.
+        out: the output directory.
+        on_trial: called after each finished trial.
+
+    Returns:
+        The table's trials (earlier runs' included) and the columns skipped as unavailable.
+
+    Raises:
+        ConfigError: the request does not match what ``out`` already holds, a pack lacks what a
+            column needs (ground-truth points for the oracle pointer), or an option is invalid.
+        ScenePackError: a pack is invalid.
+    """
+    out = Path(out)
+    packs = discover_packs(config.packs)
+    columns = config.columns()
+    stages = {c.id: Stages(c.options) for c in columns}
+    for column in columns:  # refuse a pack a column cannot run on before any trial runs
+        for pack in packs:
+            try:
+                stages[column.id].pointer(pack.spec)
+                stages[column.id].reasoner(pack.spec)
+            except ConfigError as exc:
+                raise ConfigError(f"column {column.id} cannot run on pack {pack.path}: {exc}") from None
+    trial_log = _open_output(out, columns, packs)
+    jobs = [
+        (t, column, pack)
+        for t in range(config.trials)
+        for column in columns
+        for pack in packs
+        if (column.id, pack.id, t) not in trial_log
+    ]
+    total = len(columns) * len(packs) * config.trials
+    unavailable: dict[str, str] = {}
+
+    def run_one(job: tuple[int, Column, PackRef]) -> dict[str, Any] | None:
+        t, column, pack = job
+        if column.id in unavailable:
+            return None
+        spec, images = load_scene_pack(pack.path)
+        stage = stages[column.id]
+        try:
+            result = decide_pack(spec, images, stage.pointer(spec, t), stage.reasoner(spec, t))
+        except _UNAVAILABLE as exc:
+            if column.id not in unavailable:
+                unavailable[column.id] = str(exc)
+                log.info("column %s unavailable, its remaining trials are skipped: %s", column.id, exc)
+            return None
+        trace = Path(TRACES_DIR, slug(column.id), pack.id, f"trial-{t:02d}").as_posix()
+        write_pack_decision(
+            out / trace,
+            result,
+            column=column.id,
+            pack=pack.id,
+            scene=str(pack.path),
+            trial=t,
+            environment=pack.environment,
+            baseline=column.baseline,
+            **column.options.settings(),
+        )
+        return _record(column, pack, t, result, trace)
+
+    def finish(record: dict[str, Any] | None) -> None:
+        if record is not None:
+            trial_log.append(record)
+            if on_trial is not None:
+                on_trial(record, _count(trial_log, columns, packs, config.trials), total)
+
+    try:
+        if config.workers == 1:
+            for job in jobs:
+                finish(run_one(job))
+        else:
+            pool = ThreadPoolExecutor(max_workers=config.workers, thread_name_prefix="bench")
+            try:
+                pending: set[Future[dict[str, Any] | None]] = {pool.submit(run_one, j) for j in jobs}
+                while pending:
+                    done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    for future in done:
+                        finish(future.result())
+            finally:
+                pool.shutdown(wait=False, cancel_futures=True)
+    finally:
+        results = _results(config, columns, packs, trial_log, unavailable)
+        _write_json(out / RESULTS_FILE, results.to_json())
+        (out / TABLE_FILE).write_text(markdown_table(results), encoding="utf-8")
+    return results
+
+
+def _count(trial_log: TrialLog, columns: Sequence[Column], packs: Sequence[PackRef], trials: int) -> int:
+    ids = {c.id for c in columns}
+    pack_ids = {p.id for p in packs}
+    return sum(1 for c, p, t in trial_log.records if c in ids and p in pack_ids and t < trials)
+
+
+def _results(
+    config: SelectConfig,
+    columns: tuple[Column, ...],
+    packs: Sequence[PackRef],
+    trial_log: TrialLog,
+    unavailable: Mapping[str, str],
+) -> SelectResults:
+    ids = {c.id for c in columns}
+    pack_ids = {p.id for p in packs}
+    records = tuple(
+        r for (c, p, t), r in trial_log.records.items() if c in ids and p in pack_ids and t < config.trials
+    )
+    request = {
+        "packs": [str(p) for p in config.packs],
+        "pointers": list(config.pointers),
+        "reasoners": [str(r) for r in config.reasoners],
+        "trials": config.trials,
+        "workers": config.workers,
+        "timeout_s": config.stages.timeout_s,
+        "cache_dir": None if config.stages.cache_dir is None else str(config.stages.cache_dir),
+        "cache_mode": config.stages.cache_mode,
+        "pack_list": [
+            {"id": p.id, "path": str(p.path), "environment": p.environment, "question": p.question}
+            for p in packs
+        ],
+    }
+    return SelectResults(
+        columns=columns,
+        packs=tuple(packs),
+        trials_per_pack=config.trials,
+        records=records,
+        unavailable=dict(unavailable),
+        config=request,
+    )
