@@ -1,6 +1,7 @@
 import json
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -90,10 +91,13 @@ class CountingReasoner:
 
     calls = 0
     interrupt_at = None
+    lock = threading.Lock()  # the workers test calls it from several threads
 
     def decide(self, scene, context):
-        CountingReasoner.calls += 1
-        if CountingReasoner.calls == CountingReasoner.interrupt_at:
+        with CountingReasoner.lock:
+            CountingReasoner.calls += 1
+            interrupt = CountingReasoner.calls == CountingReasoner.interrupt_at
+        if interrupt:
             raise KeyboardInterrupt
         return RuleReasoner().decide(scene, context)
 
@@ -416,3 +420,16 @@ def test_import_loads_neither_torch_nor_mujoco():
     code = "import sys, skillpoint.bench.select; print([m for m in ('torch', 'mujoco') if m in sys.modules])"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+def test_workers_run_every_trial_once(packs, tmp_path, counting):
+    write_pack(packs / "p-pick-2", "pick")
+    config = SelectConfig(packs=(packs,), reasoners=("counting", "oracle"), trials=3, workers=3)
+    seen = []
+    results = run_select(config, tmp_path / "out", on_trial=lambda r, done, total: seen.append((done, total)))
+    assert results.complete and counting.calls == 9
+    assert sorted(done for done, _ in seen) == list(range(1, 19)) and {t for _, t in seen} == {18}
+    keys = [
+        (r["column"], r["pack"], r["trial"]) for r in map(json.loads, (tmp_path / "out" / TRIALS_FILE).open())
+    ]
+    assert len(keys) == len(set(keys)) == 18
