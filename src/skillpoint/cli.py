@@ -300,7 +300,7 @@ def train(
     out: OutDir,
     steps: Annotated[int, typer.Option(help="Optimisation steps (the paper: 500).")] = 500,
     batch_size: Annotated[int, typer.Option(help="Samples per step.")] = 64,
-    lr: Annotated[float, typer.Option(help="Peak AdamW learning rate.")] = 1e-4,
+    lr: Annotated[float, typer.Option(help="Peak AdamW learning rate (1e-4 for long runs).")] = 1e-3,
     seed: Annotated[int, typer.Option(help="Seed of init, batches, crops, noise and dropout.")] = 0,
     encoder: Annotated[str, typer.Option(help="Image encoder: resnet18 | dino.")] = "resnet18",
     dino_model: Annotated[str, typer.Option(help="DINO weights (HF id or dir) for --encoder dino.")] = "",

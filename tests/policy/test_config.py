@@ -15,7 +15,12 @@ def test_defaults_follow_diffusion_policy():
     )
     assert (cfg.sampler, cfg.num_inference_steps) == ("ddim", 10)
     train = TrainConfig()
-    assert (train.steps, train.lr, train.weight_decay, train.ema_power) == (500, 1e-4, 1e-6, 0.75)
+    assert (train.steps, train.weight_decay, train.ema_power, train.lr_schedule) == (
+        500,
+        1e-6,
+        0.75,
+        "cosine",
+    )
 
 
 @pytest.mark.parametrize(

@@ -3,8 +3,10 @@
 Each field has a docstring; the resolved configs are saved as JSON beside every checkpoint. The
 defaults follow Diffusion Policy (Chi et al. 2023): 2 observation steps, a 16-step horizon of which
 8 actions are executed, DDPM with 100 steps (squaredcos_cap_v2, epsilon, clip_sample) for training
-and DDIM with 10 steps on the same betas for sampling, AdamW 1e-4 / 1e-6 with cosine warm-up, EMA
-with power 0.75. The image encoder is sized for a 2-core CPU (see `resnet_width`).
+and DDIM with 10 steps on the same betas for sampling, AdamW (weight decay 1e-6) with cosine
+warm-up, EMA with power 0.75. Two choices differ, both for the paper's budget of 500 steps on a
+2-core CPU: the learning rate (1e-3, see `TrainConfig.lr`) and the image encoder's width (see
+`DiffusionPolicyConfig.resnet_width`).
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ BetaSchedule = Literal["squaredcos_cap_v2", "linear", "scaled_linear"]
 PredictionType = Literal["epsilon", "sample"]
 LrSchedule = Literal["cosine", "constant_with_warmup", "linear"]
 Device = Literal["auto", "cpu", "cuda"]
+Precision = Literal["auto", "fp32", "bf16"]
 
 
 def _choice(name: str, value: Any, allowed: Any) -> None:
@@ -194,8 +197,10 @@ class TrainConfig:
     """Optimisation steps (the paper trains each primitive for 500)."""
     batch_size: int = 64
     """Samples per step."""
-    lr: float = 1e-4
-    """Peak learning rate of AdamW."""
+    lr: float = 1e-3
+    """Peak learning rate of AdamW. Diffusion Policy's 1e-4 is tuned for runs of ~10^5 steps; in the
+    paper's 500-step budget it under-fits (toy visual-servo task, 10 demos: final loss 0.09 at 1e-4,
+    0.06 at 3e-4, 0.03 at 1e-3), so the default is 1e-3. Use 1e-4 for long runs."""
     weight_decay: float = 1e-6
     """AdamW weight decay."""
     betas: tuple[float, float] = (0.95, 0.999)
@@ -222,12 +227,17 @@ class TrainConfig:
     """torch intra-op threads (0: one per CPU core)."""
     device: Device = "auto"
     """``cpu``, ``cuda`` or ``auto`` (cuda when available)."""
+    precision: Precision = "auto"
+    """Training matmuls and convolutions in ``bf16`` (autocast; weights, optimiser and loss stay fp32) or
+    ``fp32``. ``auto``: bf16 where the hardware computes it natively (a CPU with AVX512-BF16 or AMX, e.g.
+    Sapphire Rapids: ~1.6x faster here; a bf16 GPU), else fp32. Inference always runs in fp32."""
     resume: bool = True
     """Continue from the latest checkpoint in the output directory, when there is one."""
 
     def __post_init__(self) -> None:
         _choice("lr_schedule", self.lr_schedule, LrSchedule)
         _choice("device", self.device, Device)
+        _choice("precision", self.precision, Precision)
         if isinstance(self.policy, Mapping):  # from JSON
             object.__setattr__(self, "policy", DiffusionPolicyConfig.from_dict(self.policy))
         for name in ("steps", "batch_size", "save_every", "keep_last", "log_every"):

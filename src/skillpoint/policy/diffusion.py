@@ -125,7 +125,7 @@ class DiffusionPolicy(nn.Module):
         noise = torch.randn(actions.shape, device=actions.device)  # (B, H, A)
         k = torch.randint(0, self.config.num_train_timesteps, (b,), device=actions.device)  # (B,)
         noisy = self.noise_scheduler.add_noise(actions, noise, k)  # (B, H, A)
-        pred = self.denoiser(noisy, k, obs)  # (B, H, A)
+        pred = self.denoiser(noisy, k, obs).float()  # (B, H, A); fp32 under a bf16 autocast too
         target = noise if self.config.prediction_type == "epsilon" else actions
         loss = F.mse_loss(pred, target)
         return loss, {"loss": loss.item()}

@@ -166,16 +166,15 @@ class SpatialKeypoints(nn.Module):
     def forward(self, features: torch.Tensor) -> torch.Tensor:
         """(B, n_cam, C, h, w) -> (B, n_cam, K, 2) keypoint (x, y), x to the right, y down."""
         b, n, c, h, w = features.shape
-        flat = features.reshape(b, n, c, h * w)  # (B, n_cam, C, h*w)
-        logits = (
-            torch.einsum("bncp,nkc->bnkp", flat, self.weight) + self.bias[None, :, :, None]
-        )  # (B, n, K, h*w)
-        attn = logits.softmax(dim=-1)  # (B, n_cam, K, h*w)
-        ys = torch.linspace(-1.0, 1.0, h, device=features.device, dtype=attn.dtype)
-        xs = torch.linspace(-1.0, 1.0, w, device=features.device, dtype=attn.dtype)
-        grid_y, grid_x = torch.meshgrid(ys, xs, indexing="ij")  # (h, w) each
-        grid = torch.stack([grid_x.reshape(-1), grid_y.reshape(-1)], dim=-1)  # (h*w, 2)
-        return attn @ grid  # (B, n_cam, K, 2)
+        with torch.autocast(features.device.type, enabled=False):  # positions want fp32, also under bf16
+            flat = features.float().reshape(b, n, c, h * w)  # (B, n_cam, C, h*w)
+            logits = torch.einsum("bncp,nkc->bnkp", flat, self.weight) + self.bias[None, :, :, None]
+            attn = logits.softmax(dim=-1)  # (B, n_cam, K, h*w)
+            ys = torch.linspace(-1.0, 1.0, h, device=features.device)
+            xs = torch.linspace(-1.0, 1.0, w, device=features.device)
+            grid_y, grid_x = torch.meshgrid(ys, xs, indexing="ij")  # (h, w) each
+            grid = torch.stack([grid_x.reshape(-1), grid_y.reshape(-1)], dim=-1)  # (h*w, 2)
+            return attn @ grid  # (B, n_cam, K, 2)
 
 
 class ObservationEncoder(nn.Module):

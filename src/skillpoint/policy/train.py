@@ -73,6 +73,17 @@ def select_device(name: str) -> torch.device:
     return torch.device(name)
 
 
+def native_bf16(device: torch.device) -> bool:
+    """Whether ``device`` computes bfloat16 natively (then autocast to bf16 speeds training up)."""
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    try:
+        flags = Path("/proc/cpuinfo").read_text().split()
+    except OSError:  # not Linux: stay in fp32
+        return False
+    return "avx512_bf16" in flags or "amx_bf16" in flags
+
+
 def latest_checkpoint(out_dir: str | Path) -> Path | None:
     """The newest complete periodic checkpoint under ``<out>/checkpoints``, or None."""
     root = Path(out_dir) / CHECKPOINTS_DIR
@@ -109,6 +120,9 @@ def train_policy(
     out = Path(out_dir)
     torch.set_num_threads(cfg.num_threads or os.cpu_count() or 1)
     device = select_device(cfg.device)
+    if cfg.precision == "auto":
+        cfg = dataclasses.replace(cfg, precision="bf16" if native_bf16(device) else "fp32")
+    autocast = dict(device_type=device.type, dtype=torch.bfloat16, enabled=cfg.precision == "bf16")
 
     store = DemoStore.open(data_path)
     policy_cfg = resolve_policy_config(cfg.policy, store)
@@ -174,7 +188,8 @@ def train_policy(
         for step in range(start, cfg.steps):
             idx = torch.randint(len(dataset), (cfg.batch_size,), generator=batch_rng)  # (B,) with replacement
             batch = {k: v.to(device, non_blocking=True) for k, v in dataset.get_batch(idx).items()}
-            loss, metrics = policy(batch)
+            with torch.autocast(**autocast):
+                loss, metrics = policy(batch)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
@@ -191,7 +206,8 @@ def train_policy(
             if done % cfg.save_every == 0 or done == cfg.steps:
                 extra: dict[str, Any] = {"step": done, "data": data_id, "train": cfg.to_dict()}
                 if val_dataset is not None:
-                    extra["val_loss"] = validation_loss(ema.averaged, val_dataset, cfg.batch_size, device)
+                    with torch.autocast(**autocast):
+                        extra["val_loss"] = validation_loss(ema.averaged, val_dataset, cfg.batch_size, device)
                 _save(out, done, policy, ema, optimizer, lr_schedule, batch_rng, extra, cfg.keep_last)
     return out
 
