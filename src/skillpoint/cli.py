@@ -310,6 +310,7 @@ def train(
     val_fraction: Annotated[float, typer.Option(help="Episodes held out for a val loss.")] = 0.0,
     device: Annotated[str, typer.Option(help="auto | cpu | cuda.")] = "auto",
     threads: Annotated[int, typer.Option(help="torch CPU threads (0: one per core).")] = 0,
+    precision: Annotated[str, typer.Option(help="auto | fp32 | bf16 (auto: bf16 where native).")] = "auto",
     resume: Annotated[bool, typer.Option(help="Resume from the latest checkpoint in --out.")] = True,
     progress: Annotated[bool, typer.Option(help="Show a progress bar.")] = True,
 ) -> None:
@@ -337,6 +338,7 @@ def train(
         val_fraction=val_fraction,
         device=device,  # type: ignore[arg-type]
         num_threads=threads,
+        precision=precision,  # type: ignore[arg-type]
         resume=resume,
     )
     typer.echo(train_policy(data, out, config, progress=progress))

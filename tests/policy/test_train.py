@@ -59,6 +59,7 @@ def test_cli_defaults_match_the_train_config():
         ("save_every", "save_every"),
         ("val_fraction", "val_fraction"),
         ("device", "device"),
+        ("precision", "precision"),
     ]:
         assert params[name].default == getattr(defaults, field), name
 
