@@ -87,6 +87,15 @@ def test_training_is_repeatable_and_resume_continues_the_same_curve(tmp_path, re
     assert meta["extra"]["step"] == 4 and meta["extra"]["val_loss"] > 0
 
 
+def test_a_finished_run_restores_its_top_level_checkpoint(tmp_path, reaching_store, train_config):
+    out = train_policy(reaching_store.path, tmp_path / "run", train_config(), progress=False)
+    expected = load_policy(out).state_dict()
+    (out / "model.safetensors").unlink()  # as if interrupted between the periodic and the top-level save
+    assert train_policy(reaching_store.path, out, train_config(), progress=False) == out
+    for name, value in load_policy(out).state_dict().items():
+        torch.testing.assert_close(value, expected[name], rtol=0, atol=0)
+
+
 def test_resume_refuses_another_policy_config(tmp_path, reaching_store, train_config, policy_config):
     train_policy(reaching_store.path, tmp_path / "run", train_config(), progress=False)
     other = train_config(steps=4, policy=policy_config(d_model=64))

@@ -169,7 +169,9 @@ def train_policy(
     (out / "train_config.json").write_text(json.dumps(cfg.to_dict(), indent=2) + "\n")
     metrics_path = out / "metrics.jsonl"
     _truncate_metrics(metrics_path, start)
-    if start >= cfg.steps:
+    if start >= cfg.steps:  # already trained; make sure <out> holds the latest checkpoint
+        if resume_from is not None:
+            save_policy(ema.averaged, out, extra=read_checkpoint_config(resume_from)["extra"])
         return out
 
     bar = Progress(
