@@ -562,3 +562,23 @@ def bench_execute(
         table.add_row(*row)
     Console().print(table)
     typer.echo(f"results: {out / 'results.json'}")
+
+
+@app.command()
+def demo(
+    fast: Annotated[
+        bool, typer.Option(help="Smoke version: 2 demos, 20 training steps (about a minute).")
+    ] = False,
+    out: Annotated[
+        Path | None, typer.Option(help="Artefact directory (default artifacts/demo[-fast]).")
+    ] = None,
+) -> None:
+    """Collect demonstrations, train the primitives, run the loop offline; prints where the report is."""
+    from skillpoint.demo import DemoConfig, run_demo
+
+    config = DemoConfig.fast() if fast else DemoConfig()
+    if out is not None:
+        import dataclasses
+
+        config = dataclasses.replace(config, out=out)
+    run_demo(config, echo=typer.echo)

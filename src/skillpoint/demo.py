@@ -1,0 +1,101 @@
+"""`skillpoint demo`: the whole pipeline on a fresh machine, offline, on the built-in defaults.
+
+1. Record 10 scripted demonstrations per primitive (pick, place, insert) in the simulator, each
+   starting where the loop hands over after Move (gripper near the target with noise).
+2. Train one Diffusion Policy per primitive for the paper's 500 steps.
+3. Run the loop on a 3-gear task with the ``oracle`` pointer, the ``rule`` reasoner (both offline
+   baselines, not VLMs) and the learned skills; write the trace, video and HTML report.
+
+Every stage is cached under the output directory: a second run reuses the demonstrations and
+checkpoints and only runs the loop again. ``fast`` is a smoke version (2 demonstrations, 20 training
+steps, small images) that exercises every stage in about a minute; its policies are not expected to
+assemble anything.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from skillpoint.agent import AgentConfig
+from skillpoint.data.collect import CollectConfig, collect
+from skillpoint.decide import StageOptions
+from skillpoint.policy.config import DiffusionPolicyConfig, TrainConfig
+from skillpoint.runs import RunConfig, run_episode
+from skillpoint.types import EpisodeResult
+
+SKILL_POLICY = DiffusionPolicyConfig(lowdim_keys=("ee_pose_rel", "gripper", "wrench"), lowdim_dims=(4, 1, 6))
+"""The primitives' policy: three cameras, and the pose relative to where the skill started (the
+absolute pose says little about a gear that can lie anywhere), the finger opening and the wrench."""
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """What the demo runs.
+
+    Attributes:
+        out: where every artefact goes (data/, ckpt/, run/).
+        episodes: demonstrations per primitive.
+        train_steps: optimisation steps per primitive.
+        image_size: policy camera size (square).
+        task: the task the loop runs.
+        seed: the loop's episode seed (a held-out seed, not one the demonstrations used).
+        skills: the primitives recorded and trained.
+        scene_size: scene camera size of the loop's VLM images.
+        policy: the primitives' policy architecture.
+    """
+
+    out: Path = Path("artifacts/demo")
+    episodes: int = 10
+    train_steps: int = 500
+    image_size: int = 96
+    task: str = "gear-3"
+    seed: int = 100_000
+    skills: tuple[str, ...] = ("pick", "place", "insert")
+    scene_size: int = 512
+    policy: DiffusionPolicyConfig = SKILL_POLICY
+
+    @classmethod
+    def fast(cls, out: Path = Path("artifacts/demo-fast")) -> DemoConfig:
+        """The smoke version: every stage, tiny budgets."""
+        small = dataclasses.replace(
+            SKILL_POLICY, resnet_width=8, d_model=64, n_layers=2, num_inference_steps=5
+        )
+        return cls(out=out, episodes=2, train_steps=20, image_size=64, scene_size=256, policy=small)
+
+
+def run_demo(config: DemoConfig, echo: Callable[[str], None] = print) -> EpisodeResult:
+    """Run (or resume) the demo; returns the loop's episode result."""
+    out = Path(config.out)
+    for skill in config.skills:
+        store = collect(
+            out / "data" / f"{skill}.zarr",
+            CollectConfig(skill=skill, episodes=config.episodes, image_size=config.image_size),  # type: ignore[arg-type]
+            on_episode=lambda n, total, skill=skill: echo(f"collect {skill}: {n}/{total} demonstrations"),
+        )
+        echo(f"collect {skill}: {store.n_episodes} demonstrations in {store.path}")
+    for skill in config.skills:
+        from skillpoint.policy.train import train_policy
+
+        ckpt = train_policy(
+            out / "data" / f"{skill}.zarr",
+            out / "ckpt" / skill,
+            TrainConfig(policy=config.policy, steps=config.train_steps),
+        )
+        echo(f"train {skill}: checkpoint {ckpt}")
+    run_cfg = RunConfig(
+        task=config.task,
+        seed=config.seed,
+        stages=StageOptions(pointer="oracle", reasoner="rule"),
+        skills=f"learned:{out / 'ckpt'}",
+        agent=AgentConfig(max_iterations=12),
+        scene_size=config.scene_size,
+    )
+    echo(f"run: {config.task} seed {config.seed}, oracle pointer + rule reasoner (baselines), learned skills")
+    result = run_episode(run_cfg, out / "run", echo=echo)
+    verdict = "assembled" if result.success else "not assembled"
+    parts = ", ".join(f"{k} {'seated' if v else 'not seated'}" for k, v in result.part_status.items())
+    echo(f"{verdict} ({parts}); report: {out / 'run' / 'report.html'}")
+    return result
