@@ -17,3 +17,29 @@ def blind_env():
     env = GearAssemblyEnv(EnvConfig(task="gear-3", render_policy_cameras=False, scene_size=(64, 64)))
     yield env
     env.close()
+
+
+@pytest.fixture
+def train_tiny():
+    """Train a tiny policy for 2 steps on a store: ``train_tiny(data_path, out_dir) -> checkpoint``.
+
+    Uses the low-dim inputs the learned skills feed (``ee_pose_rel``, ``gripper``, ``wrench``).
+    """
+    from skillpoint.policy import DiffusionPolicyConfig, TrainConfig, train_policy
+
+    policy = DiffusionPolicyConfig(
+        lowdim_keys=("ee_pose_rel", "gripper", "wrench"),
+        lowdim_dims=(4, 1, 6),
+        resnet_width=8,
+        num_keypoints=4,
+        d_model=32,
+        n_layers=1,
+        n_heads=2,
+        num_inference_steps=2,
+    )
+
+    def train(data, out):
+        config = TrainConfig(policy=policy, steps=2, batch_size=4, num_threads=1)
+        return train_policy(data, out, config, progress=False)
+
+    return train

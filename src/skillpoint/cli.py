@@ -50,7 +50,10 @@ OutDir = Annotated[Path, typer.Option("--out", help="Output directory.")]
 
 # --- Stage 1 and Stage 2 on one scene pack ------------------------------------------------------
 
-# Model, server and cache options shared by `decide` and `bench select`.
+# Stage choices and model, server and cache options shared by `decide`, `run` and the benches.
+PointerOpt = Annotated[str, typer.Option(help="Stage 1: oracle | molmo | openai.")]
+ReasonerOpt = Annotated[str, typer.Option(help="Stage 2: rule | oracle | openai.")]
+ModelOpt = Annotated[str, typer.Option(help="Reasoning model (openai reasoner).")]
 BaseUrlOpt = Annotated[
     str | None, typer.Option(help="OpenAI-compatible server, e.g. http://localhost:8000/v1 (vLLM).")
 ]
@@ -81,9 +84,9 @@ def _stage_options(*, timeout: float, cache: Path | None, **options: Any) -> Sta
 @app.command()
 def decide(
     scene: Annotated[Path, typer.Option("--scene", help="Scene pack directory (three images + scene.json).")],
-    pointer: Annotated[str, typer.Option(help="Stage 1: oracle | molmo | openai.")] = "oracle",
-    reasoner: Annotated[str, typer.Option(help="Stage 2: rule | oracle | openai.")] = "rule",
-    model: Annotated[str, typer.Option(help="Reasoning model (openai reasoner).")] = "gpt-5-mini",
+    pointer: PointerOpt = "oracle",
+    reasoner: ReasonerOpt = "rule",
+    model: ModelOpt = "gpt-5-mini",
     base_url: BaseUrlOpt = None,
     api_key_env: ApiKeyEnvOpt = "OPENAI_API_KEY",
     pointer_model: PointerModelOpt = None,
@@ -461,33 +464,29 @@ def run(
     skills: Annotated[
         str, typer.Option(help="scripted | learned:DIR (checkpoints DIR/pick, DIR/insert, ...).")
     ] = "scripted",
-    pointer: Annotated[str, typer.Option(help="Stage 1: oracle | molmo | openai.")] = "oracle",
-    reasoner: Annotated[str, typer.Option(help="Stage 2: rule | oracle | openai.")] = "rule",
-    model: Annotated[str, typer.Option(help="Reasoning model (openai reasoner).")] = "gpt-5-mini",
-    base_url: Annotated[
-        str | None, typer.Option(help="OpenAI-compatible server of the reasoning model.")
-    ] = None,
-    api_key_env: Annotated[
-        str, typer.Option(help="Environment variable holding the API key.")
-    ] = "OPENAI_API_KEY",
-    pointer_model: Annotated[
-        str | None, typer.Option(help="Pointing model (molmo HF id/dir, or served model).")
-    ] = None,
-    pointer_base_url: Annotated[str | None, typer.Option(help="Server of the pointing model.")] = None,
-    point_format: Annotated[str, typer.Option(help="openai pointer output format.")] = "json-1000",
-    reasoning_effort: Annotated[str | None, typer.Option(help="minimal | low | medium | high.")] = None,
-    timeout: Annotated[float, typer.Option(help="Per-request timeout, seconds.")] = 120.0,
-    cache: Annotated[Path | None, typer.Option(help="Response cache directory.")] = None,
+    pointer: PointerOpt = "oracle",
+    reasoner: ReasonerOpt = "rule",
+    model: ModelOpt = "gpt-5-mini",
+    base_url: BaseUrlOpt = None,
+    api_key_env: ApiKeyEnvOpt = "OPENAI_API_KEY",
+    pointer_model: PointerModelOpt = None,
+    pointer_base_url: PointerBaseUrlOpt = None,
+    point_format: PointFormatOpt = "json-1000",
+    votes: VotesOpt = 1,
+    max_reasks: MaxReasksOpt = 2,
+    reasoning_effort: EffortOpt = None,
+    timeout: TimeoutOpt = 120.0,
+    cache: CacheOpt = None,
+    cache_mode: CacheModeOpt = "readwrite",
     max_iterations: Annotated[int, typer.Option(help="Iteration budget.")] = 12,
     video_size: Annotated[int, typer.Option(help="Episode video size in pixels (0: no video).")] = 320,
     scene_size: Annotated[int, typer.Option(help="Scene camera size (the VLM images), pixels.")] = 512,
 ) -> None:
     """Run the assembly loop once: trace, episode video and HTML report in --out."""
     from skillpoint.agent import AgentConfig
-    from skillpoint.decide import StageOptions
     from skillpoint.runs import RunConfig, run_episode
 
-    stages = StageOptions(
+    stages = _stage_options(
         pointer=pointer,
         reasoner=reasoner,
         model=model,
@@ -495,10 +494,13 @@ def run(
         api_key_env=api_key_env,
         pointer_model=pointer_model,
         pointer_base_url=pointer_base_url,
-        point_format=point_format,  # type: ignore[arg-type]  (validated by StageOptions)
-        reasoning_effort=reasoning_effort,  # type: ignore[arg-type]
-        timeout_s=timeout,
-        cache_dir=cache,
+        point_format=point_format,
+        votes=votes,
+        max_reasks=max_reasks,
+        reasoning_effort=reasoning_effort,
+        timeout=timeout,
+        cache=cache,
+        cache_mode=cache_mode,
     )
     config = RunConfig(
         task=task,
@@ -524,12 +526,17 @@ def bench_execute(
         str | None, typer.Option(help="Whole-task policy checkpoint (baseline row).")
     ] = None,
     scripted: Annotated[bool, typer.Option(help="Include the scripted-skills upper bound.")] = True,
-    pointer: Annotated[str, typer.Option(help="Stage 1: oracle | molmo | openai.")] = "oracle",
-    reasoner: Annotated[str, typer.Option(help="Stage 2: rule | oracle | openai.")] = "rule",
-    model: Annotated[str, typer.Option(help="Reasoning model (openai reasoner).")] = "gpt-5-mini",
-    base_url: Annotated[
-        str | None, typer.Option(help="OpenAI-compatible server of the reasoning model.")
-    ] = None,
+    pointer: PointerOpt = "oracle",
+    reasoner: ReasonerOpt = "rule",
+    model: ModelOpt = "gpt-5-mini",
+    base_url: BaseUrlOpt = None,
+    api_key_env: ApiKeyEnvOpt = "OPENAI_API_KEY",
+    pointer_model: PointerModelOpt = None,
+    pointer_base_url: PointerBaseUrlOpt = None,
+    point_format: PointFormatOpt = "json-1000",
+    reasoning_effort: EffortOpt = None,
+    timeout: TimeoutOpt = 120.0,
+    cache: CacheOpt = None,
     max_iterations: Annotated[int, typer.Option(help="The loop's iteration budget.")] = 12,
 ) -> None:
     """Experiment 2: full-task and per-gear success of reasoner + learned skills vs a monolithic policy."""
@@ -538,12 +545,24 @@ def bench_execute(
     from rich.table import Table
 
     from skillpoint.bench.execute import ExecuteConfig, format_table, run_execute
-    from skillpoint.decide import StageOptions
 
+    stages = _stage_options(
+        pointer=pointer,
+        reasoner=reasoner,
+        model=model,
+        base_url=base_url,
+        api_key_env=api_key_env,
+        pointer_model=pointer_model,
+        pointer_base_url=pointer_base_url,
+        point_format=point_format,
+        reasoning_effort=reasoning_effort,
+        timeout=timeout,
+        cache=cache,
+    )
     config = ExecuteConfig(
         task=task,
         episodes=episodes,
-        stages=StageOptions(pointer=pointer, reasoner=reasoner, model=model, base_url=base_url),
+        stages=stages,
         skills=skills,
         monolithic=monolithic,
         scripted=scripted,

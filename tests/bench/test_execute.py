@@ -5,7 +5,6 @@ import pytest
 from skillpoint.bench.execute import ExecuteConfig, format_table, run_execute
 from skillpoint.data.collect import CollectConfig, collect
 from skillpoint.errors import ConfigError
-from skillpoint.policy import DiffusionPolicyConfig, TrainConfig, train_policy
 
 
 def test_scripted_row_on_held_out_seeds_and_resume(tmp_path):
@@ -29,23 +28,9 @@ def test_scripted_row_on_held_out_seeds_and_resume(tmp_path):
         run_execute(ExecuteConfig(task="gear-3", episodes=1, scene_size=128), tmp_path)
 
 
-def test_monolithic_row_runs_a_whole_task_checkpoint(tmp_path):
-    data = collect(
-        tmp_path / "task.zarr", CollectConfig(skill="task", task="gear-1", episodes=1, image_size=32)
-    ).path
-    policy = DiffusionPolicyConfig(
-        lowdim_keys=("ee_pose_rel", "gripper", "wrench"),
-        lowdim_dims=(4, 1, 6),
-        resnet_width=8,
-        num_keypoints=4,
-        d_model=32,
-        n_layers=1,
-        n_heads=2,
-        num_inference_steps=2,
-    )
-    ckpt = train_policy(
-        data, tmp_path / "mono", TrainConfig(policy=policy, steps=2, batch_size=4), progress=False
-    )
+def test_monolithic_row_runs_a_whole_task_checkpoint(tmp_path, train_tiny):
+    config = CollectConfig(skill="task", task="gear-1", episodes=1, image_size=32)
+    ckpt = train_tiny(collect(tmp_path / "task.zarr", config).path, tmp_path / "mono")
     config = ExecuteConfig(
         task="gear-1",
         episodes=1,

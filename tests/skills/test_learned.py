@@ -3,7 +3,6 @@ import pytest
 
 from skillpoint.data.collect import CollectConfig, collect
 from skillpoint.errors import CheckpointError
-from skillpoint.policy import DiffusionPolicyConfig, TrainConfig, train_policy
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.skills.handover import HandoverNoise, start_skill
 from skillpoint.skills.learned import LearnedSkill, learned_skills, with_relative_pose
@@ -21,24 +20,9 @@ def test_missing_checkpoint_names_the_commands_that_make_it(tmp_path):
         learned_skills(tmp_path)
 
 
-def test_a_trained_checkpoint_runs_as_a_skill_for_its_fixed_steps(tmp_path):
+def test_a_trained_checkpoint_runs_as_a_skill_for_its_fixed_steps(tmp_path, train_tiny):
     data = collect(tmp_path / "pick.zarr", CollectConfig(skill="pick", episodes=1, image_size=32)).path
-    policy = DiffusionPolicyConfig(
-        lowdim_keys=("ee_pose_rel", "gripper", "wrench"),
-        lowdim_dims=(4, 1, 6),
-        resnet_width=8,
-        num_keypoints=4,
-        d_model=32,
-        n_layers=1,
-        n_heads=2,
-        num_inference_steps=3,
-    )
-    ckpt = train_policy(
-        data,
-        tmp_path / "ckpt" / "pick",
-        TrainConfig(policy=policy, steps=2, batch_size=4, num_threads=1),
-        progress=False,
-    )
+    ckpt = train_tiny(data, tmp_path / "ckpt" / "pick")
     skill = learned_skills(tmp_path / "ckpt", names=("pick",))["pick"]
     assert isinstance(skill, LearnedSkill) and skill.checkpoint == ckpt
     env = GearAssemblyEnv(EnvConfig(task="gear-3", policy_size=(32, 32), scene_size=(64, 64)))

@@ -11,7 +11,7 @@ and `task()` (the whole assembly). `run` steps the env through a skill and colle
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,7 +29,11 @@ class ExpertConfig:
     """Gains and tolerances of the scripted expert.
 
     Attributes:
-        gain: fraction of the remaining error commanded per step.
+        gain: fraction of the remaining error commanded per step (free-space motions).
+        servo_gain: fraction of the remaining xy error corrected per step while approaching a part
+            or a shaft. Lower than ``gain`` on purpose: the correction is spread over ~6 steps of
+            visual feedback, as a human teleoperator would do, which is what a policy can learn from
+            10 demonstrations (a one-step jump gives it one informative sample per episode).
         tol_m: position tolerance for reaching a waypoint.
         insert_speed_m: max descent per step while inserting.
         grasp_steps: steps to wait while the fingers close.
@@ -38,6 +42,7 @@ class ExpertConfig:
     """
 
     gain: float = 0.8
+    servo_gain: float = 0.35
     tol_m: float = 0.002
     insert_speed_m: float = 0.004
     grasp_steps: int = 5
@@ -87,6 +92,36 @@ class ScriptedExpert:
             a[4] = grip
             yield a
 
+    def _servo(
+        self,
+        xy_goal: Callable[[], np.ndarray],
+        z_goal: float,
+        guard_z: float,
+        grip: float,
+        z_speed_m: float,
+        max_steps: int = 30,
+        guard_tol_m: float = 0.002,
+    ) -> Iterator[Action]:
+        """Correct xy toward ``xy_goal()`` by ``servo_gain`` per step while descending toward ``z_goal``.
+
+        The gripper stays above ``guard_z`` until the xy error is below ``guard_tol_m``, so a part is
+        never hit from the side; the descent is at most ``z_speed_m`` per step.
+        """
+        cfg, ecfg = self.config, self.env.config
+        for _ in range(max_steps):
+            tcp = self.env.tcp_pose()
+            xy_err = xy_goal() - tcp[:2]
+            if np.linalg.norm(xy_err) < cfg.tol_m and abs(z_goal - tcp[2]) < cfg.tol_m:
+                return
+            z_target = z_goal if np.linalg.norm(xy_err) < guard_tol_m else max(z_goal, guard_z)
+            step = np.zeros(3)
+            step[:2] = np.clip(cfg.servo_gain * xy_err, -ecfg.max_delta_m, ecfg.max_delta_m)
+            step[2] = np.clip(cfg.gain * (z_target - tcp[2]), -z_speed_m, ecfg.max_delta_m)
+            a = np.zeros(5, np.float32)
+            a[:3] = step / ecfg.max_delta_m
+            a[4] = grip
+            yield a
+
     def _grip_now(self) -> float:
         return CLOSE if self.env.held_gear() is not None else OPEN
 
@@ -119,22 +154,15 @@ class ScriptedExpert:
     def pick(self, gear: str) -> Iterator[Action]:
         """Grasp ``gear`` by its hub from wherever the gripper is above it, and lift it."""
         cfg = self.config
-        yaw = self.env.tcp_pose()[3]
-
-        def gear_xy() -> np.ndarray:
-            return self.env.gear_states()[gear].pos[:2]
-
         st = self.env.gear_states()[gear]
-        hover_z = max(self.env.tcp_pose()[2], st.pos[2] + C.GEAR_HEIGHT + 0.02)
-        yield from self._reach(np.array([*gear_xy(), hover_z, yaw]), OPEN, max_steps=25)
         grasp_z = st.pos[2] + C.GRASP_HEIGHT
-        for _ in range(25):  # descend while tracking the gear
-            target = np.array([*gear_xy(), grasp_z, yaw])
-            if np.linalg.norm(target[:3] - self.env.tcp_pose()[:3]) < cfg.tol_m:
-                break
-            yield self._action(target, OPEN, max_step_m=0.012)
+        # Fingertips (7 mm below the tool centre point) stay 5 mm above the hub until centred over it.
+        guard_z = st.pos[2] + C.GEAR_HEIGHT + 0.012
+        yield from self._servo(
+            lambda: self.env.gear_states()[gear].pos[:2], grasp_z, guard_z, OPEN, z_speed_m=0.008
+        )
         yield from self.hold(cfg.grasp_steps, CLOSE)
-        lift = np.array([*self.env.tcp_pose()[:2], grasp_z + cfg.lift_m, yaw])
+        lift = np.array([*self.env.tcp_pose()[:2], grasp_z + cfg.lift_m, self.env.tcp_pose()[3]])
         yield from self._reach(lift, CLOSE, max_steps=20)
 
     def insert_hover(self, shaft: str, z_offset_m: float = 0.035) -> np.ndarray:
@@ -157,12 +185,20 @@ class ScriptedExpert:
             offset = tcp[:2] - st.pos[:2]  # where the gear sits in the grasp
             return np.array([*(shaft_xy + offset), gear_bottom_z + (tcp[2] - st.pos[2]), tcp[3]])
 
-        # Align over the shaft with the bore 1 cm above the tip, then descend slowly, correcting xy.
-        for _ in range(25):
-            target = aligned_target(tip_z + 0.01)
-            if np.linalg.norm(target[:3] - self.env.tcp_pose()[:3]) < cfg.tol_m:
-                break
-            yield self._action(target, CLOSE)
+        # Centre the bore over the shaft while lowering it to 4 mm above the tip (never below 6 mm
+        # until centred), then descend slowly, still correcting xy, until seated.
+        def bore_goal() -> np.ndarray:
+            return aligned_target(tip_z)[:2]
+
+        grasp_above = self.env.tcp_pose()[2] - self.env.gear_states()[gear].pos[2]
+        yield from self._servo(
+            bore_goal,
+            tip_z + 0.004 + grasp_above,
+            tip_z + 0.006 + grasp_above,
+            CLOSE,
+            z_speed_m=0.008,
+            guard_tol_m=0.0015,
+        )
         for _ in range(30):
             st = self.env.gear_states()[gear]
             if P.is_seated(st, shaft):
