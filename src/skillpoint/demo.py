@@ -39,22 +39,26 @@ class DemoConfig:
         out: where every artefact goes (data/, ckpt/, run/).
         episodes: demonstrations per primitive.
         train_steps: optimisation steps per primitive.
+        batch_size: samples per optimisation step.
         image_size: policy camera size (square).
         task: the task the loop runs.
         seed: the loop's episode seed (a held-out seed, not one the demonstrations used).
         skills: the primitives recorded and trained.
         scene_size: scene camera size of the loop's VLM images.
+        max_iterations: the loop's iteration budget.
         policy: the primitives' policy architecture.
     """
 
     out: Path = Path("artifacts/demo")
     episodes: int = 10
     train_steps: int = 500
+    batch_size: int = 64
     image_size: int = 96
     task: str = "gear-3"
     seed: int = 100_000
     skills: tuple[str, ...] = ("pick", "place", "insert")
     scene_size: int = 512
+    max_iterations: int = 12
     policy: DiffusionPolicyConfig = SKILL_POLICY
 
     @classmethod
@@ -63,7 +67,16 @@ class DemoConfig:
         small = dataclasses.replace(
             SKILL_POLICY, resnet_width=8, d_model=64, n_layers=2, num_inference_steps=5
         )
-        return cls(out=out, episodes=2, train_steps=20, image_size=64, scene_size=256, policy=small)
+        return cls(
+            out=out,
+            episodes=2,
+            train_steps=20,
+            batch_size=16,
+            image_size=64,
+            scene_size=256,
+            max_iterations=4,
+            policy=small,
+        )
 
 
 def run_demo(config: DemoConfig, echo: Callable[[str], None] = print) -> EpisodeResult:
@@ -82,7 +95,7 @@ def run_demo(config: DemoConfig, echo: Callable[[str], None] = print) -> Episode
         ckpt = train_policy(
             out / "data" / f"{skill}.zarr",
             out / "ckpt" / skill,
-            TrainConfig(policy=config.policy, steps=config.train_steps),
+            TrainConfig(policy=config.policy, steps=config.train_steps, batch_size=config.batch_size),
         )
         echo(f"train {skill}: checkpoint {ckpt}")
     run_cfg = RunConfig(
@@ -90,7 +103,7 @@ def run_demo(config: DemoConfig, echo: Callable[[str], None] = print) -> Episode
         seed=config.seed,
         stages=StageOptions(pointer="oracle", reasoner="rule"),
         skills=f"learned:{out / 'ckpt'}",
-        agent=AgentConfig(max_iterations=12),
+        agent=AgentConfig(max_iterations=config.max_iterations),
         scene_size=config.scene_size,
     )
     echo(f"run: {config.task} seed {config.seed}, oracle pointer + rule reasoner (baselines), learned skills")
