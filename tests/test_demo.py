@@ -11,7 +11,7 @@ def test_demo_fast_runs_every_stage_and_reuses_its_artefacts(tmp_path):
     out = tmp_path / "demo"
     result = runner.invoke(app, ["demo", "--fast", "--out", str(out)])
     assert result.exit_code == 0, result.output
-    for skill in ("pick", "place", "insert"):
+    for skill in ("pick", "insert"):
         assert f"collect {skill}: 2 demonstrations" in result.output
         assert (out / "ckpt" / skill / "model.safetensors").is_file()
     assert "oracle pointer + rule reasoner (baselines)" in result.output

@@ -1,6 +1,6 @@
 """`skillpoint demo`: the whole pipeline on a fresh machine, offline, on the built-in defaults.
 
-1. Record 10 scripted demonstrations per primitive (pick, place, insert) in the simulator, each
+1. Record 10 scripted demonstrations per primitive the task uses (pick, insert) in the simulator, each
    starting where the loop hands over after Move (gripper near the target with noise).
 2. Train one Diffusion Policy per primitive for the paper's 500 steps.
 3. Run the loop on a 3-gear task with the ``oracle`` pointer, the ``rule`` reasoner (both offline
@@ -26,9 +26,9 @@ from skillpoint.policy.config import DiffusionPolicyConfig, TrainConfig
 from skillpoint.runs import RunConfig, run_episode
 from skillpoint.types import EpisodeResult
 
-SKILL_POLICY = DiffusionPolicyConfig(lowdim_keys=("ee_pose_rel", "gripper", "wrench"), lowdim_dims=(4, 1, 6))
-"""The primitives' policy: three cameras, and the pose relative to where the skill started (the
-absolute pose says little about a gear that can lie anywhere), the finger opening and the wrench."""
+SKILL_POLICY = DiffusionPolicyConfig()
+"""The primitives' policy: the default config (three cameras; absolute and skill-relative pose,
+finger opening and wrench)."""
 
 
 @dataclass(frozen=True)
@@ -43,7 +43,8 @@ class DemoConfig:
         image_size: policy camera size (square).
         task: the task the loop runs.
         seed: the loop's episode seed (a held-out seed, not one the demonstrations used).
-        skills: the primitives recorded and trained.
+        skills: the primitives recorded and trained: the ones the gear tasks use (``place`` is
+            trained the same way with ``skillpoint collect --skill place`` and ``skillpoint train``).
         scene_size: scene camera size of the loop's VLM images.
         max_iterations: the loop's iteration budget.
         policy: the primitives' policy architecture.
@@ -56,7 +57,7 @@ class DemoConfig:
     image_size: int = 96
     task: str = "gear-3"
     seed: int = 100_000
-    skills: tuple[str, ...] = ("pick", "place", "insert")
+    skills: tuple[str, ...] = ("pick", "insert")
     scene_size: int = 512
     max_iterations: int = 12
     policy: DiffusionPolicyConfig = SKILL_POLICY

@@ -11,6 +11,8 @@ IMAGE = 32
 
 def tiny_policy_config(**overrides) -> DiffusionPolicyConfig:
     kw = dict(
+        lowdim_keys=("ee_pose", "gripper", "wrench"),  # what the synthetic store below writes
+        lowdim_dims=(4, 1, 6),
         image_shape=(IMAGE, IMAGE),
         crop_ratio=0.875,
         resnet_width=8,

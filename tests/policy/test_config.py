@@ -10,7 +10,7 @@ def test_defaults_follow_diffusion_policy():
     assert (cfg.num_train_timesteps, cfg.beta_schedule, cfg.prediction_type, cfg.clip_sample) == (
         100,
         "squaredcos_cap_v2",
-        "epsilon",
+        "sample",  # Diffusion Policy uses epsilon; clean actions fit better in 500 steps (README)
         True,
     )
     assert (cfg.sampler, cfg.num_inference_steps) == ("ddim", 10)

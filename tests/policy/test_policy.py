@@ -98,3 +98,17 @@ def test_select_action_takes_an_observation_and_checks_inputs(policy_config, rea
 def test_stats_must_cover_the_inputs(policy_config, reaching_store, store_stats):
     with pytest.raises(ValueError, match="lack"):
         DiffusionPolicy(policy_config(), store_stats(reaching_store, keys=("ee_pose", "action")))
+
+
+def test_noise_samples_denoise_several_noised_copies_per_observation(policy_config, reaching_store, store_stats):
+    cfg = policy_config(noise_samples=3)
+    policy = make_policy(cfg, reaching_store, store_stats).train()
+    ds = SequenceDataset(reaching_store, cfg.image_keys, cfg.lowdim_keys, horizon=8, n_action_steps=4)
+    batch = ds.get_batch(torch.arange(4))
+    seen = []
+    encoder_calls = []
+    policy.denoiser.register_forward_hook(lambda mod, args, out: seen.append(args[0].shape[0]))
+    policy.obs_encoder.register_forward_hook(lambda mod, args, out: encoder_calls.append(out.shape[0]))
+    loss, _ = policy(batch)
+    assert loss.ndim == 0 and torch.isfinite(loss)
+    assert seen == [12] and encoder_calls == [4]  # 3 noised chunks per sample, one encoding each

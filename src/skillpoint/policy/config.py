@@ -2,11 +2,12 @@
 
 Each field has a docstring; the resolved configs are saved as JSON beside every checkpoint. The
 defaults follow Diffusion Policy (Chi et al. 2023): 2 observation steps, a 16-step horizon of which
-8 actions are executed, DDPM with 100 steps (squaredcos_cap_v2, epsilon, clip_sample) for training
-and DDIM with 10 steps on the same betas for sampling, AdamW (weight decay 1e-6) with cosine
-warm-up, EMA with power 0.75. Two choices differ, both for the paper's budget of 500 steps on a
-2-core CPU: the learning rate (1e-3, see `TrainConfig.lr`) and the image encoder's width (see
-`DiffusionPolicyConfig.resnet_width`).
+8 actions are executed, DDPM with 100 steps (squaredcos_cap_v2, clip_sample) for training and DDIM
+with 10 steps on the same betas for sampling, AdamW (weight decay 1e-6) with cosine warm-up, EMA
+with power 0.75. Three choices differ, all for the paper's budget of 500 steps on a 2-core CPU: the
+learning rate (1e-3, see `TrainConfig.lr`), the image encoder's width (see
+`DiffusionPolicyConfig.resnet_width`) and the denoiser's target (clean actions rather than the
+noise, see `DiffusionPolicyConfig.prediction_type`).
 """
 
 from __future__ import annotations
@@ -56,9 +57,11 @@ class DiffusionPolicyConfig:
 
     image_keys: tuple[str, ...] = ("wrist", "front", "side")
     """Cameras the policy sees (dataset keys), in token order."""
-    lowdim_keys: tuple[str, ...] = ("ee_pose", "gripper", "wrench")
-    """Low-dimensional observation keys (dataset keys), concatenated in this order."""
-    lowdim_dims: tuple[int, ...] = (4, 1, 6)
+    lowdim_keys: tuple[str, ...] = ("ee_pose", "ee_pose_rel", "gripper", "wrench")
+    """Low-dimensional observation keys (dataset keys), concatenated in this order. ``ee_pose_rel`` is
+    the pose relative to where the skill started (written by ``skillpoint collect``): the absolute
+    pose says how high the gripper is (when to close), the relative one how far it has come."""
+    lowdim_dims: tuple[int, ...] = (4, 4, 1, 6)
     """Size of each low-dim key; `train_policy` resolves it from the data."""
     action_dim: int = 5
     """Action size (dx, dy, dz, dyaw, gripper); resolved from the data."""
@@ -96,10 +99,16 @@ class DiffusionPolicyConfig:
     """Dropout in attention and MLPs."""
     num_train_timesteps: int = 100
     """Diffusion steps of the training (DDPM) schedule."""
+    noise_samples: int = 1
+    """Noised copies of each action chunk per training sample (each with its own noise and step),
+    sharing one observation encoding: a lower-variance loss for little extra cost, since the image
+    encoder, not the denoiser, dominates a step."""
     beta_schedule: BetaSchedule = "squaredcos_cap_v2"
     """diffusers beta schedule."""
-    prediction_type: PredictionType = "epsilon"
-    """What the denoiser predicts: the noise (``epsilon``) or the clean actions (``sample``)."""
+    prediction_type: PredictionType = "sample"
+    """What the denoiser predicts: the clean actions (``sample``) or the noise (``epsilon``, Diffusion
+    Policy's choice for long runs). With 10 demonstrations and 500 steps ``sample`` fitted the
+    training chunks better and picked more often on held-out seeds (README, Learned skills)."""
     clip_sample: bool = True
     """Clip denoised actions to [-1, 1] (the normalised range) at every sampling step."""
     sampler: SamplerName = "ddim"
@@ -135,6 +144,7 @@ class DiffusionPolicyConfig:
             "n_layers": self.n_layers,
             "n_heads": self.n_heads,
             "num_train_timesteps": self.num_train_timesteps,
+            "noise_samples": self.noise_samples,
             "num_inference_steps": self.num_inference_steps,
         }
         for name, value in {**ints, "lowdim_dims": min(self.lowdim_dims, default=1)}.items():

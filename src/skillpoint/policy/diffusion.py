@@ -120,8 +120,12 @@ class DiffusionPolicy(nn.Module):
             (loss, metrics): the scalar MSE and ``{"loss": float}``.
         """
         actions = self.normalizer.normalize(ACTION_KEY, batch[ACTION_KEY].float())  # (B, H, A) in [-1, 1]
-        b = actions.shape[0]
         obs = self.obs_encoder(batch)  # (B, M, d)
+        n = self.config.noise_samples
+        if n > 1:  # n noised copies of each chunk share one observation encoding
+            actions = actions.repeat_interleave(n, dim=0)  # (B*n, H, A)
+            obs = obs.repeat_interleave(n, dim=0)  # (B*n, M, d)
+        b = actions.shape[0]
         noise = torch.randn(actions.shape, device=actions.device)  # (B, H, A)
         k = torch.randint(0, self.config.num_train_timesteps, (b,), device=actions.device)  # (B,)
         noisy = self.noise_scheduler.add_noise(actions, noise, k)  # (B, H, A)

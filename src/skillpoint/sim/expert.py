@@ -156,10 +156,17 @@ class ScriptedExpert:
         cfg = self.config
         st = self.env.gear_states()[gear]
         grasp_z = st.pos[2] + C.GRASP_HEIGHT
-        # Fingertips (7 mm below the tool centre point) stay 5 mm above the hub until centred over it.
+        # Descend at a steady 8 mm/step while correcting xy: the height (and so when to close) never
+        # depends on how well the gripper is centred, unless it is so far off (> 6 mm) that a finger
+        # would land on the hub; then the fingertips wait 5 mm above the hub top.
         guard_z = st.pos[2] + C.GEAR_HEIGHT + 0.012
         yield from self._servo(
-            lambda: self.env.gear_states()[gear].pos[:2], grasp_z, guard_z, OPEN, z_speed_m=0.008
+            lambda: self.env.gear_states()[gear].pos[:2],
+            grasp_z,
+            guard_z,
+            OPEN,
+            z_speed_m=0.008,
+            guard_tol_m=0.006,
         )
         yield from self.hold(cfg.grasp_steps, CLOSE)
         lift = np.array([*self.env.tcp_pose()[:2], grasp_z + cfg.lift_m, self.env.tcp_pose()[3]])
@@ -186,7 +193,8 @@ class ScriptedExpert:
             return np.array([*(shaft_xy + offset), gear_bottom_z + (tcp[2] - st.pos[2]), tcp[3]])
 
         # Centre the bore over the shaft while lowering it to 4 mm above the tip (never below 6 mm
-        # until centred), then descend slowly, still correcting xy, until seated.
+        # while more than 4 mm off: within that the tip's chamfer guides the bore), then descend
+        # slowly, still correcting xy, until seated.
         def bore_goal() -> np.ndarray:
             return aligned_target(tip_z)[:2]
 
@@ -197,7 +205,7 @@ class ScriptedExpert:
             tip_z + 0.006 + grasp_above,
             CLOSE,
             z_speed_m=0.008,
-            guard_tol_m=0.0015,
+            guard_tol_m=0.004,
         )
         for _ in range(30):
             st = self.env.gear_states()[gear]

@@ -1,0 +1,71 @@
+"""Learned vs scripted success per primitive, from the post-Move start distribution, on held-out seeds.
+
+    python benchmarks/skills.py --episodes 50 --out artifacts/bench-skills
+
+For each primitive: record demonstrations with the scripted expert (seeds 0..), train the default
+skill policy, and run it on held-out seeds (100000..) beside the scripted expert on the same seeds
+and start states. Rows: 10 demonstrations x 500 steps (the paper's budget) and 50 x 2000. Data and
+checkpoints are cached under --out, so a re-run only evaluates. Prints k/n with Wilson 95 % intervals.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+from rich.console import Console
+from rich.table import Table
+
+from skillpoint.data.collect import CollectConfig, collect
+from skillpoint.demo import SKILL_POLICY
+from skillpoint.policy.config import TrainConfig
+from skillpoint.policy.train import train_policy
+from skillpoint.skills.evaluate import evaluate_skill
+from skillpoint.skills.learned import LearnedSkill
+from skillpoint.skills.scripted import ScriptedSkill
+from skillpoint.stats import format_rate
+
+BUDGETS = ((10, 500), (50, 2000))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int, default=50, help="held-out evaluation episodes per row")
+    parser.add_argument("--skills", nargs="+", default=["pick", "insert", "place"])
+    parser.add_argument("--budgets", nargs="+", default=[f"{d}x{s}" for d, s in BUDGETS], help="DEMOSxSTEPS")
+    parser.add_argument("--out", type=Path, default=Path("artifacts/bench-skills"))
+    args = parser.parse_args()
+    console = Console()
+    results: dict[str, dict] = {}
+    for skill in args.skills:
+        rows: dict[str, object] = {"scripted expert": ScriptedSkill(skill)}
+        for budget in args.budgets:
+            demos, steps = (int(x) for x in budget.split("x"))
+            data = collect(
+                args.out / "data" / f"{skill}-{demos}.zarr", CollectConfig(skill=skill, episodes=demos)
+            )
+            t = time.perf_counter()
+            ckpt = train_policy(
+                data.path,
+                args.out / "ckpt" / f"{skill}-{demos}x{steps}",
+                TrainConfig(policy=SKILL_POLICY, steps=steps),
+            )
+            console.print(f"{skill}: {demos} demos x {steps} steps ready ({time.perf_counter() - t:.0f} s)")
+            rows[f"learned, {demos} demos x {steps} steps"] = LearnedSkill(skill, ckpt)
+        trials = evaluate_skill(skill, rows, args.episodes)  # type: ignore[arg-type]
+        results[skill] = {label: dataclasses.asdict(t) for label, t in trials.items()}
+        table = Table(title=f"{skill}: held-out seeds 100000..{100000 + args.episodes - 1}")
+        table.add_column("skill")
+        table.add_column("success k/n (%) [Wilson 95%]")
+        for label, t in trials.items():
+            table.add_row(label, format_rate(t.k, t.n, interval=True))
+        console.print(table)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "skills.json").write_text(json.dumps(results, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
