@@ -100,7 +100,9 @@ def test_stats_must_cover_the_inputs(policy_config, reaching_store, store_stats)
         DiffusionPolicy(policy_config(), store_stats(reaching_store, keys=("ee_pose", "action")))
 
 
-def test_noise_samples_denoise_several_noised_copies_per_observation(policy_config, reaching_store, store_stats):
+def test_noise_samples_denoise_several_noised_copies_per_observation(
+    policy_config, reaching_store, store_stats
+):
     cfg = policy_config(noise_samples=3)
     policy = make_policy(cfg, reaching_store, store_stats).train()
     ds = SequenceDataset(reaching_store, cfg.image_keys, cfg.lowdim_keys, horizon=8, n_action_steps=4)
