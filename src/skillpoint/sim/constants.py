@@ -7,6 +7,7 @@ asked for and what scene packs store. World frame: +x to the right as seen from 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 # --- table and fixture --------------------------------------------------------------------------
@@ -67,7 +68,15 @@ DISTRACTOR_LABEL = "spacer block"
 
 # --- gripper -----------------------------------------------------------------------------------
 FINGER_MAX = 0.0225  # each finger's travel from the centre line (max opening 45 mm)
-FINGER_HALF = (0.008, 0.004, 0.0205)  # x (width), y (thickness), z (length)
+FINGER_HALF = (0.011, 0.002, 0.0205)  # finger plate: x (width), y (thickness), z (length)
+# Each finger is a V-jaw: two faces from x = -13 mm to the apex to +13 mm, at 35 degrees to the
+# finger's x axis. Holding a hub (radius 9 mm) the V's edges stay 1.9 mm from the centre line.
+FINGER_V_HALF_WIDTH = 0.013
+FINGER_V_ANGLE = math.radians(35.0)
+FINGER_V_THICKNESS = 0.003
+# Below tan(35 deg) = 0.7, so a hub closed on off-centre slides into the V instead of sticking; four
+# contacts at this friction still hold a gear many times its weight.
+FINGER_V_FRICTION = 0.3
 HOME_POSE = (
     0.20,
     0.06,
@@ -88,7 +97,7 @@ GRIPPER_JOINTS = ("gripper_x", "gripper_y", "gripper_z", "gripper_yaw")
 FINGER_JOINTS = ("finger_left", "finger_right")
 ARM_ACTUATORS = ("act_x", "act_y", "act_z", "act_yaw")
 FINGER_ACTUATORS = ("act_finger_left", "act_finger_right")
-FINGER_PAD_GEOMS = ("pad_left", "pad_right")
+FINGER_BODIES = ("finger_left_body", "finger_right_body")
 TCP_SITE = "tcp"
 FT_SITE = "ft_site"
 FORCE_SENSOR = "wrist_force"

@@ -82,7 +82,7 @@ class _Ids:
     gear_qpos: dict[str, int]
     gear_dof: dict[str, int]
     gear_geoms: dict[str, set[int]]
-    pads: tuple[int, int]
+    fingers: tuple[int, int]
     force_adr: int
     torque_adr: int
     key_light: int
@@ -195,7 +195,7 @@ class GearAssemblyEnv(gym.Env):
             gear_qpos={k: m.joint(f"{C.gear_body(k)}_free").qposadr[0] for k in self.task.gears},
             gear_dof={k: m.joint(f"{C.gear_body(k)}_free").dofadr[0] for k in self.task.gears},
             gear_geoms=gear_geoms,
-            pads=(m.geom(C.FINGER_PAD_GEOMS[0]).id, m.geom(C.FINGER_PAD_GEOMS[1]).id),
+            fingers=(m.body(C.FINGER_BODIES[0]).id, m.body(C.FINGER_BODIES[1]).id),
             force_adr=m.sensor(C.FORCE_SENSOR).adr[0],
             torque_adr=m.sensor(C.TORQUE_SENSOR).adr[0],
             key_light=m.light("key").id,
@@ -306,7 +306,7 @@ class GearAssemblyEnv(gym.Env):
         return self._target.copy()
 
     def gripper_opening(self) -> float:
-        """Distance between the finger pads, metres."""
+        """Distance between the fingers' grip surfaces, metres."""
         return float(self.data.qpos[self._ids.finger_qpos].sum())
 
     def _raw_wrench(self) -> np.ndarray:
@@ -325,19 +325,21 @@ class GearAssemblyEnv(gym.Env):
     def gear_states(self) -> dict[str, P.GearState]:
         """Pose and finger contacts of every gear, for the predicates."""
         d = self.data
-        touching: dict[int, set[int]] = {self._ids.pads[0]: set(), self._ids.pads[1]: set()}
+        body_of = self.model.geom_bodyid
+        touching: dict[int, set[int]] = {self._ids.fingers[0]: set(), self._ids.fingers[1]: set()}
         for i in range(d.ncon):
             c = d.contact[i]
-            for pad, other in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
-                if pad in touching:
-                    touching[pad].add(int(self.model.geom_bodyid[other]))
+            for mine, other in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
+                finger = int(body_of[mine])
+                if finger in touching:
+                    touching[finger].add(int(body_of[other]))
         states = {}
         for key, body in self._ids.gear_body.items():
             states[key] = P.GearState(
                 pos=d.xpos[body].copy(),
                 axis=d.xmat[body].reshape(3, 3)[:, 2].copy(),
-                left_contact=body in touching[self._ids.pads[0]],
-                right_contact=body in touching[self._ids.pads[1]],
+                left_contact=body in touching[self._ids.fingers[0]],
+                right_contact=body in touching[self._ids.fingers[1]],
             )
         return states
 

@@ -327,15 +327,38 @@ def _add_gripper(spec: mujoco.MjSpec) -> None:
             armature=0.01,
             damping=2.0,
         )
-        # The pad hangs from the palm (34 mm above the TCP) to 7 mm below it; its inner face is at the
-        # joint position, so the joint value is half the opening.
-        pad_pos = [0, sign * fy, -fz]
-        pad = finger.add_geom(
-            name=f"pad_{side}", type=mujoco.mjtGeom.mjGEOM_BOX, size=[fx, fy, fz], pos=pad_pos, mass=0.03
+        # V-jaw finger: two grip faces forming a V that opens toward the other finger, each at
+        # FINGER_V_ANGLE to the finger's x axis, hanging from the palm (34 mm above the TCP) to 7 mm
+        # below it. A round hub closed on off-centre touches a face whose normal leans toward the V's
+        # apex, and with friction below tan(angle) it slides there: the grasp centres itself along x
+        # as the two fingers centre it along y. The V's edges are at the joint position, so the joint
+        # value is half the opening.
+        w, t, a = C.FINGER_V_HALF_WIDTH, C.FINGER_V_THICKNESS, C.FINGER_V_ANGLE
+        cx = w / 2 + t / 2 * math.sin(a)  # face box centre: the face's midpoint moved t/2 behind it
+        cy = w * math.tan(a) / 2 + t / 2 * math.cos(a)
+        for k, sx in enumerate((-1.0, 1.0)):
+            angle = -sx * sign * a
+            quat = [math.cos(angle / 2), 0.0, 0.0, math.sin(angle / 2)]
+            size = [w / math.cos(a) / 2, t / 2, fz]
+            pos = [sx * cx, sign * cy, -fz]
+            face = finger.add_geom(
+                name=f"pad_{side}{k}",
+                type=mujoco.mjtGeom.mjGEOM_BOX,
+                size=size,
+                pos=pos,
+                quat=quat,
+                mass=0.01,
+            )
+            _contact(face, friction=C.FINGER_V_FRICTION, priority=3, condim=4)
+            face_vis = finger.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=size, pos=pos, quat=quat)
+            _visual(face_vis, C.GROUP_GRIPPER, material="steel")
+        plate_pos = [0, sign * (w * math.tan(a) + t + fy), -fz]
+        plate = finger.add_geom(
+            name=f"plate_{side}", type=mujoco.mjtGeom.mjGEOM_BOX, size=[fx, fy, fz], pos=plate_pos, mass=0.03
         )
-        _contact(pad, friction=1.5, priority=3, condim=4)
-        pad_vis = finger.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[fx, fy, fz], pos=pad_pos)
-        _visual(pad_vis, C.GROUP_GRIPPER, material="gripper_light")
+        _contact(plate, friction=1.0, priority=3)
+        plate_vis = finger.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[fx, fy, fz], pos=plate_pos)
+        _visual(plate_vis, C.GROUP_GRIPPER, material="gripper_light")
 
     spec.add_exclude(bodyname1="gripper", bodyname2="ft_body")
 

@@ -6,8 +6,9 @@ from skillpoint.sim import constants as C
 from skillpoint.sim import predicates as P
 from skillpoint.sim.env import GearAssemblyEnv
 
-HOLDING_MIN_OPENING_M = 0.004
-"""Fingers commanded closed but held apart by at least this much: something is in the gripper."""
+HOLDING_MIN_OPENING_M = 0.002
+"""Fingers commanded closed but held apart by at least this much: something is in the gripper (a
+hub held in the V-jaws leaves 3.8 mm; closed on nothing, the jaws meet)."""
 
 
 def gripper_holds_something(env: GearAssemblyEnv) -> bool:
