@@ -39,6 +39,8 @@ class ExpertConfig:
         grasp_steps: steps to wait while the fingers close.
         release_steps: steps to wait while the fingers open.
         lift_m: how far pick lifts the gear above its grasp height.
+        contact_force_n: insert stops pushing when the wrist feels the plate: the tared vertical
+            force drops below minus this (the held gear's weight reads about +0.4 N).
     """
 
     gain: float = 0.8
@@ -48,6 +50,7 @@ class ExpertConfig:
     grasp_steps: int = 5
     release_steps: int = 4
     lift_m: float = 0.07
+    contact_force_n: float = 1.5
 
 
 Action = np.ndarray
@@ -151,11 +154,16 @@ class ScriptedExpert:
             [st.pos[0], st.pos[1], st.pos[2] + C.GEAR_HEIGHT + z_offset_m, self.env.tcp_pose()[3]]
         )
 
-    def pick(self, gear: str) -> Iterator[Action]:
-        """Grasp ``gear`` by its hub from wherever the gripper is above it, and lift it."""
+    def pick(self, gear: str, grasp_dz_m: float = 0.0) -> Iterator[Action]:
+        """Grasp ``gear`` by its hub from wherever the gripper is above it, and lift it.
+
+        Args:
+            gear: the gear key.
+            grasp_dz_m: close this much higher (or lower) on the hub than the nominal grasp height.
+        """
         cfg = self.config
         st = self.env.gear_states()[gear]
-        grasp_z = st.pos[2] + C.GRASP_HEIGHT
+        grasp_z = st.pos[2] + C.GRASP_HEIGHT + grasp_dz_m
         # Descend at a steady 8 mm/step while correcting xy: the height (and so when to close) never
         # depends on how well the gripper is centred, unless it is so far off (> 6 mm) that a finger
         # would land on the hub; then the fingertips wait 5 mm above the hub top.
@@ -194,7 +202,8 @@ class ScriptedExpert:
 
         # Centre the bore over the shaft while lowering it to 4 mm above the tip (never below 6 mm
         # while more than 4 mm off: within that the tip's chamfer guides the bore), then descend
-        # slowly, still correcting xy, until seated.
+        # slowly, still correcting xy, until the wrist feels the plate (force-guarded: the cue to stop
+        # is in the observation, not in the simulator's state).
         def bore_goal() -> np.ndarray:
             return aligned_target(tip_z)[:2]
 
@@ -208,8 +217,7 @@ class ScriptedExpert:
             guard_tol_m=0.004,
         )
         for _ in range(30):
-            st = self.env.gear_states()[gear]
-            if P.is_seated(st, shaft):
+            if self.env.wrench()[2] < -cfg.contact_force_n:
                 break
             yield self._action(aligned_target(C.PLATE_TOP_Z - 0.003), CLOSE, max_step_m=cfg.insert_speed_m)
         yield from self.hold(cfg.release_steps, OPEN)

@@ -62,6 +62,11 @@ class SkillStart:
     pre_assembled: tuple[str, ...]
 
 
+GRASP_JITTER_M = (0.002, 0.006)
+"""A held gear's grasp height in a place/insert episode varies from 2 mm lower to 6 mm higher than the
+expert's nominal grasp (learned picks close within about that range)."""
+
+
 class HandoverError(RuntimeError):
     """The expert failed while setting up a skill episode (the episode is skipped, not recorded)."""
 
@@ -125,7 +130,10 @@ def start_skill(
             st = env.gear_states()[gear]
             target = st.pos + st.axis * C.GEAR_HEIGHT
         else:
-            for part in (expert.move_to(expert.pick_hover(gear), grip=OPEN), expert.pick(gear)):
+            # Grasp a little high or low on the hub, as a learned pick does, so that place and insert
+            # demonstrations show how to handle the gear wherever it sits in the fingers.
+            grasp_dz = float(rng.uniform(-GRASP_JITTER_M[0], GRASP_JITTER_M[1]))
+            for part in (expert.move_to(expert.pick_hover(gear), grip=OPEN), expert.pick(gear, grasp_dz)):
                 for a in part:
                     env.step(a)
             if not gripper_holds_something(env):
