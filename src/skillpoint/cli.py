@@ -48,6 +48,20 @@ def main() -> None:
 OutDir = Annotated[Path, typer.Option("--out", help="Output directory.")]
 
 
+def _known_task(name: str) -> str:
+    """Typer callback: a task variant name, or a usage error listing the valid ones."""
+    from skillpoint.sim.tasks import get_task
+
+    try:
+        get_task(name)
+    except KeyError as exc:
+        raise typer.BadParameter(str(exc.args[0])) from None
+    return name
+
+
+TaskOpt = Annotated[str, typer.Option(help="Task variant (see `skillpoint tasks`).", callback=_known_task)]
+
+
 # --- Stage 1 and Stage 2 on one scene pack ------------------------------------------------------
 
 # Stage choices and model, server and cache options shared by `decide`, `run` and the benches.
@@ -277,21 +291,31 @@ def tasks() -> None:
 @scenes_app.command("render")
 def scenes_render(
     out: OutDir,
-    task: Annotated[str, typer.Option(help="Task variant (see `skillpoint tasks`).")] = "gear-3",
+    task: TaskOpt = "gear-3",
     seed: Annotated[int, typer.Option(help="Episode seed.")] = 0,
     scene_size: Annotated[int, typer.Option(help="Scene camera size (square), pixels.")] = 512,
     policy_size: Annotated[int, typer.Option(help="Policy camera size (square), pixels.")] = 96,
 ) -> None:
     """Save the three VLM images (object, current, goal), the policy cameras and ground-truth points."""
     from skillpoint.sim.export import render_scene
-    from skillpoint.sim.tasks import get_task
 
-    try:
-        get_task(task)
-    except KeyError as exc:
-        raise typer.BadParameter(str(exc.args[0]), param_hint="--task") from None
     for path in render_scene(task, seed, out, scene_size=scene_size, policy_size=policy_size):
         typer.echo(path)
+
+
+@scenes_app.command("export")
+def scenes_export(
+    out: OutDir,
+    task: TaskOpt = "gear-3",
+    count: Annotated[int, typer.Option(help="Number of scene packs to write.")] = 20,
+    seed: Annotated[int, typer.Option(help="Seed of the first episode.")] = 0,
+    image_size: Annotated[int, typer.Option(help="Scene camera size (square), pixels.")] = 512,
+) -> None:
+    """Write scene packs (three images + scene.json) at the expert's pick and insert decision points."""
+    from skillpoint.sim.export import export_scene_packs
+
+    packs = export_scene_packs(task, count, out, first_seed=seed, image_size=image_size)
+    typer.echo(f"wrote {len(packs)} scene packs under {out}")
 
 
 # --- learned skills -----------------------------------------------------------------------------
@@ -347,26 +371,6 @@ def train(
     typer.echo(train_policy(data, out, config, progress=progress))
 
 
-@scenes_app.command("export")
-def scenes_export(
-    out: OutDir,
-    task: Annotated[str, typer.Option(help="Task variant (see `skillpoint tasks`).")] = "gear-3",
-    count: Annotated[int, typer.Option(help="Number of scene packs to write.")] = 20,
-    seed: Annotated[int, typer.Option(help="Seed of the first episode.")] = 0,
-    image_size: Annotated[int, typer.Option(help="Scene camera size (square), pixels.")] = 512,
-) -> None:
-    """Write scene packs (three images + scene.json) at the expert's pick and insert decision points."""
-    from skillpoint.sim.export import export_scene_packs
-    from skillpoint.sim.tasks import get_task
-
-    try:
-        get_task(task)
-    except KeyError as exc:
-        raise typer.BadParameter(str(exc.args[0]), param_hint="--task") from None
-    packs = export_scene_packs(task, count, out, first_seed=seed, image_size=image_size)
-    typer.echo(f"wrote {len(packs)} scene packs under {out}")
-
-
 # --- demonstrations -----------------------------------------------------------------------------
 
 
@@ -376,7 +380,7 @@ def collect(
     out: OutDir,
     episodes: Annotated[int, typer.Option(help="Successful episodes the store should hold.")] = 10,
     seed: Annotated[int, typer.Option(help="Env seed of the first episode.")] = 0,
-    task: Annotated[str, typer.Option(help="Task variant scenes are drawn from.")] = "gear-3-shuffled",
+    task: TaskOpt = "gear-3-shuffled",
     image_size: Annotated[int, typer.Option(help="Policy camera size (square), pixels.")] = 96,
     noise_xy: Annotated[float, typer.Option(help="+- Move-target noise in x and y, metres.")] = 0.02,
 ) -> None:
@@ -408,7 +412,7 @@ def eval_skill(
     skill: Annotated[str, typer.Option(help="pick | place | insert.")],
     ckpt: Annotated[Path, typer.Option(help="Checkpoint directory of the learned policy.")],
     episodes: Annotated[int, typer.Option(help="Held-out episodes (seeds 100000, 100001, ...).")] = 50,
-    task: Annotated[str, typer.Option(help="Task variant scenes are drawn from.")] = "gear-3-shuffled",
+    task: TaskOpt = "gear-3-shuffled",
     noise_xy: Annotated[float, typer.Option(help="+- Move-target noise in x and y, metres.")] = 0.02,
     scripted: Annotated[bool, typer.Option(help="Also run the scripted expert on the same seeds.")] = True,
     out: Annotated[Path | None, typer.Option(help="Write per-seed results here (JSON).")] = None,
@@ -459,7 +463,7 @@ def eval_skill(
 @app.command()
 def run(
     out: OutDir,
-    task: Annotated[str, typer.Option(help="Task variant (see `skillpoint tasks`).")] = "gear-3",
+    task: TaskOpt = "gear-3",
     seed: Annotated[int, typer.Option(help="Episode seed.")] = 0,
     skills: Annotated[
         str, typer.Option(help="scripted | learned:DIR (checkpoints DIR/pick, DIR/insert, ...).")
@@ -519,7 +523,7 @@ def run(
 @bench_app.command("execute")
 def bench_execute(
     out: OutDir,
-    task: Annotated[str, typer.Option(help="Task variant.")] = "gear-3",
+    task: TaskOpt = "gear-3",
     episodes: Annotated[int, typer.Option(help="Held-out episodes per row (seeds from 100000).")] = 50,
     skills: Annotated[str | None, typer.Option(help="learned:DIR for the proposed system's row.")] = None,
     monolithic: Annotated[
