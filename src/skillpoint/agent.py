@@ -217,7 +217,7 @@ class AssemblyAgent:
             if finished:
                 ended_by = "done" if ended_by != "error" else ended_by
                 break
-        info = env._info()
+        info = env.task_info()
         result = EpisodeResult(
             success=bool(info["is_success"]),
             steps=tuple(steps),

@@ -44,7 +44,7 @@ def test_misaligned_insertion_does_not_seat(blind_env):
     down = blind_env.tcp_pose()
     down[2] -= 0.04  # push straight down, well past the seated height
     run(blind_env, expert._reach(down, CLOSE, max_steps=30, max_step_m=0.004))
-    info = blind_env._info()
+    info = blind_env.task_info()
     assert not info["gears"]["large"]["seated"]
     assert info["gears"]["large"]["pos"][2] > C.PLATE_TOP_Z + 0.01  # it did not tunnel through
 

@@ -47,7 +47,7 @@ class MonolithicPolicy:
         policy.reset()
         obs = env.policy_observation()
         start = obs["ee_pose"].astype(np.float64)
-        info = env._info()
+        info = env.task_info()
         steps = 0
         for steps in range(1, self.max_steps + 1):  # noqa: B007  (steps is reported)
             action = np.clip(policy.select_action(with_relative_pose(obs, start)), -1.0, 1.0)

@@ -249,7 +249,7 @@ class GearAssemblyEnv(gym.Env):
             mujoco.mj_step(m, d)
         self._tare = self._raw_wrench()
         self._vlm_cache.clear()
-        return self._observation(), self._info()
+        return self._observation(), self.task_info()
 
     def step(self, action: np.ndarray) -> tuple[dict, float, bool, bool, dict]:
         """Apply one 10 Hz action (see the class docstring) and simulate until the next control tick."""
@@ -268,7 +268,7 @@ class GearAssemblyEnv(gym.Env):
         for _ in range(self._n_substeps):
             mujoco.mj_step(self.model, self.data)
         self._vlm_cache.pop("current", None)
-        info = self._info()
+        info = self.task_info()
         success = info["is_success"]
         return self._observation(), float(success), success, False, info
 
@@ -354,7 +354,8 @@ class GearAssemblyEnv(gym.Env):
         """(3,) world position of a shaft's tip."""
         return np.array([*P.shaft_xy(shaft), C.PLATE_TOP_Z + C.SHAFT_HEIGHT])
 
-    def _info(self) -> dict[str, Any]:
+    def task_info(self) -> dict[str, Any]:
+        """``info`` of the current state: ``is_success`` and, per gear, its goal, shaft, seated, held."""
         assert self.layout is not None, "call reset() first"
         states = self.gear_states()
         gears = {}
@@ -535,7 +536,7 @@ def next_step_answer(env: GearAssemblyEnv) -> tuple[str, str | None, str | None]
     goal shaft (the order the scripted expert uses); when all are seated: done.
     """
     assert env.layout is not None, "call reset() first"
-    info = env._info()
+    info = env.task_info()
     held = env.held_gear()
     if held is not None:
         return "insert", C.GEARS[held].label, C.shaft_label(env.layout.assignment[held])

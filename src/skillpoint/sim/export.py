@@ -110,7 +110,7 @@ def export_scene_packs(
             for step, (question, gear, held) in enumerate(_decision_points(env)):
                 if question not in questions:
                     continue
-                info = env._info()
+                info = env.task_info()
                 if question == "pick":
                     open_gears = [k for k, g in info["gears"].items() if not g["seated"]]
                     accept = Accept(

@@ -82,7 +82,7 @@ def _assemble(env: GearAssemblyEnv, expert: ScriptedExpert, gear: str) -> None:
     ):
         for a in part:
             env.step(a)
-    if not env._info()["gears"][gear]["seated"]:
+    if not env.task_info()["gears"][gear]["seated"]:
         raise HandoverError(f"expert failed to pre-assemble the {gear} gear")
 
 
