@@ -67,14 +67,11 @@ def _step_html(step_dir: Path) -> str:
                 figs.append(f"<figure>{img}<figcaption>{name}</figcaption></figure>")
                 break
     if decision:
-        d = {
-            k: esc(str(decision.get(k)))
-            for k in ("skill", "object_id", "object_label", "target_id", "target_label")
-        }
-        what = (
-            f"<code>{d['skill']}</code> object <b>{d['object_id']}</b> ({d['object_label']})"
-            f" target <b>{d['target_id']}</b> ({d['target_label']})"
-        )
+        what = f"<code>{esc(str(decision.get('skill')))}</code>"
+        for role in ("object", "target"):
+            if decision.get(f"{role}_id") is not None:
+                marker, label = esc(str(decision[f"{role}_id"])), esc(str(decision.get(f"{role}_label")))
+                what += f" {role} <b>{marker}</b> ({label})"
         rationale = esc(str(decision.get("rationale") or ""))
     else:
         what, rationale = "<i>no valid decision</i>", ""
@@ -132,7 +129,7 @@ def render_report(run_dir: str | Path) -> Path:
                 f'{esc(k)}: <span class="{"ok" if v else "bad"}">{"seated" if v else "not seated"}</span>'
                 for k, v in parts.items()
             )
-    shown = {k: v if isinstance(v, str) else json.dumps(v) for k, v in meta.items()}
+    shown = {k: v if isinstance(v, str) else json.dumps(v) for k, v in meta.items() if v is not None}
     settings = "".join(
         f"<tr><th>{esc(str(k))}</th><td><code>{esc(v)}</code></td></tr>" for k, v in shown.items()
     )
