@@ -46,12 +46,10 @@ def synthetic_store(
     )
     for _ in range(episodes):
         steps = {k: rng.integers(0, 256, (length, h, w, 3), dtype=np.uint8) for k in cfg.image_keys}
-        steps.update(
-            ee_pose=rng.normal(size=(length, 4)).astype(np.float32),
-            gripper=rng.uniform(0, 0.08, (length, 1)).astype(np.float32),
-            wrench=rng.normal(size=(length, 6)).astype(np.float32),
-            action=rng.uniform(-1, 1, (length, 5)).astype(np.float32),
-        )
+        # Whatever low-dim keys the config names, with their sizes (ee_pose, ee_pose_rel, gripper, wrench).
+        for key, dim in zip(cfg.lowdim_keys, cfg.lowdim_dims, strict=True):
+            steps[key] = rng.normal(size=(length, dim)).astype(np.float32)
+        steps["action"] = rng.uniform(-1, 1, (length, cfg.action_dim)).astype(np.float32)
         store.add_episode(steps)
     return store
 
