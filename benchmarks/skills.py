@@ -37,6 +37,7 @@ def main() -> None:
     parser.add_argument("--skills", nargs="+", default=["pick", "insert", "place"])
     parser.add_argument("--budgets", nargs="+", default=[f"{d}x{s}" for d, s in BUDGETS], help="DEMOSxSTEPS")
     parser.add_argument("--out", type=Path, default=Path("artifacts/bench-skills"))
+    parser.add_argument("--threads", type=int, default=0, help="torch threads for training (0: all cores)")
     args = parser.parse_args()
     console = Console()
     results: dict[str, dict] = {}
@@ -51,7 +52,7 @@ def main() -> None:
             ckpt = train_policy(
                 data.path,
                 args.out / "ckpt" / f"{skill}-{demos}x{steps}",
-                TrainConfig(policy=SKILL_POLICY, steps=steps),
+                TrainConfig(policy=SKILL_POLICY, steps=steps, num_threads=args.threads),
             )
             console.print(f"{skill}: {demos} demos x {steps} steps ready ({time.perf_counter() - t:.0f} s)")
             rows[f"learned, {demos} demos x {steps} steps"] = LearnedSkill(skill, ckpt)
