@@ -542,6 +542,9 @@ def bench_execute(
     timeout: TimeoutOpt = 120.0,
     cache: CacheOpt = None,
     max_iterations: Annotated[int, typer.Option(help="The loop's iteration budget.")] = 12,
+    scene_size: Annotated[
+        int, typer.Option(help="Scene camera size (the VLM images), pixels; 256 is enough for oracle.")
+    ] = 512,
 ) -> None:
     """Experiment 2: full-task and per-gear success of reasoner + learned skills vs a monolithic policy."""
     from rich.console import Console
@@ -571,6 +574,7 @@ def bench_execute(
         monolithic=monolithic,
         scripted=scripted,
         max_iterations=max_iterations,
+        scene_size=scene_size,
     )
     with Progress() as progress:
         bar = progress.add_task("episodes", total=episodes * len(config.rows()))

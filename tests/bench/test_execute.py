@@ -51,3 +51,15 @@ def test_config_needs_something_to_run():
         ExecuteConfig(scripted=False)
     with pytest.raises(ConfigError, match="learned:DIR"):
         ExecuteConfig(skills="scripted")
+
+
+def test_cli_passes_the_scene_size_and_prints_the_table(tmp_path):
+    from typer.testing import CliRunner
+
+    from skillpoint.cli import app
+
+    args = ["bench", "execute", "--task", "gear-1", "--episodes", "1", "--scene-size", "96"]
+    result = CliRunner().invoke(app, [*args, "--out", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    assert json.loads((tmp_path / "config.json").read_text())["scene_size"] == 96
+    assert "scripted skills" in result.output and "1/1" in result.output
