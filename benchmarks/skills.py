@@ -65,7 +65,9 @@ def main() -> None:
             table.add_row(label, format_rate(t.k, t.n, interval=True))
         console.print(table)
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "skills.json").write_text(json.dumps(results, indent=2) + "\n")
+    path = args.out / "skills.json"  # merged per skill, so one run per skill can share --out
+    merged = {**(json.loads(path.read_text()) if path.exists() else {}), **results}
+    path.write_text(json.dumps(merged, indent=2) + "\n")
 
 
 if __name__ == "__main__":

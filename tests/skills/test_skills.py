@@ -72,3 +72,29 @@ def test_scripted_pick_far_from_any_gear_fails_with_a_note(blind_env):
     assert "nothing" in result.note
     assert blind_env.held_gear() is None
     assert blind_env.tcp_pose()[2] > C.GEAR_HEIGHT  # it did not crash into the table
+
+
+class _NoiseRecorder:
+    """A stand-in skill that draws from torch's global RNG, as a policy's sampler does."""
+
+    def __init__(self) -> None:
+        self.draws: list[float] = []
+
+    def run(self, env, on_step=None):
+        import torch
+
+        from skillpoint.skills.base import SkillResult
+
+        self.draws.append(float(torch.rand(())))
+        return SkillResult(success=True, steps=0)
+
+
+def test_evaluation_noise_does_not_depend_on_the_rows_before(monkeypatch):
+    import skillpoint.skills.evaluate as evaluate
+
+    monkeypatch.setattr(evaluate, "start_skill", lambda *args, **kwargs: None)  # no physics needed
+    a, b = _NoiseRecorder(), _NoiseRecorder()
+    evaluate.evaluate_skill("pick", {"a": a}, episodes=2)
+    evaluate.evaluate_skill("pick", {"b0": _NoiseRecorder(), "b": b}, episodes=2)
+    assert a.draws == b.draws  # same seeds -> same sampling noise, whatever ran first
+    assert a.draws[0] != a.draws[1]  # and each seed has its own

@@ -6,6 +6,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+import torch
 
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.skills.base import Skill
@@ -57,7 +58,8 @@ def evaluate_skill(
     """Run each skill in ``skills`` (row label -> skill) from the same start states.
 
     Every row sees the same seeds and the same handover noise: the start state is rebuilt from the
-    seed for each row.
+    seed for each row, and torch's global RNG (a policy's sampling noise) is seeded from the env seed
+    before each trial, so a row's outcomes do not depend on which rows ran before it.
     """
     noise = noise or HandoverNoise()
     env = GearAssemblyEnv(EnvConfig(task=task, policy_size=(image_size, image_size), scene_size=(64, 64)))
@@ -72,6 +74,7 @@ def evaluate_skill(
                 except HandoverError:
                     results[label].skipped.append(seed)
                     continue
+                torch.manual_seed(seed)
                 result = skill.run(env)
                 trials = results[label]
                 trials.seeds.append(seed)
