@@ -64,7 +64,8 @@ def main() -> None:
             if name in TRAIN_VARIANTS:
                 policy = dataclasses.replace(SKILL_POLICY, **TRAIN_VARIANTS[name])
                 config = TrainConfig(policy=policy, steps=500, num_threads=args.threads)
-                ckpt = train_policy(args.data / f"{skill}.zarr", args.out / "ckpt" / f"{skill}-{name}", config)
+                out = args.out / "ckpt" / f"{skill}-{name}"
+                ckpt = train_policy(args.data / f"{skill}.zarr", out, config)
                 rows[name] = LearnedSkill(skill, ckpt)
             else:
                 rows[name] = with_eval_overrides(skill, base, EVAL_VARIANTS[name])
