@@ -1,8 +1,13 @@
 import json
+import shutil
 
+import torch
 from typer.testing import CliRunner
 
+from skillpoint.agent import AgentConfig
 from skillpoint.cli import app
+from skillpoint.data.collect import CollectConfig, collect
+from skillpoint.runs import RunConfig, run_episode
 
 runner = CliRunner()
 
@@ -31,3 +36,26 @@ def test_run_rejects_an_unknown_skills_spec(tmp_path):
     result = runner.invoke(app, ["run", "--skills", "magic", "--out", str(tmp_path / "r")])
     assert result.exit_code != 0
     assert "learned:DIR" in str(result.exception) or "learned:DIR" in result.output
+
+
+def test_a_learned_run_repeats_exactly_for_its_seed(tmp_path, train_tiny):
+    data = collect(
+        tmp_path / "pick.zarr", CollectConfig(skill="pick", task="gear-1", episodes=1, image_size=32)
+    )
+    ckpt = train_tiny(data.path, tmp_path / "ckpt" / "pick")
+    shutil.copytree(ckpt, tmp_path / "ckpt" / "insert")  # any checkpoint will do: only noise is compared
+    config = RunConfig(
+        task="gear-1",
+        seed=3,
+        skills=f"learned:{tmp_path / 'ckpt'}",
+        agent=AgentConfig(max_iterations=1),
+        scene_size=96,
+        video_size=0,
+    )
+    trajectories = []
+    for name, rng_state in (("a", 1), ("b", 2)):
+        torch.manual_seed(rng_state)  # whatever drew from torch's RNG before must not matter
+        run_episode(config, tmp_path / name)
+        trajectories.append((tmp_path / name / "steps" / "000" / "trajectory.json").read_text())
+    assert len(json.loads(trajectories[0])) > 10  # the skill ran: the policy drove the arm
+    assert trajectories[0] == trajectories[1]

@@ -8,6 +8,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import torch
+
 from skillpoint import __version__
 from skillpoint.agent import AgentConfig, AssemblyAgent, IterationTrace, sim_stages
 from skillpoint.decide import StageOptions
@@ -113,6 +115,7 @@ def run_episode(
     recorder = _Echo(writer, echo) if echo is not None else writer
     try:
         env.reset(seed=config.seed)
+        torch.manual_seed(config.seed)  # learned skills' sampling noise: same seed, same episode
         pointer, reasoner, locate = sim_stages(env, config.stages)
         agent = AssemblyAgent(env, pointer, reasoner, skills, config.agent, locate=locate, recorder=recorder)
         return agent.run()

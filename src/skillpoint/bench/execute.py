@@ -16,6 +16,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import torch
+
 from skillpoint.agent import AgentConfig, AssemblyAgent, sim_stages
 from skillpoint.bench.monolithic import MONOLITHIC_MAX_STEPS, MonolithicPolicy
 from skillpoint.decide import StageOptions
@@ -164,6 +166,7 @@ class _EpisodeRunner:
             size = int(read_checkpoint_config(cfg.monolithic)["policy"]["image_shape"][0])
             env = self._env(size)
             env.reset(seed=seed)
+            torch.manual_seed(seed)  # the policy's sampling noise, as in `skillpoint run`
             success, parts, steps = self.monolithic.run(env)
             return {"success": success, "parts": parts, "steps": steps, "wall_s": time.perf_counter() - t}
         spec = cfg.skills if row.endswith("learned skills") and cfg.skills else "scripted"
@@ -171,6 +174,7 @@ class _EpisodeRunner:
             self.skills[spec] = load_skills(spec)
         env = self._env(skills_image_size(spec))
         env.reset(seed=seed)
+        torch.manual_seed(seed)
         pointer, reasoner, locate = sim_stages(env, cfg.stages)
         agent_cfg = AgentConfig(max_iterations=cfg.max_iterations)
         result = AssemblyAgent(env, pointer, reasoner, self.skills[spec], agent_cfg, locate=locate).run()
