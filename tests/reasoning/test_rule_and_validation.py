@@ -103,6 +103,22 @@ def test_rule_gear_resting_unseated_on_its_shaft_is_not_done():
     assert (d.skill, d.object_id) == ("pick", marker_id(sc, "current", "large gear"))
 
 
+def test_rule_trusts_a_failed_insert_over_markers_that_look_seated():
+    from skillpoint.types import HistoryEntry
+
+    parts = {o: SHAFTS[s] for o, s in GOAL.items()}  # every marker on its goal pixel
+    sc = scene(parts)
+    failed = HistoryEntry(3, "insert", "medium gear", "middle shaft", "failed", "not seated")
+    context = DecisionContext("Assemble the gears.", OBJECTS, LOCATIONS, history=(failed,))
+    d = RuleReasoner().decide(sc, context)
+    assert (d.skill, d.object_id) == ("pick", marker_id(sc, "current", "medium gear"))
+    assert "last insert failed" in d.rationale
+    # a later successful insert of the same gear settles it
+    retried = HistoryEntry(5, "insert", "medium gear", "middle shaft", "success")
+    context = DecisionContext("Assemble the gears.", OBJECTS, LOCATIONS, history=(failed, retried))
+    assert RuleReasoner().decide(sc, context).skill == "done"
+
+
 def test_rule_cannot_decide_without_the_markers_it_needs():
     parts = dict(ON_TABLE)
     del parts["medium gear"]

@@ -6,7 +6,9 @@ tolerance (a fraction of the image diagonal) of its goal marker. Then:
 
 1. Holding a part: insert (or place) it at the current-image location marker nearest the part's goal
    position.
-2. Gripper empty, every part finished: ``done``.
+2. Gripper empty, every part finished: ``done``. A part whose latest insert (or place) failed, as the
+   history says, is not finished whatever the markers show: a gear resting on a shaft tip or jammed
+   half-way lies close to its goal pixel, so the failure report is trusted over the 2-D positions.
 3. Otherwise pick an unfinished part: first one that sits on another part's goal position (it blocks
    that part, e.g. a gear on the wrong shaft), else the first unfinished part in the task's order.
 
@@ -50,6 +52,15 @@ class RuleConfig:
 
 def _dist(a: Marker, b: Marker) -> float:
     return math.hypot(a.u - b.u, a.v - b.v)
+
+
+def _last_put_failed(context: DecisionContext) -> set[str]:
+    """Parts whose most recent insert or place in the history failed."""
+    last: dict[str, bool] = {}
+    for entry in context.history:
+        if entry.skill in ("insert", "place") and entry.object_label is not None:
+            last[entry.object_label] = entry.outcome == "failed"
+    return {part for part, failed in last.items() if failed}
 
 
 def _first_by_label(markers: tuple[Marker, ...], kind: str) -> dict[str, Marker]:
@@ -116,7 +127,8 @@ class RuleReasoner:
             raise DecisionError(
                 f"{TAG} {', '.join(unseen)} marked on the goal image but not on the current image"
             )
-        pending = [o for o in parts if _dist(current[o], goal[o]) > tol]
+        failed = _last_put_failed(context)
+        pending = [o for o in parts if _dist(current[o], goal[o]) > tol or o in failed]
         if not pending:
             return Decision(
                 skill="done",
@@ -129,11 +141,12 @@ class RuleReasoner:
             o: next((p for p in parts if p != o and _dist(current[o], goal[p]) <= tol), None) for o in pending
         }
         choice = next((o for o in pending if occupies[o] is not None), pending[0])
-        why = (
-            f"it sits on the goal position of the {occupies[choice]}"
-            if occupies[choice] is not None
-            else f"it is {_dist(current[choice], goal[choice]):.0f} px from its goal position"
-        )
+        if occupies[choice] is not None:
+            why = f"it sits on the goal position of the {occupies[choice]}"
+        elif choice in failed:
+            why = "its last insert failed, so it is not seated, however close it looks"
+        else:
+            why = f"it is {_dist(current[choice], goal[choice]):.0f} px from its goal position"
         return Decision(
             skill="pick",
             object_id=current[choice].id,
