@@ -33,6 +33,15 @@ def test_save_load_gives_identical_actions_for_fixed_noise(saved, reaching_store
     assert set(meta["normalizer"]) == {"ee_pose", "gripper", "wrench", "action"}
 
 
+def test_loading_leaves_the_global_rng_alone(saved):
+    _, path = saved
+    torch.manual_seed(7)
+    expected = torch.rand(4)
+    torch.manual_seed(7)
+    load_policy(path)  # building the module draws initial weights; the caller's RNG must not see it
+    torch.testing.assert_close(torch.rand(4), expected, rtol=0, atol=0)
+
+
 def test_missing_checkpoint(tmp_path):
     with pytest.raises(CheckpointError, match="skillpoint train"):
         load_policy(tmp_path / "nothing")

@@ -116,7 +116,12 @@ def load_policy(directory: str | Path, device: str | torch.device = "cpu") -> Di
     meta = read_checkpoint_config(directory)
     try:
         config = DiffusionPolicyConfig.from_dict(meta["policy"])
-        policy = DiffusionPolicy(config, meta["normalizer"], hf_encoder_config=meta.get("hf_encoder_config"))
+        # Building the module draws initial weights (overwritten below) from torch's RNG; keep the
+        # caller's RNG untouched, so a seeded episode samples the same whether or not it loads a policy.
+        with torch.random.fork_rng(devices=[]):
+            policy = DiffusionPolicy(
+                config, meta["normalizer"], hf_encoder_config=meta.get("hf_encoder_config")
+            )
     except MissingExtraError:
         raise
     except (SkillpointError, TypeError, ValueError, KeyError) as exc:
