@@ -21,15 +21,13 @@ import json
 from pathlib import Path
 
 from rich.console import Console
-from rich.table import Table
 
 from skillpoint.demo import SKILL_POLICY
 from skillpoint.policy import load_policy
 from skillpoint.policy.config import TrainConfig
 from skillpoint.policy.train import train_policy
-from skillpoint.skills.evaluate import evaluate_skill
+from skillpoint.skills.evaluate import HELD_OUT_SEED, evaluate_skill, trials_table
 from skillpoint.skills.learned import LearnedSkill
-from skillpoint.stats import format_rate
 
 TRAIN_VARIANTS = {"no-crop": {"crop_ratio": 1.0}}
 EVAL_VARIANTS = {"act-4": {"n_action_steps": 4}, "act-2": {"n_action_steps": 2}}
@@ -71,12 +69,8 @@ def main() -> None:
                 rows[name] = with_eval_overrides(skill, base, EVAL_VARIANTS[name])
         trials = evaluate_skill(skill, rows, args.episodes)  # type: ignore[arg-type]
         results[skill] = {label: dataclasses.asdict(t) for label, t in trials.items()}
-        table = Table(title=f"{skill}: held-out seeds 100000..{100000 + args.episodes - 1}, +-2 cm start")
-        table.add_column("variant")
-        table.add_column("success k/n (%) [Wilson 95%]")
-        for label, t in trials.items():
-            table.add_row(label, format_rate(t.k, t.n, interval=True))
-        console.print(table)
+        title = f"{skill}: held-out seeds {HELD_OUT_SEED}..{HELD_OUT_SEED + args.episodes - 1}, +-2 cm start"
+        console.print(trials_table(trials, title, first_column="variant"))
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / "ablations.json"  # merged per skill, so one run per skill can share --out
     merged = {**(json.loads(path.read_text()) if path.exists() else {}), **results}

@@ -17,16 +17,14 @@ import time
 from pathlib import Path
 
 from rich.console import Console
-from rich.table import Table
 
 from skillpoint.data.collect import CollectConfig, collect
 from skillpoint.demo import SKILL_POLICY
 from skillpoint.policy.config import TrainConfig
 from skillpoint.policy.train import train_policy
-from skillpoint.skills.evaluate import evaluate_skill
+from skillpoint.skills.evaluate import HELD_OUT_SEED, evaluate_skill, trials_table
 from skillpoint.skills.learned import LearnedSkill
 from skillpoint.skills.scripted import ScriptedSkill
-from skillpoint.stats import format_rate
 
 BUDGETS = ((10, 500), (50, 2000))
 
@@ -58,12 +56,8 @@ def main() -> None:
             rows[f"learned, {demos} demos x {steps} steps"] = LearnedSkill(skill, ckpt)
         trials = evaluate_skill(skill, rows, args.episodes)  # type: ignore[arg-type]
         results[skill] = {label: dataclasses.asdict(t) for label, t in trials.items()}
-        table = Table(title=f"{skill}: held-out seeds 100000..{100000 + args.episodes - 1}")
-        table.add_column("skill")
-        table.add_column("success k/n (%) [Wilson 95%]")
-        for label, t in trials.items():
-            table.add_row(label, format_rate(t.k, t.n, interval=True))
-        console.print(table)
+        title = f"{skill}: held-out seeds {HELD_OUT_SEED}..{HELD_OUT_SEED + args.episodes - 1}"
+        console.print(trials_table(trials, title, first_column="skill"))
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / "skills.json"  # merged per skill, so one run per skill can share --out
     merged = {**(json.loads(path.read_text()) if path.exists() else {}), **results}

@@ -422,14 +422,12 @@ def eval_skill(
 
     from rich.console import Console
     from rich.progress import Progress
-    from rich.table import Table
 
     from skillpoint.policy.checkpoint import read_checkpoint_config
-    from skillpoint.skills.evaluate import evaluate_skill
+    from skillpoint.skills.evaluate import HELD_OUT_SEED, evaluate_skill, trials_table
     from skillpoint.skills.handover import HandoverNoise
     from skillpoint.skills.learned import LearnedSkill
     from skillpoint.skills.scripted import ScriptedSkill
-    from skillpoint.stats import format_rate
 
     image_size = int(read_checkpoint_config(ckpt)["policy"]["image_shape"][0])
     rows = {f"learned ({ckpt})": LearnedSkill(skill, ckpt)}
@@ -446,12 +444,8 @@ def eval_skill(
             image_size=image_size,
             on_trial=lambda *_: progress.advance(bar),
         )
-    table = Table(title=f"{skill}: held-out seeds from 100000, Move noise +-{noise_xy * 100:.1f} cm")
-    table.add_column("skill")
-    table.add_column("success k/n (%) [Wilson 95%]")
-    for label, trials in results.items():
-        table.add_row(label, format_rate(trials.k, trials.n, interval=True))
-    Console().print(table)
+    title = f"{skill}: held-out seeds from {HELD_OUT_SEED}, Move noise +-{noise_xy * 100:.1f} cm"
+    Console().print(trials_table(results, title))
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps({k: vars(v) for k, v in results.items()}, indent=2))

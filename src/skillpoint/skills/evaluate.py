@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import torch
@@ -85,3 +86,17 @@ def evaluate_skill(
     finally:
         env.close()
     return results
+
+
+def trials_table(trials: dict[str, SkillTrials], title: str, first_column: str = "skill") -> Any:
+    """A `rich.table.Table` of each row's success, k/n (%) with its Wilson 95 % interval."""
+    from rich.table import Table
+
+    from skillpoint.stats import format_rate
+
+    table = Table(title=title)
+    table.add_column(first_column)
+    table.add_column("success k/n (%) [Wilson 95%]")
+    for label, t in trials.items():
+        table.add_row(label, format_rate(t.k, t.n, interval=True))
+    return table
