@@ -34,13 +34,40 @@ app.add_typer(scenes_app, name="scenes")
 app.add_typer(bench_app, name="bench")
 
 
-def main() -> None:
-    """Console-script entry point."""
+def _fail(message: str, code: int) -> None:
+    """Print one ``error:`` line on stderr and exit with ``code``."""
+    typer.secho(f"error: {message}", fg=typer.colors.RED, err=True)
+    sys.exit(code)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Console-script entry point.
+
+    Every error a user can cause ends in exactly one ``error: ...`` line on stderr and exit status 2:
+    a bad option value (click's usage errors included), a missing file, a model server that cannot be
+    used. Ctrl-C exits 130 (the commands that write results keep what finished).
+    """
+    try:  # typer >= 0.19 vendors click as typer._click; older releases use click itself
+        from typer._click import exceptions as click
+    except ImportError:  # pragma: no cover
+        from click import exceptions as click
+
     try:
-        app()
+        code = app(args=argv, standalone_mode=False)
     except SkillpointError as exc:
-        typer.secho(f"error: {exc}", fg=typer.colors.RED, err=True)
-        sys.exit(2)
+        _fail(str(exc), 2)
+    except click.NoArgsIsHelpError as exc:
+        typer.echo(exc.format_message())
+        sys.exit(0)
+    except click.UsageError as exc:
+        where = f" (see '{exc.ctx.command_path} --help')" if exc.ctx is not None else ""
+        _fail(exc.format_message() + where, 2)
+    except click.ClickException as exc:
+        _fail(exc.format_message(), exc.exit_code or 2)
+    except (KeyboardInterrupt, typer.Abort):
+        typer.echo("interrupted", err=True)
+        sys.exit(130)
+    sys.exit(code if isinstance(code, int) else 0)
 
 
 # Commands are added below, grouped by stage. Keep each one thin: parse options, call the stage.
