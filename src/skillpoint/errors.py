@@ -27,11 +27,14 @@ class DecisionError(SkillpointError):
 
     Attributes:
         attempts: the raw model texts of every attempt, oldest first, so nothing is lost.
+        calls: every model call the failed decision made (`skillpoint.types.ModelCall`), so traces and
+            benches count its latency and tokens like a successful one's.
     """
 
-    def __init__(self, message: str, attempts: tuple[str, ...] = ()) -> None:
+    def __init__(self, message: str, attempts: tuple[str, ...] = (), calls: tuple = ()) -> None:
         super().__init__(message)
         self.attempts = attempts
+        self.calls = calls
 
 
 class BackendUnavailableError(SkillpointError):

@@ -98,6 +98,8 @@ class ModelCall:
         usage: token counts as reported by the server (``prompt_tokens``, ``completion_tokens``, ...).
         cached: served from the response cache without a request.
         error: what went wrong, when the call failed.
+        finish_reason: why the server stopped (``stop``, ``length``, ``content_filter``, ...), if known.
+        refusal: the model's refusal text (OpenAI's ``message.refusal``), if it refused.
     """
 
     backend: str
@@ -108,6 +110,8 @@ class ModelCall:
     usage: Mapping[str, int] = field(default_factory=dict)
     cached: bool = False
     error: str | None = None
+    finish_reason: str | None = None
+    refusal: str | None = None
 
 
 @dataclass(frozen=True)
