@@ -1,6 +1,7 @@
 import math
 
 import numpy as np
+import pytest
 
 from skillpoint.sim import constants as C
 from skillpoint.sim import predicates as P
@@ -58,3 +59,80 @@ def test_a_held_gear_does_not_count_until_released():
     x, y = shaft("left")
     held = gear_at(x, y, C.PLATE_TOP_Z, held=True)
     assert not P.task_success({"small": held}, {"small": "left"})
+
+
+# Hand-computed edges. The middle shaft's axis is at (0.0, 0.1) m and the plate top at z = 0.012 m
+# (constants.py: SHAFT_X[1] = 0.0, SHAFT_Y = PLATE_CENTER_XY[1] = 0.1, PLATE_TOP_Z = 2 * 0.006), so a
+# gear at (0.0024, 0.1, 0.012) is 2.4 mm off centre and exactly down. The numbers below are written
+# out rather than computed from the code under test.
+MIDDLE_X, MIDDLE_Y, PLATE_Z = 0.0, 0.1, 0.012
+
+
+def test_the_hand_computed_geometry_matches_the_cell():
+    assert tuple(P.shaft_xy("middle")) == (MIDDLE_X, MIDDLE_Y)
+    assert C.PLATE_TOP_Z == PLATE_Z
+    assert (P.XY_TOL_M, P.Z_TOL_M) == (0.0025, 0.0015)
+
+
+@pytest.mark.parametrize(
+    ("dx", "dy", "seated"),
+    [
+        (0.0024, 0.0, True),  # 2.4 mm off in x: inside 2.5 mm
+        (0.0026, 0.0, False),  # 2.6 mm: outside
+        (0.0, -0.0024, True),
+        (0.0, -0.0026, False),
+        (0.0015, 0.0019, True),  # |(1.5, 1.9)| = sqrt(5.86) = 2.42 mm: the distance, not each axis
+        (0.0015, 0.0021, False),  # |(1.5, 2.1)| = sqrt(6.66) = 2.58 mm, though each axis is < 2.5 mm
+    ],
+)
+def test_centred_within_2_5_mm(dx, dy, seated):
+    assert P.is_seated(gear_at(MIDDLE_X + dx, MIDDLE_Y + dy, PLATE_Z), "middle") is seated
+
+
+@pytest.mark.parametrize(
+    ("z", "seated"),
+    [
+        (0.0134, True),  # 1.4 mm above the plate top: inside 1.5 mm
+        (0.0136, False),  # 1.6 mm above: jammed part-way, not down
+        (0.0106, True),  # 1.4 mm below (contact penetration): still seated
+        (0.0104, False),  # 1.6 mm below: sunk through the plate, not a seated gear
+        (0.0, False),  # at table height under the shaft, 12 mm below the plate top
+    ],
+)
+def test_down_within_1_5_mm_above_or_below_the_plate(z, seated):
+    assert P.is_seated(gear_at(MIDDLE_X, MIDDLE_Y, z), "middle") is seated
+
+
+def test_a_gear_sunk_below_the_plate_is_neither_seated_nor_success():
+    sunk = gear_at(MIDDLE_X, MIDDLE_Y, PLATE_Z - 0.005)  # 5 mm below the plate top
+    assert not P.is_seated(sunk, "middle")
+    assert not P.task_success({"small": sunk}, {"small": "middle"})
+
+
+def _seated(key):
+    x, y = shaft(key)
+    return gear_at(x, y, C.PLATE_TOP_Z)
+
+
+ASSIGNMENT = {"small": "left", "medium": "middle", "large": "right"}
+
+
+def test_task_success_needs_every_assigned_gear_seated():
+    gears = {"small": _seated("left"), "medium": _seated("middle"), "large": _seated("right")}
+    assert P.task_success(gears, ASSIGNMENT)
+    on_table = gear_at(0.05, -0.1, 0.0)
+    for missing in ASSIGNMENT:  # two of three seated is not assembled, whichever one is missing
+        assert not P.task_success({**gears, missing: on_table}, ASSIGNMENT), missing
+    one_seated = {"small": _seated("left"), "medium": on_table, "large": on_table}
+    assert not P.task_success(one_seated, ASSIGNMENT)
+
+
+def test_task_success_fails_on_one_wrong_shaft_one_tip_or_one_held_gear():
+    gears = {"small": _seated("left"), "medium": _seated("middle"), "large": _seated("right")}
+    swapped = {**gears, "medium": _seated("right"), "large": _seated("middle")}
+    assert not P.task_success(swapped, ASSIGNMENT)
+    x, y = shaft("right")
+    on_tip = {**gears, "large": gear_at(x + 0.006, y, C.PLATE_TOP_Z + C.SHAFT_HEIGHT)}
+    assert not P.task_success(on_tip, ASSIGNMENT)
+    still_held = {**gears, "small": gear_at(*shaft("left"), C.PLATE_TOP_Z, held=True)}
+    assert not P.task_success(still_held, ASSIGNMENT)
