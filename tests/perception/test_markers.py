@@ -101,3 +101,61 @@ def test_labels_must_be_asked_names():
         assign_markers(PointingResult(points=(Point("goal", "spacer", 1, 1),)), OBJECTS, LOCATIONS)
     with pytest.raises(ValueError, match="outside"):
         mark(_images(), PointingResult(points=(Point("goal", "large gear", 400, 1),)), OBJECTS, LOCATIONS)
+
+
+def _keep_out(u, v, gap):
+    """Hand-written twin of the layout's rule: pixels within gap - 1 of a point belong to its dot."""
+    return (round(u) - gap + 1, round(v) - gap + 1, round(u) + gap, round(v) + gap)
+
+
+def _overlap(a, b):
+    return max(0, min(a[2], b[2]) - max(a[0], b[0])) * max(0, min(a[3], b[3]) - max(a[1], b[1]))
+
+
+def test_a_label_goes_round_another_marker_s_dot():
+    # A's first choice, NE, would be (100 + 8, 100 - 8 - 24) = (108, 68) to (138, 92): it holds B's
+    # dot at (120, 80). NW, (100 - 8 - 30, 68) to (92, 92), is free, so A's label goes there. B's NE,
+    # (128, 48) to (158, 72), touches neither A's dot nor A's box.
+    boxes = layout_labels([(100.0, 100.0), (120.0, 80.0)], [(30, 24)] * 2, 320, 240, gap=8)
+    assert boxes == [(62, 68, 92, 92), (128, 48, 158, 72)]
+
+
+GRID = [(100.0 + 20 * i, 100.0 + 20 * j) for j in range(3) for i in range(3)]
+"""Nine dots 20 px apart: every label's eight nearest positions cover a dot or another label."""
+
+
+def test_no_label_covers_a_dot_in_a_dense_cluster():
+    boxes = layout_labels(GRID, [(30, 24)] * len(GRID), 256, 256, gap=8)
+    for i, box in enumerate(boxes):
+        assert 0 <= box[0] < box[2] <= 256 and 0 <= box[1] < box[3] <= 256
+        for j, (u, v) in enumerate(GRID):
+            assert _overlap(box, _keep_out(u, v, 8)) == 0, (i, box, j)
+
+
+def test_a_label_that_cannot_stay_beside_its_dot_moves_out_rather_than_cover_one():
+    # The grid's centre (120, 120), laid out first: each of its eight positions at distance 8 holds a
+    # neighbour's dot (NE (128, 88)-(158, 112) holds (140, 100), N (105, 88)-(135, 112) holds
+    # (120, 100), ...). One box size further out, NE is (120 + 8 + 30, 120 - 8 - 2 * 24) = (158, 64)
+    # to (188, 88), clear of every dot: the label goes there, its leader line crossing under a dot.
+    boxes = layout_labels([GRID[4], *GRID[:4], *GRID[5:]], [(30, 24)] * 9, 256, 256, gap=8)
+    assert boxes[0] == (158, 64, 188, 88)
+
+
+def test_every_dot_of_a_dense_cluster_is_drawn_whole():
+    # Drawn markers: a dot's disc looks exactly as it does with its marker alone on the image (leader
+    # lines are drawn under the dots, so only a label box could change it).
+    from skillpoint.perception.markers import draw_markers
+    from skillpoint.types import Marker
+
+    image = np.full((256, 256, 3), 90, np.uint8)
+    markers = [
+        Marker(id=i + 1, image="current", label="small gear", u=u, v=v, kind="object")
+        for i, (u, v) in enumerate(GRID)
+    ]
+    drawn = draw_markers(image, markers)
+    ys, xs = np.mgrid[0:256, 0:256]
+    radius = 4  # inside the 5 px halo a 256 px image gets (font 12 px: dot 3 + 2 x border 1)
+    for m in markers:
+        alone = draw_markers(image, [m])
+        disc = (xs - round(m.u)) ** 2 + (ys - round(m.v)) ** 2 <= radius**2
+        assert np.array_equal(drawn[disc], alone[disc]), m.id

@@ -4,8 +4,8 @@ Each point becomes a marker with one id in a single id space across the three im
 point order, so the same points give the same ids). A marker is a dot at the exact pixel (the kind's
 colour inside a black ring and a white halo, visible on light and dark backgrounds) and a number in a
 box beside it, joined by a leader line. Objects (parts) are yellow, locations (places) are cyan.
-Number boxes are kept inside the image and placed apart from other boxes and dots where possible
-(greedy over eight positions around the dot). Same input, same pixels.
+Number boxes are kept inside the image, never over a dot where one of the positions tried is free
+(`layout_labels`), and apart from other boxes where possible. Same input, same pixels.
 """
 
 from __future__ import annotations
@@ -99,48 +99,76 @@ def _clamp(box: Box, width: int, height: int) -> Box:
     return x0, y0, x0 + w, y0 + h
 
 
+_DIRECTIONS = ((1, -1), (-1, -1), (1, 1), (-1, 1), (1, 0), (-1, 0), (0, -1), (0, 1))
+"""(x, y) sign of each label position around its dot: NE, NW, SE, SW, E, W, N, S (image y points down)."""
+
+LABEL_RINGS = 3
+"""Distances tried, nearest first: ``gap`` from the dot, then one and two box sizes further out."""
+
+
+def _keep_out(u: float, v: float, gap: int) -> Box:
+    """The square around a dot that no label may cover: the pixels within ``gap - 1`` of the point.
+
+    A drawn dot reaches ``gap - 2``; a box at distance ``gap``, where the layout puts it, does not
+    touch its own dot's square.
+    """
+    cu, cv = round(u), round(v)
+    return cu - gap + 1, cv - gap + 1, cu + gap, cv + gap
+
+
+def _start(centre: int, sign: int, size: int, gap: int, ring: int) -> int:
+    """Where a box starts along one axis: centred on the dot (sign 0), or after / before it (+1 / -1)."""
+    if sign == 0:
+        return centre - size // 2
+    if sign > 0:
+        return centre + gap + ring * size
+    return centre - gap - (ring + 1) * size
+
+
 def layout_labels(
     points: Sequence[tuple[float, float]], sizes: Sequence[tuple[int, int]], width: int, height: int, gap: int
 ) -> list[Box]:
-    """Where each number box goes: inside the image, away from other boxes and dots where possible.
+    """Where each number box goes: inside the image, never over a dot where a free position exists.
 
-    Greedy in input order: of eight positions around the point (NE, NW, SE, SW, E, W, N, S), take the
-    one with the least overlap with boxes already placed and with every dot (first wins ties); a
-    position that leaves the image is clamped back in and counts against itself by the area it lost.
+    Greedy in input order. Each box tries eight positions around its point (NE, NW, SE, SW, E, W, N,
+    S) at distance ``gap``; a position that leaves the image is clamped back in. It takes the one that
+    covers the least of every dot's keep-out square (its own included), then the one with the least
+    (4 x the area lost to clamping + 2 x the overlap with boxes already placed), then the earliest. If
+    none of the eight is free (no dot, no box, no clamping), the same eight are tried one and then two
+    box sizes further out (the leader line still joins box and dot), and the best of all tried wins in
+    the same order. So a box covers a dot only when all ``8 * LABEL_RINGS`` positions do.
 
     Args:
         points: (u, v) of each marker.
         sizes: (width, height) of each box.
         width: image width.
         height: image height.
-        gap: distance from the point to the nearest box edge, pixels.
+        gap: distance from the point to the nearest box edge, pixels (>= 2).
+
+    Returns:
+        One (x0, y0, x1, y1) box per point, inclusive-exclusive, inside the image.
     """
-    dots = [(round(u) - gap, round(v) - gap, round(u) + gap + 1, round(v) + gap + 1) for u, v in points]
+    dots = [_keep_out(u, v, gap) for u, v in points]
+    image: Box = (0, 0, width, height)
     placed: list[Box] = []
     for (u, v), (bw, bh) in zip(points, sizes, strict=True):
         cu, cv = round(u), round(v)
-        left, right, top, bottom = cu - gap - bw, cu + gap, cv - gap - bh, cv + gap
-        candidates = [
-            (right, top),  # NE
-            (left, top),  # NW
-            (right, bottom),  # SE
-            (left, bottom),  # SW
-            (right, cv - bh // 2),  # E
-            (left, cv - bh // 2),  # W
-            (cu - bw // 2, top),  # N
-            (cu - bw // 2, bottom),  # S
-        ]
-        best: tuple[int, int, Box] | None = None
-        for rank, (x0, y0) in enumerate(candidates):
-            raw: Box = (x0, y0, x0 + bw, y0 + bh)
-            box = _clamp(raw, width, height)
-            cost = (bw * bh - _overlap(raw, (0, 0, width, height))) * 4
-            cost += sum(_overlap(box, other) for other in placed) * 2
-            cost += sum(_overlap(box, dot) for dot in dots)
-            if best is None or (cost, rank) < best[:2]:
-                best = (cost, rank, box)
+        best: tuple[int, int, int, Box] | None = None
+        for ring in range(LABEL_RINGS):
+            for i, (sx, sy) in enumerate(_DIRECTIONS):
+                x0, y0 = _start(cu, sx, bw, gap, ring), _start(cv, sy, bh, gap, ring)
+                raw: Box = (x0, y0, x0 + bw, y0 + bh)
+                box = _clamp(raw, width, height)
+                covered = sum(_overlap(box, dot) for dot in dots)
+                cost = (bw * bh - _overlap(raw, image)) * 4 + sum(_overlap(box, b) for b in placed) * 2
+                key = (covered, cost, ring * len(_DIRECTIONS) + i)
+                if best is None or key < best[:3]:
+                    best = (*key, box)
+            assert best is not None
+            if best[:2] == (0, 0):
+                break
         assert best is not None
-        placed.append(best[2])
+        placed.append(best[3])
     return placed
 
 
