@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from mocks.chat_server import Reply, ScriptedChatServer
 from skillpoint.cli import app
 from skillpoint.errors import ScenePackError
 from skillpoint.geometry import CameraModel
@@ -16,7 +17,6 @@ from skillpoint.scenepack import (
     write_scene_pack,
 )
 from skillpoint.types import Decision, SceneImages
-from skillpoint.vlm.scripted_server import Reply, ScriptedChatServer
 
 OBJECTS = ["small gear", "large gear"]
 LOCATIONS = ["left shaft", "right shaft"]

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from mocks.chat_server import Reply, ScriptedChatServer
 from skillpoint.bench.select import (
     RESULTS_FILE,
     TRIALS_FILE,
@@ -24,7 +25,6 @@ from skillpoint.perception import OraclePointer, mark
 from skillpoint.reasoning import REASONERS, RuleReasoner
 from skillpoint.scenepack import ScenePackSpec, load_scene_pack, write_scene_pack
 from skillpoint.types import Decision, SceneImages
-from skillpoint.vlm.scripted_server import Reply, ScriptedChatServer
 
 OBJECTS = ["small gear", "large gear"]
 LOCATIONS = ["left shaft", "right shaft"]

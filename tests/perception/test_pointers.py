@@ -5,6 +5,7 @@ import time
 import numpy as np
 import pytest
 
+from mocks.chat_server import Reply, ScriptedChatServer
 from skillpoint.errors import BackendUnavailableError, ConfigError
 from skillpoint.perception import (
     POINTERS,
@@ -16,7 +17,6 @@ from skillpoint.perception import (
 )
 from skillpoint.types import SceneImages
 from skillpoint.vlm import VLMConfig
-from skillpoint.vlm.scripted_server import Reply, ScriptedChatServer
 
 OBJECTS = ["small gear", "large gear"]
 LOCATIONS = ["left shaft", "right shaft"]

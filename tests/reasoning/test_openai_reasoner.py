@@ -2,13 +2,13 @@ import json
 
 import pytest
 
+from mocks.chat_server import Reply, ScriptedChatServer
 from skillpoint.errors import BackendUnavailableError, DecisionError
 from skillpoint.primitives import PRIMITIVES
 from skillpoint.reasoning import OpenAIReasoner, OpenAIReasonerConfig, decision_schema, render_prompt
 from skillpoint.reasoning.prompt import describe_primitives
 from skillpoint.types import HistoryEntry
 from skillpoint.vlm import VLMConfig
-from skillpoint.vlm.scripted_server import Reply, ScriptedChatServer
 
 from .test_rule_and_validation import ON_TABLE, ctx, marker_id, scene
 

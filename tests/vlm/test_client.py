@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from mocks.chat_server import Reply, ScriptedChatServer
 from skillpoint.errors import BackendUnavailableError, ConfigError
 from skillpoint.vlm import JsonSchema, Turn, VLMClient, VLMConfig, encode_png, is_reasoning_model, profile_for
-from skillpoint.vlm.scripted_server import Reply, ScriptedChatServer
 
 SECRET = "sk-leak-check-not-a-real-key-0042"
 KEY_ENV = "SKILLPOINT_TEST_KEY"
