@@ -9,18 +9,101 @@ those frames repeat the first / last frame. So every step from the first to the 
 
 The whole store is read into memory once (10 demonstrations of 3 cameras at 96x96 are ~100-200 MB),
 images transposed to channels-first uint8; `get_batch` gathers a batch with one index operation.
+
+Demonstrations come from a `DemoSource`: a zarr `DemoStore`, or a local LeRobotDataset v3.0 named
+``lerobot:DIR`` (`skillpoint.data.lerobot`); `open_demos` opens either from its name.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 import torch
 
 from skillpoint.data.store import ACTION_KEY, DemoStore
-from skillpoint.errors import DatasetError
+from skillpoint.errors import ConfigError, DatasetError
+
+LEROBOT_PREFIX = "lerobot:"
+"""Data named ``lerobot:DIR`` is a local LeRobotDataset v3.0 directory; anything else a zarr store."""
+
+
+class DemoSource(Protocol):
+    """Demonstrations as training reads them: per-step arrays of all episodes, concatenated in time.
+
+    `DemoStore` is one; `skillpoint.data.lerobot.LeRobotSource` (a LeRobot dataset through a key map)
+    is another.
+    """
+
+    path: Path
+
+    @property
+    def keys(self) -> tuple[str, ...]:
+        """The per-step keys it has."""
+        ...
+
+    @property
+    def n_episodes(self) -> int:
+        """Number of episodes."""
+        ...
+
+    @property
+    def n_steps(self) -> int:
+        """Number of steps over all episodes."""
+        ...
+
+    @property
+    def episode_ends(self) -> np.ndarray:
+        """(E,) int64 cumulative episode ends."""
+        ...
+
+    @property
+    def skill(self) -> str:
+        """What was demonstrated (a progress-bar label)."""
+        ...
+
+    @property
+    def control_hz(self) -> float:
+        """Control rate of the steps, Hz."""
+        ...
+
+    def shape(self, key: str) -> tuple[int, ...]:
+        """Per-step shape of a key."""
+        ...
+
+    def read(self, key: str) -> np.ndarray:
+        """Every step of one key, in memory: (n_steps, ...)."""
+        ...
+
+
+def open_demos(
+    data: str | Path, key_map: Mapping[str, str] | None = None, keys: Sequence[str] = ()
+) -> DemoSource:
+    """Open demonstrations by name: a zarr store path, or ``lerobot:DIR`` for a local LeRobot dataset.
+
+    Args:
+        data: the store path, or ``lerobot:`` followed by the LeRobot dataset's directory.
+        key_map: for ``lerobot:DIR`` only, ``{LeRobot key: skillpoint key}`` (see `skillpoint.data.lerobot`;
+            not needed for a dataset skillpoint exported).
+        keys: keys the caller will read; a LeRobot dataset with nothing for one of them is refused here,
+            with its LeRobot keys in the message.
+
+    Raises:
+        DatasetError: no such store or dataset, or (LeRobot) a key with no source.
+        ConfigError: a key map for a zarr store, or a malformed one.
+    """
+    text = str(data)
+    if text.startswith(LEROBOT_PREFIX):
+        from skillpoint.data.lerobot import open_lerobot  # pyarrow and av: the lerobot extra
+
+        return open_lerobot(text[len(LEROBOT_PREFIX) :], key_map, required=keys)
+    if key_map:
+        raise ConfigError(
+            f"a key map applies to lerobot:DIR data; {text} is a zarr store, whose keys are ours"
+        )
+    return DemoStore.open(data)
 
 
 def split_episodes(n_episodes: int, val_fraction: float, seed: int = 0) -> tuple[list[int], list[int]]:
@@ -45,7 +128,7 @@ def split_episodes(n_episodes: int, val_fraction: float, seed: int = 0) -> tuple
 
 
 class SequenceDataset(torch.utils.data.Dataset):
-    """Windows of observations and actions from a demonstration store.
+    """Windows of observations and actions from demonstrations.
 
     An item (and, with a leading batch axis, a batch) is a dict:
 
@@ -54,7 +137,7 @@ class SequenceDataset(torch.utils.data.Dataset):
     - ``action``: float32 (horizon, A), raw (the policy normalises).
 
     Args:
-        store: an open store or its path.
+        store: an open `DemoSource` or its name (`open_demos`).
         image_keys: cameras to read.
         lowdim_keys: low-dimensional observation keys to read.
         n_obs_steps: observation frames per sample.
@@ -65,7 +148,7 @@ class SequenceDataset(torch.utils.data.Dataset):
 
     def __init__(
         self,
-        store: DemoStore | str | Path,
+        store: DemoSource | str | Path,
         image_keys: Sequence[str],
         lowdim_keys: Sequence[str],
         n_obs_steps: int = 2,
@@ -73,7 +156,7 @@ class SequenceDataset(torch.utils.data.Dataset):
         n_action_steps: int = 8,
         episodes: Sequence[int] | None = None,
     ) -> None:
-        store = store if isinstance(store, DemoStore) else DemoStore.open(store)
+        store = open_demos(store) if isinstance(store, (str, Path)) else store
         if store.n_episodes == 0:
             raise DatasetError(f"{store.path} has no finished episode; record some with skillpoint collect")
         missing = [k for k in (*image_keys, *lowdim_keys, ACTION_KEY) if k not in store.keys]

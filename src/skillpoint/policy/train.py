@@ -1,4 +1,7 @@
-"""Train a Diffusion Policy on a demonstration store: one explicit loop, checkpoints, resume.
+"""Train a Diffusion Policy on demonstrations: one explicit loop, checkpoints, resume.
+
+The demonstrations are a zarr store or a local LeRobotDataset v3.0 (``lerobot:DIR``), both opened by
+`skillpoint.data.dataset.open_demos`.
 
 Output directory layout::
 
@@ -20,6 +23,7 @@ import math
 import os
 import shutil
 import time
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -27,8 +31,8 @@ import torch
 from diffusers.optimization import get_scheduler
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from skillpoint.data.dataset import SequenceDataset, split_episodes
-from skillpoint.data.store import ACTION_KEY, DemoStore
+from skillpoint.data.dataset import DemoSource, SequenceDataset, open_demos, split_episodes
+from skillpoint.data.store import ACTION_KEY
 from skillpoint.errors import CheckpointError, ConfigError
 from skillpoint.policy.checkpoint import CONFIG_NAME, WEIGHTS_NAME, read_checkpoint_config, save_policy
 from skillpoint.policy.config import DiffusionPolicyConfig, TrainConfig
@@ -39,8 +43,8 @@ STATE_NAME = "training_state.pt"
 CHECKPOINTS_DIR = "checkpoints"
 
 
-def resolve_policy_config(config: DiffusionPolicyConfig, store: DemoStore) -> DiffusionPolicyConfig:
-    """Fill the data-dependent fields (low-dim sizes, action size, image shape) from the store.
+def resolve_policy_config(config: DiffusionPolicyConfig, store: DemoSource) -> DiffusionPolicyConfig:
+    """Fill the data-dependent fields (low-dim sizes, action size, image shape) from the data.
 
     Raises:
         DatasetError: the store lacks a key the config names, or its cameras differ in size.
@@ -100,14 +104,19 @@ def train_policy(
     out_dir: str | Path,
     config: TrainConfig | None = None,
     progress: bool = True,
+    key_map: Mapping[str, str] | None = None,
 ) -> Path:
-    """Train (or resume training) a policy on one demonstration store.
+    """Train (or resume training) a policy on one set of demonstrations.
 
     Args:
-        data_path: the zarr store written by ``skillpoint collect``.
+        data_path: the zarr store written by ``skillpoint collect``, or ``lerobot:DIR`` for a local
+            LeRobotDataset v3.0 directory.
         out_dir: the run directory; its top level holds the latest checkpoint.
         config: the training config (defaults: the paper's 500 steps).
         progress: show a progress bar.
+        key_map: for ``lerobot:DIR``, ``{LeRobot key: skillpoint key}`` over the dataset's own
+            mapping (`skillpoint.data.lerobot`), e.g. ``{"observation.state[0:4]": "ee_pose"}``; a
+            dataset skillpoint exported needs none. Recorded in each checkpoint's ``extra["data"]``.
 
     Returns:
         ``out_dir``, which `load_policy` loads.
@@ -124,7 +133,8 @@ def train_policy(
         cfg = dataclasses.replace(cfg, precision="bf16" if native_bf16(device) else "fp32")
     autocast = dict(device_type=device.type, dtype=torch.bfloat16, enabled=cfg.precision == "bf16")
 
-    store = DemoStore.open(data_path)
+    needed = (*cfg.policy.image_keys, *cfg.policy.lowdim_keys, ACTION_KEY)
+    store = open_demos(data_path, key_map, keys=needed)
     policy_cfg = resolve_policy_config(cfg.policy, store)
     cfg = dataclasses.replace(cfg, policy=policy_cfg)
     train_eps, val_eps = split_episodes(store.n_episodes, cfg.val_fraction, cfg.seed)
@@ -137,7 +147,9 @@ def train_policy(
     )
     dataset = SequenceDataset(store, episodes=train_eps, **data_kw)
     val_dataset = SequenceDataset(store, episodes=val_eps, **data_kw) if val_eps else None
-    data_id = {"path": str(Path(data_path).resolve()), "episodes": store.n_episodes, "steps": store.n_steps}
+    data_id = {"path": str(store.path.resolve()), "episodes": store.n_episodes, "steps": store.n_steps}
+    if key_map:
+        data_id["key_map"] = dict(key_map)
 
     torch.manual_seed(cfg.seed)
     batch_rng = torch.Generator().manual_seed(cfg.seed)
