@@ -63,3 +63,135 @@ def test_cli_passes_the_scene_size_and_prints_the_table(tmp_path):
     assert result.exit_code == 0, result.output
     assert json.loads((tmp_path / "config.json").read_text())["scene_size"] == 96
     assert "scripted skills" in result.output and "1/1" in result.output
+
+
+# Resume: the episode log, with the simulator faked out (each "episode" is instant and its outcome is
+# fixed by its seed), so each test says exactly which (row, seed) pairs ran.
+
+SCRIPTED = "rule reasoner + scripted skills (upper bound)"
+MONOLITHIC = "monolithic policy (no VLM)"
+FIRST = 100_000
+
+
+class FakeEpisodes:
+    """Stands in for `_EpisodeRunner.run`: even seeds assemble, odd ones do not; logs what ran.
+
+    Attributes:
+        ran: (row, seed) of every episode run, in order.
+        interrupt_at: raise KeyboardInterrupt instead of finishing the episode with this 1-based
+            number (a Ctrl-C mid-episode), or None.
+    """
+
+    def __init__(self) -> None:
+        self.ran: list[tuple[str, int]] = []
+        self.interrupt_at: int | None = None
+
+    def __call__(self, row, seed):  # set on the class, so no runner argument
+        if self.interrupt_at == len(self.ran) + 1:
+            raise KeyboardInterrupt
+        self.ran.append((row, seed))
+        return {"success": seed % 2 == 0, "parts": {"medium gear": seed % 2 == 0}, "wall_s": 0.0}
+
+
+@pytest.fixture
+def fake_episodes(monkeypatch):
+    from skillpoint.bench import execute
+
+    fake = FakeEpisodes()
+    monkeypatch.setattr(execute._EpisodeRunner, "run", fake)
+    return fake
+
+
+def _config(episodes, monolithic=False):
+    return ExecuteConfig(task="gear-1", episodes=episodes, monolithic="mono" if monolithic else None)
+
+
+def _logged(out):
+    return [(r["row"], r["seed"]) for r in map(json.loads, (out / "episodes.jsonl").read_text().splitlines())]
+
+
+def _results(out):
+    return {r["row"]: (r["k"], r["n"]) for r in json.loads((out / "results.json").read_text())["rows"]}
+
+
+def test_fewer_episodes_after_more_runs_nothing_and_counts_only_the_seeds_asked_for(tmp_path, fake_episodes):
+    run_execute(_config(3), tmp_path)
+    assert fake_episodes.ran == [(SCRIPTED, FIRST), (SCRIPTED, FIRST + 1), (SCRIPTED, FIRST + 2)]
+    rows = run_execute(_config(1), tmp_path)
+    assert len(fake_episodes.ran) == 3  # nothing ran again
+    assert [e["seed"] for e in rows[0].episodes] == [FIRST] and (rows[0].k, rows[0].n) == (1, 1)
+    assert _results(tmp_path) == {SCRIPTED: (1, 1)}
+    rows = run_execute(_config(2), tmp_path)
+    assert len(fake_episodes.ran) == 3 and (rows[0].k, rows[0].n) == (1, 2)  # seed 100001 fails
+
+
+def test_a_torn_last_line_is_trimmed_and_only_its_episode_runs_again(tmp_path, fake_episodes):
+    run_execute(_config(2), tmp_path)
+    log = tmp_path / "episodes.jsonl"
+    first, second = log.read_text().splitlines(keepends=True)
+    log.write_text(first + second[: len(second) // 2])  # killed while writing seed 100001's line
+    rows = run_execute(_config(3), tmp_path)
+    assert fake_episodes.ran[2:] == [(SCRIPTED, FIRST + 1), (SCRIPTED, FIRST + 2)]
+    assert _logged(tmp_path) == [(SCRIPTED, FIRST), (SCRIPTED, FIRST + 1), (SCRIPTED, FIRST + 2)]
+    assert (rows[0].k, rows[0].n) == (2, 3)
+    run_execute(_config(3), tmp_path)  # the rewritten records are whole: nothing runs a third time
+    assert len(fake_episodes.ran) == 4
+
+
+def test_a_duplicated_line_counts_once(tmp_path, fake_episodes):
+    run_execute(_config(2), tmp_path)
+    log = tmp_path / "episodes.jsonl"
+    lines = log.read_text().splitlines(keepends=True)
+    log.write_text("".join([*lines, lines[0]]))  # e.g. two runs into one --out at once
+    rows = run_execute(_config(2), tmp_path)
+    assert len(fake_episodes.ran) == 2
+    assert [e["seed"] for e in rows[0].episodes] == [FIRST, FIRST + 1] and (rows[0].k, rows[0].n) == (1, 2)
+    assert _results(tmp_path) == {SCRIPTED: (1, 2)}
+
+
+def test_an_interrupt_keeps_the_finished_episodes_and_a_rerun_runs_only_the_rest(tmp_path, fake_episodes):
+    def stop_after_the_second(row, seed, record):
+        if (row, seed) == (SCRIPTED, FIRST):  # the second episode: both rows of seed 100000 are done
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_execute(_config(3, monolithic=True), tmp_path, on_episode=stop_after_the_second)
+    assert _logged(tmp_path) == [(MONOLITHIC, FIRST), (SCRIPTED, FIRST)]
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert results["complete"] is False
+    assert _results(tmp_path) == {MONOLITHIC: (1, 1), SCRIPTED: (1, 1)}
+
+    fake_episodes.interrupt_at = 5  # Ctrl-C inside the fifth episode run (monolithic, seed 100002)
+    with pytest.raises(KeyboardInterrupt):
+        run_execute(_config(3, monolithic=True), tmp_path)
+    assert fake_episodes.ran[2:] == [(MONOLITHIC, FIRST + 1), (SCRIPTED, FIRST + 1)]
+    assert _results(tmp_path) == {MONOLITHIC: (1, 2), SCRIPTED: (1, 2)}
+
+    fake_episodes.interrupt_at = None
+    rows = run_execute(_config(3, monolithic=True), tmp_path)
+    assert fake_episodes.ran[4:] == [(MONOLITHIC, FIRST + 2), (SCRIPTED, FIRST + 2)]
+    assert [(r.k, r.n) for r in rows] == [(2, 3), (2, 3)]
+    assert json.loads((tmp_path / "results.json").read_text())["complete"] is True
+    assert len(_logged(tmp_path)) == len(set(_logged(tmp_path))) == 6
+
+
+def test_ctrl_c_through_the_cli_exits_130_and_writes_the_results(tmp_path, fake_episodes, capsys):
+    from skillpoint.cli import main
+
+    fake_episodes.interrupt_at = 2
+    args = ["bench", "execute", "--task", "gear-1", "--episodes", "2", "--out", str(tmp_path)]
+    with pytest.raises(SystemExit) as stop:
+        main(args)
+    assert stop.value.code == 130
+    assert "Traceback" not in capsys.readouterr().err
+    assert _logged(tmp_path) == [(SCRIPTED, FIRST)] and _results(tmp_path) == {SCRIPTED: (1, 1)}
+
+
+def test_a_log_without_its_config_or_with_other_settings_is_refused(tmp_path, fake_episodes):
+    run_execute(_config(1), tmp_path)
+    with pytest.raises(ConfigError, match=r"max_iterations: 12 there, 3 now"):
+        run_execute(ExecuteConfig(task="gear-1", episodes=1, max_iterations=3), tmp_path)
+    (tmp_path / "config.json").unlink()
+    with pytest.raises(ConfigError, match=r"episodes\.jsonl but no config\.json"):
+        run_execute(_config(1), tmp_path)
+    assert len(fake_episodes.ran) == 1

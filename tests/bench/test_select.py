@@ -223,7 +223,7 @@ def test_a_torn_log_line_is_dropped_and_rerun(packs, tmp_path, counting):
     log = out / TRIALS_FILE
     lines = log.read_text().splitlines(keepends=True)
     log.write_text(lines[0] + lines[1][: len(lines[1]) // 2])  # a crash mid-write
-    assert len(TrialLog(log).records) == 1
+    assert len(TrialLog(log, lambda r: (r["column"], r["pack"], r["trial"])).records) == 1
     assert log.read_text() == lines[0]
     results = run_select(config, out)
     assert counting.calls == 3 and results.complete

@@ -3,15 +3,16 @@
 Rows, all on the same held-out seeds: (a) the proposed system, a reasoner choosing primitives that
 learned skills execute; (b) the monolithic baseline, one policy of the same architecture trained on
 whole-task demonstrations with the same budget; (c) the same reasoner with scripted skills (the upper
-bound of execution). Each episode's outcome is appended to ``episodes.jsonl`` as soon as it ends, so an
-interrupted bench continues where it stopped; ``results.json`` holds the summary table.
+bound of execution). Each episode's outcome is appended to ``episodes.jsonl`` as soon as it ends
+(`skillpoint.bench.trials.TrialLog`, keyed by (row, seed)), so an interrupted bench continues where it
+stopped; ``results.json`` holds the summary table of the requested seeds.
 """
 
 from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,6 +21,7 @@ import torch
 
 from skillpoint.agent import AgentConfig, AssemblyAgent, sim_stages
 from skillpoint.bench.monolithic import MONOLITHIC_MAX_STEPS, MonolithicPolicy
+from skillpoint.bench.trials import TrialLog, write_json
 from skillpoint.decide import StageOptions
 from skillpoint.errors import ConfigError
 from skillpoint.runs import skills_image_size
@@ -188,6 +190,50 @@ class _EpisodeRunner:
         }
 
 
+CONFIG_FILE = "config.json"
+EPISODES_FILE = "episodes.jsonl"
+RESULTS_FILE = "results.json"
+
+EpisodeKey = tuple[str, int]
+"""(row label, seed): an episode's identity in ``episodes.jsonl``."""
+
+
+def _episode_key(record: Mapping[str, Any]) -> EpisodeKey:
+    return (str(record["row"]), int(record["seed"]))
+
+
+def _open_output(out: Path, config: ExecuteConfig) -> TrialLog[EpisodeKey]:
+    """Create ``config.json`` or check the request against it; open the episode log.
+
+    Raises:
+        ConfigError: ``out`` holds a bench with other settings, an unreadable ``config.json``, or
+            episodes without their ``config.json``.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    cfg_path = out / CONFIG_FILE
+    wanted = json.loads(json.dumps(config.to_json()))
+    if cfg_path.is_file():
+        try:
+            stored = json.loads(cfg_path.read_text(encoding="utf-8"))
+        except ValueError as exc:
+            raise ConfigError(f"{cfg_path} is not valid JSON ({exc}); use another --out") from None
+        if stored != wanted:
+            diff = ", ".join(
+                f"{k}: {stored.get(k)!r} there, {wanted.get(k)!r} now"
+                for k in sorted(set(stored) | set(wanted))
+                if stored.get(k) != wanted.get(k)
+            )
+            raise ConfigError(
+                f"{out} holds an execute bench with other settings ({diff}); use another --out, "
+                f"or rerun with the settings in {cfg_path}"
+            )
+    elif (out / EPISODES_FILE).exists():
+        raise ConfigError(f"{out} has {EPISODES_FILE} but no {CONFIG_FILE}; use another --out")
+    else:
+        write_json(cfg_path, wanted)
+    return TrialLog(out / EPISODES_FILE, _episode_key)
+
+
 def run_execute(
     config: ExecuteConfig,
     out: str | Path,
@@ -195,47 +241,50 @@ def run_execute(
 ) -> list[Row]:
     """Run (or continue) experiment 2 into ``out``; returns the rows.
 
+    Each finished episode is appended to ``episodes.jsonl`` (fsynced) before the next one starts.
+    A rerun into the same ``out`` runs only the (row, seed) pairs the log lacks: an interrupted
+    bench continues where it stopped, ``episodes=10`` after ``episodes=5`` runs seeds 5-9, and
+    ``episodes=2`` after ``episodes=5`` runs nothing and counts the first two seeds only. However
+    the run ends (finished, Ctrl-C, an error), ``results.json`` is written from the episodes
+    finished, then the exception, if any, propagates.
+
+    Args:
+        config: what to run.
+        out: the output directory.
+        on_episode: called with (row, seed, record) after each episode is logged.
+
     Raises:
         ConfigError: ``out`` holds a bench run with other settings.
     """
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    cfg_path, log_path = out / "config.json", out / "episodes.jsonl"
-    wanted = config.to_json()
-    if cfg_path.is_file():
-        if json.loads(cfg_path.read_text()) != json.loads(json.dumps(wanted)):
-            raise ConfigError(f"{out} holds an execute bench with other settings; use another --out")
-    else:
-        cfg_path.write_text(json.dumps(wanted, indent=2) + "\n")
-    rows = {label: Row(label) for label in config.rows()}
-    done: set[tuple[str, int]] = set()
-    if log_path.is_file():
-        for line in log_path.read_text().splitlines():
-            try:
-                rec = json.loads(line)
-            except ValueError:
-                continue  # a line cut by an interruption
-            if rec.get("row") in rows and rec["seed"] < config.first_seed + config.episodes:
-                rows[rec["row"]].episodes.append(rec)
-                done.add((rec["row"], rec["seed"]))
+    episode_log = _open_output(out, config)
+    seeds = range(config.first_seed, config.first_seed + config.episodes)
+    labels = config.rows()
     runner = _EpisodeRunner(config)
     try:
-        with log_path.open("a") as log:
-            for i in range(config.episodes):
-                seed = config.first_seed + i
-                for label in rows:
-                    if (label, seed) in done:
-                        continue
-                    rec = {"row": label, "seed": seed, **runner.run(label, seed)}
-                    log.write(json.dumps(rec) + "\n")
-                    log.flush()
-                    rows[label].episodes.append(rec)
-                    if on_episode is not None:
-                        on_episode(label, seed, rec)
+        for seed in seeds:
+            for label in labels:
+                if (label, seed) in episode_log:
+                    continue
+                rec = {"row": label, "seed": seed, **runner.run(label, seed)}
+                episode_log.append(rec)
+                if on_episode is not None:
+                    on_episode(label, seed, rec)
     finally:
         runner.close()
-    summary = {"config": wanted, "episodes": config.episodes, "rows": [r.summary() for r in rows.values()]}
-    (out / "results.json").write_text(json.dumps(summary, indent=2) + "\n")
+        # Only the requested seeds count, once each, in seed order (not the order they ran in).
+        rows = {label: Row(label) for label in labels}
+        for seed in seeds:
+            for label in labels:
+                if (label, seed) in episode_log:
+                    rows[label].episodes.append(episode_log.records[(label, seed)])
+        summary = {
+            "config": config.to_json(),
+            "episodes": config.episodes,
+            "complete": all(r.n == config.episodes for r in rows.values()),
+            "rows": [r.summary() for r in rows.values()],
+        }
+        write_json(out / RESULTS_FILE, summary)
     return list(rows.values())
 
 

@@ -40,6 +40,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from skillpoint.bench.trials import TrialLog
 from skillpoint.decide import PackDecision, StageOptions, Stages, decide_pack, write_pack_decision
 from skillpoint.errors import BackendUnavailableError, ConfigError, MissingExtraError
 from skillpoint.perception import POINTERS
@@ -328,48 +329,7 @@ def _write_json(path: Path, data: Any) -> None:
     os.replace(tmp, path)
 
 
-class TrialLog:
-    """The append-only log of finished trials (``trials.jsonl``): the bench's resume state.
-
-    Each line is written whole and flushed to disk before the next trial starts. A last line cut
-    short by a crash is dropped when the log is opened (that trial runs again).
-
-    Args:
-        path: the ``trials.jsonl`` file.
-    """
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self.records: dict[TrialKey, dict[str, Any]] = {}
-        if path.is_file():
-            data = path.read_bytes()
-            end = data.rfind(b"\n") + 1
-            if end < len(data):
-                log.warning("%s: dropping a trial record cut short (%d bytes)", path, len(data) - end)
-                with path.open("r+b") as f:
-                    f.truncate(end)
-            for number, line in enumerate(data[:end].decode("utf-8").splitlines(), 1):
-                if not line.strip():
-                    continue
-                try:
-                    record = json.loads(line)
-                    self.records[_key(record)] = record
-                except (ValueError, KeyError, TypeError):
-                    log.warning("%s:%d: unreadable trial record skipped (it runs again)", path, number)
-
-    def __contains__(self, key: TrialKey) -> bool:
-        return key in self.records
-
-    def append(self, record: dict[str, Any]) -> None:
-        """Add a finished trial (durably, before returning)."""
-        with self.path.open("a", encoding="utf-8") as f:
-            f.write(json.dumps(record, default=str) + "\n")
-            f.flush()
-            os.fsync(f.fileno())
-        self.records[_key(record)] = record
-
-
-def _open_output(out: Path, columns: Sequence[Column], packs: Sequence[PackRef]) -> TrialLog:
+def _open_output(out: Path, columns: Sequence[Column], packs: Sequence[PackRef]) -> TrialLog[TrialKey]:
     """Create ``bench.json`` or check the request against it; add new columns and packs.
 
     A column or pack without a finished trial takes the new settings or files.
@@ -393,7 +353,7 @@ def _open_output(out: Path, columns: Sequence[Column], packs: Sequence[PackRef])
             raise ConfigError(f"{out} holds another bench (see {path}); use a new --out")
     elif (out / TRIALS_FILE).exists():
         raise ConfigError(f"{out} has {TRIALS_FILE} but no {BENCH_FILE}; use a new --out")
-    trial_log = TrialLog(out / TRIALS_FILE)
+    trial_log = TrialLog(out / TRIALS_FILE, _key)
     logged_columns = {c for c, _, _ in trial_log.records}
     logged_packs = {p for _, p, _ in trial_log.records}
     problems = []
