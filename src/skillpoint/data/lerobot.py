@@ -331,32 +331,16 @@ def _pandas_task_index(pa: Any) -> dict[str, Any]:
     LeRobot's ``load_tasks`` reads ``meta/tasks.parquet`` with pandas and looks tasks up by that index
     (it writes ``DataFrame({"task_index": [...]}, index=pd.Index(tasks, name="task"))``).
     """
+
+    def column(name: str | None, pandas_type: str, numpy_type: str) -> dict[str, Any]:
+        return {"name": name, "field_name": name, "pandas_type": pandas_type, "numpy_type": numpy_type}
+
     return {
         "index_columns": ["task"],
-        "column_indexes": [
-            {
-                "name": None,
-                "field_name": None,
-                "pandas_type": "unicode",
-                "numpy_type": "object",
-                "metadata": {"encoding": "UTF-8"},
-            }
-        ],
+        "column_indexes": [{**column(None, "unicode", "object"), "metadata": {"encoding": "UTF-8"}}],
         "columns": [
-            {
-                "name": "task_index",
-                "field_name": "task_index",
-                "pandas_type": "int64",
-                "numpy_type": "int64",
-                "metadata": None,
-            },
-            {
-                "name": "task",
-                "field_name": "task",
-                "pandas_type": "unicode",
-                "numpy_type": "object",
-                "metadata": None,
-            },
+            {**column("task_index", "int64", "int64"), "metadata": None},
+            {**column("task", "unicode", "object"), "metadata": None},
         ],
         "creator": {"library": "pyarrow", "version": pa.__version__},
         "pandas_version": "2.2.3",
@@ -511,6 +495,8 @@ def parse_key_map(text: str) -> dict[str, str]:
                 f"--map entry {entry!r} is not LEROBOT_KEY=OUR_KEY, e.g. observation.state[0:4]=ee_pose"
             )
         KeySource.parse(lerobot_key)
+        if lerobot_key in out:
+            raise ConfigError(f"--map names {lerobot_key!r} twice; give each LeRobot key once")
         out[lerobot_key] = our_key
     return out
 
