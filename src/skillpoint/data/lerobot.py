@@ -3,7 +3,9 @@
 The layout is LeRobot's codebase v3.0, as written by huggingface/lerobot
 (``src/lerobot/datasets/utils.py`` path templates and ``create_empty_dataset_info``,
 ``dataset_metadata.py`` episode rows, ``video_utils.py`` video ``info``,
-``compute_stats.py`` statistics, ``v30/convert_dataset_v21_to_v30.py``)::
+``compute_stats.py`` statistics, ``v30/convert_dataset_v21_to_v30.py``), and checked by hand against
+lerobot 0.4.4 (not a dependency): its ``LeRobotDataset`` loads an export (metadata, frames,
+``delta_timestamps`` with padding), and a dataset it wrote (AV1 video, a PNG ``image`` feature) reads here::
 
     <dir>/meta/info.json                            codebase_version, fps, counts, path templates, features
     <dir>/meta/stats.json                           per feature: min, max, mean, std, count
@@ -105,8 +107,9 @@ CODECS: dict[str, VideoCodec] = {
     "libsvtav1": VideoCodec("libsvtav1", crf=30),
 }
 """Codecs by LeRobot's ``vcodec`` name. Measured on the demo pick store (320 frames of 96x96 per
-camera): h264 crf 18 differs from the images by 1.4 levels of 255 on average and encodes in 0.2 s;
-libsvtav1 crf 30 (LeRobot's default) by 1.5 levels in 0.5 s. Both yuv420p, which every player reads."""
+camera): h264 crf 18 differs from the images by 1.3-2.0 levels of 255 on average (mean absolute error,
+per camera) and encodes a camera in 0.2 s; libsvtav1 crf 30 (LeRobot's default) by 1.5 levels on the
+front camera, in 0.5 s. Both yuv420p, which every player reads."""
 PIX_FMT = "yuv420p"
 
 
@@ -590,7 +593,7 @@ def _default_key_map(info: Mapping[str, Any]) -> dict[str, str]:
             continue
         if ft["dtype"] in ("video", "image"):
             name = key.removeprefix(IMAGES_PREFIX).rsplit(".", 1)[-1]
-        elif key == ACTION_KEY or key.startswith("observation."):
+        elif ft["dtype"] not in ("string", "audio") and (key == ACTION_KEY or key.startswith("observation.")):
             name = key.removeprefix("observation.")
         else:
             continue
