@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from skillpoint.errors import PointParseError
+from skillpoint.errors import PointParseError, SkillpointError
 from skillpoint.perception.parsers import (
     PARSERS,
     get_parser,
@@ -102,6 +102,34 @@ def test_plain_json_points_and_nulls():
         parse_json_points('{"points": [{"label": "b", "x": null, "y": null}]}', W, H)
 
 
+@pytest.mark.parametrize("bad", ["NaN", "Infinity", "-Infinity", "1e999", '"left"', "null"])
+def test_one_bad_number_drops_only_its_point(bad):
+    qwen = f'[{{"point_2d": [{bad}, 10], "label": "a"}}, {{"point_2d": [500, 250], "label": "b"}}]'
+    assert [(p.label, p.u, p.v) for p in parse_qwen3(qwen, W, H)] == [("b", 0.5 * W - 0.5, 0.25 * H - 0.5)]
+    plain = (
+        f'{{"points": [{{"label": "a", "x": {bad}, "y": 1}}, {{"label": "b", "x": 12, "y": 34}}, '
+        '{"label": "c", "x": 56, "y": 78}]}'
+    )
+    assert [(p.label, p.u, p.v) for p in parse_json_points(plain, W, H, "pixel")] == [
+        ("b", 12.0, 34.0),
+        ("c", 56.0, 78.0),
+    ]
+    pairs = f"[[{bad}, 1], [5, 6]]"
+    assert [(p.u, p.v) for p in parse_json_points(pairs, W, H, "pixel")] == [(5.0, 6.0)]
+
+
+@pytest.mark.parametrize("bad", ["nan", "inf", "x", "1e999"])
+def test_molmo2_one_bad_point_drops_only_itself(bad):
+    text = f'<points coords="1 1 {bad} 527 2 481 521 3 100 {bad} 4 200 200">gear</points>'
+    pts = parse_molmo2(text, [(1000, 500)])
+    assert [(p.u, p.v) for p in pts] == [(480.5, 260.0), (199.5, 99.5)]
+
+
+def test_molmo_one_bad_point_of_several_drops_only_itself():
+    pts = parse_molmo('<points x1="nan" y1="1" x2="50" y2="50" x3="10" y3="inf" alt="g">g</points>', 100, 100)
+    assert [(p.u, p.v) for p in pts] == [(49.5, 49.5)]
+
+
 def test_unknown_format_lists_the_valid_ones():
     with pytest.raises(ValueError, match="molmo2"):
         get_parser("xml")
@@ -162,12 +190,66 @@ def test_fuzz_molmo2_multi_image(text, n):
     assert all(0 <= p.image_index < n for p in points)
 
 
+_point_lists = st.lists(
+    st.fixed_dictionaries(
+        {
+            "label": st.sampled_from(["a", "b"]),
+            "x": st.floats(allow_nan=True) | st.integers(-5, 2000) | st.none(),
+            "y": st.floats(allow_nan=True) | st.integers(-5, 2000) | st.none(),
+        }
+    ),
+    max_size=6,
+).map(lambda pts: json.dumps({"points": pts}))
+_slow_texts = _texts | _point_lists | st.lists(_texts | _point_lists, max_size=4).map("\n".join)
+
+
+@pytest.mark.slow
+@settings(max_examples=2000, deadline=None)
+@given(text=_slow_texts, fmt=st.sampled_from(sorted(PARSERS)), w=st.integers(1, 4000), h=st.integers(1, 4000))
+def test_fuzz_at_scale_parsers_raise_only_project_errors(text, fmt, w, h):
+    try:
+        points = PARSERS[fmt](text, w, h)
+    except SkillpointError:
+        return
+    assert points
+    assert all(math.isfinite(p.u) and math.isfinite(p.v) for p in points)
+
+
+@pytest.mark.slow
+@settings(max_examples=2000, deadline=None)
+@given(text=_slow_texts, n=st.integers(1, 3))
+def test_fuzz_at_scale_molmo2_multi_image(text, n):
+    try:
+        points = parse_molmo2(text, [(64, 48)] * n)
+    except SkillpointError:
+        return
+    assert all(0 <= p.image_index < n and math.isfinite(p.u) and math.isfinite(p.v) for p in points)
+
+
+@settings(max_examples=300, deadline=None)
+@given(_point_lists)
+def test_every_finite_json_point_is_kept(text):
+    pts = json.loads(text)["points"]
+    finite = [
+        (p["label"], float(p["x"]), float(p["y"]))
+        for p in pts
+        if all(isinstance(p[k], int | float) and math.isfinite(p[k]) for k in ("x", "y"))
+    ]
+    try:
+        got = parse_json_points(text, W, H, "pixel")
+    except PointParseError:
+        got = []
+    assert [(p.label, p.u, p.v) for p in got] == finite
+
+
 @pytest.mark.parametrize(
     "text",
     [
         '{"x": ' + "9" * 400 + ', "y": 1}',
         "[" + "9" * 400 + ", 1]",
         '{"point_2d": [NaN, 1]}',
+        '{"points": [{"label": "a", "x": 0.0, "y": 1.7e308}]}',  # finite, but not once scaled to pixels
+        '<point x="1e307" y="1">a</point>',
         '<point x="' + "9" * 400 + '" y="nan">a</point>',
         "[" * 5000,
     ],

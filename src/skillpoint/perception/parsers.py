@@ -18,7 +18,8 @@ Continuous image coordinates span the image from edge to edge; pixel centres sit
 
 Every parser returns the points it read, unchecked against the image bounds (the pointer rejects
 those outside), and raises only `PointParseError`, when the text holds no point at all (which is how a
-model says it cannot find the thing).
+model says it cannot find the thing). A point with a coordinate that is not a finite number (``NaN``,
+``inf``, ``1e999``, text) is dropped alone; the other points of its list, tag or group are kept.
 """
 
 from __future__ import annotations
@@ -79,6 +80,12 @@ def _from_fraction(fx: float, fy: float, width: int, height: int) -> tuple[float
     return fx * width - 0.5, fy * height - 0.5
 
 
+def _keep(points: list[ParsedPoint], point: ParsedPoint) -> None:
+    """Append a point whose pixel coordinates are finite (a huge value can overflow when scaled)."""
+    if math.isfinite(point.u) and math.isfinite(point.v):
+        points.append(point)
+
+
 def _tags(text: str) -> Iterable[tuple[str, dict[str, str], str | None]]:
     for m in _TAG.finditer(text):
         attrs = {k.lower(): v for k, v in _ATTR.findall(m.group(2))}
@@ -116,7 +123,7 @@ def parse_molmo(text: str, width: int, height: int) -> list[ParsedPoint]:
             if x is None or y is None:
                 continue
             u, v = _from_fraction(x / 100.0, y / 100.0, width, height)
-            points.append(ParsedPoint(u, v, label))
+            _keep(points, ParsedPoint(u, v, label))
     if not points:
         raise _none_found(text, "Molmo")
     return points
@@ -139,18 +146,18 @@ def parse_molmo2(text: str, sizes: Sequence[tuple[int, int]]) -> list[ParsedPoin
         if not coords:
             continue
         for group in _GROUP_SEP.split(coords):
-            nums = [_num(t) for t in group.split()]
-            if len(nums) < 4 or any(n is None for n in nums):
-                continue
-            image = nums[0]
+            tokens = group.split()
+            image = _num(tokens[0]) if len(tokens) >= 4 else None
             if image is None or image != int(image) or not 1 <= image <= len(sizes):
                 continue
             width, height = sizes[int(image) - 1]
-            rest = nums[1:]
-            for k in range(0, len(rest) - 2, 3):
+            rest = [_num(t) for t in tokens[1:]]
+            for k in range(0, len(rest) - 2, 3):  # (index, x, y) per point; a bad one drops only itself
                 x, y = rest[k + 1], rest[k + 2]
-                u, v = _from_fraction(x / 1000.0, y / 1000.0, width, height)  # type: ignore[operator]
-                points.append(ParsedPoint(u, v, label, int(image) - 1))
+                if x is None or y is None:
+                    continue
+                u, v = _from_fraction(x / 1000.0, y / 1000.0, width, height)
+                _keep(points, ParsedPoint(u, v, label, int(image) - 1))
     if not points:
         raise _none_found(text, "Molmo2")
     return points
@@ -268,7 +275,7 @@ def parse_json_points(
             else:
                 in_w, in_h = input_size  # type: ignore[misc]
                 u, v = (x + 0.5) * width / in_w - 0.5, (y + 0.5) * height / in_h - 0.5
-            points.append(ParsedPoint(u, v, _label(item)))
+            _keep(points, ParsedPoint(u, v, _label(item)))
     if not points:
         raise _none_found(text, "JSON")
     return points
