@@ -124,6 +124,7 @@ def test_tiny_molmo2_loads_generates_and_points(tiny_molmo2, monkeypatch):
     )
     assert len(result.calls) == 5
     assert all(c.usage["completion_tokens"] == 3 and c.backend == "molmo" for c in result.calls)
+    assert {c.finish_reason for c in result.calls} == {"length"}  # 3 tokens, the whole budget
     assert result.calls[0].response.startswith(POINT_TOKEN)
     # (500, 250) on 0-1000 of a 40x20 image
     assert {(p.u, p.v) for p in result.points} == {(19.5, 4.5)}
@@ -133,3 +134,16 @@ def test_tiny_molmo2_loads_generates_and_points(tiny_molmo2, monkeypatch):
 def test_model_and_processor_come_together():
     with pytest.raises(ConfigError, match="both"):
         MolmoPointer(model=object())
+
+
+@pytest.mark.parametrize(("completion_tokens", "finish"), [(12, "stop"), (200, "length")])
+def test_each_call_records_why_generation_stopped(monkeypatch, completion_tokens, finish):
+    config = MolmoConfig(variant="molmo2", max_new_tokens=200)
+    pointer = MolmoPointer(config, model=object(), processor=object())
+    usage = {"prompt_tokens": 5, "completion_tokens": completion_tokens}
+    answer = '<points coords="1 1 500 500">g</points>'
+    monkeypatch.setattr(pointer, "ask", lambda pixels, prompt: (answer, usage))
+    images = SceneImages({n: np.zeros((20, 40, 3), np.uint8) for n in ("object", "current", "goal")})
+    result = pointer.point(images, ["gear"], [])
+    assert [c.finish_reason for c in result.calls] == [finish] * 3
+    assert len(result.points) == 3

@@ -208,6 +208,8 @@ class MolmoPointer:
             prompt = self.config.prompt.format(name=name)
             start = time.monotonic()
             text, usage = self.ask(pixels, prompt)
+            # generation stops at the end-of-text token, or when the budget is spent (as a server says)
+            spent = usage["completion_tokens"] >= self.config.max_new_tokens
             calls.append(
                 ModelCall(
                     backend="molmo",
@@ -216,6 +218,7 @@ class MolmoPointer:
                     response=text,
                     latency_s=time.monotonic() - start,
                     usage=usage,
+                    finish_reason="length" if spent else "stop",
                 )
             )
             try:
