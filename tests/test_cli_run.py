@@ -1,11 +1,12 @@
 import json
 import shutil
 
+import pytest
 import torch
 from typer.testing import CliRunner
 
 from skillpoint.agent import AgentConfig
-from skillpoint.cli import app
+from skillpoint.cli import app, main
 from skillpoint.data.collect import CollectConfig, collect
 from skillpoint.runs import RunConfig, run_episode
 
@@ -26,16 +27,26 @@ def test_run_with_scripted_skills_writes_trace_video_and_report(tmp_path):
     assert (out / "report.html").stat().st_size > 10_000 and (out / "episode.mp4").is_file()
 
 
-def test_run_with_missing_checkpoints_says_how_to_make_them(tmp_path):
-    result = runner.invoke(app, ["run", "--skills", f"learned:{tmp_path}", "--out", str(tmp_path / "r")])
-    assert result.exit_code != 0
-    assert "skillpoint train" in str(result.exception) or "skillpoint train" in result.output
+def _main(argv, capsys):
+    """Run `skillpoint.cli.main` (where user errors become one line and exit 2); (code, stderr lines)."""
+    with pytest.raises(SystemExit) as stop:
+        main(argv)
+    return stop.value.code, capsys.readouterr().err.strip().splitlines()
 
 
-def test_run_rejects_an_unknown_skills_spec(tmp_path):
-    result = runner.invoke(app, ["run", "--skills", "magic", "--out", str(tmp_path / "r")])
-    assert result.exit_code != 0
-    assert "learned:DIR" in str(result.exception) or "learned:DIR" in result.output
+def test_run_with_missing_checkpoints_says_how_to_make_them(tmp_path, capsys):
+    code, err = _main(["run", "--skills", f"learned:{tmp_path}", "--out", str(tmp_path / "r")], capsys)
+    assert code == 2 and len(err) == 1
+    assert err[0].startswith(f"error: no policy checkpoint at {tmp_path / 'pick'} ")
+    assert "train one with: skillpoint train --data" in err[0]
+
+
+def test_run_rejects_an_unknown_skills_spec(tmp_path, capsys):
+    code, err = _main(["run", "--skills", "magic", "--out", str(tmp_path / "r")], capsys)
+    assert code == 2
+    assert err == [
+        "error: skills must be 'scripted' or 'learned:DIR' (checkpoints in DIR/<skill>), got 'magic'"
+    ]
 
 
 def test_a_learned_run_repeats_exactly_for_its_seed(tmp_path, train_tiny):
