@@ -1,8 +1,12 @@
-"""A scripted OpenAI-compatible chat server on a local port, for tests and offline rehearsals.
+"""A scripted OpenAI-compatible chat server on a local port, for tests.
 
 It speaks just enough of ``/v1/chat/completions`` for the official SDK: each request is recorded
-(headers and JSON body) and answered with the next scripted `Reply` (a fixed reply, or a function of
-the request). Replies can be slow, fail with any status, or send a body that is not JSON at all.
+(headers, JSON body, arrival time) and answered with the next scripted `Reply` (a fixed reply, or a
+function of the request body). Replies can misbehave the ways real servers and proxies do: refuse, stop
+at the token limit, be slow, fail with any status and headers (``retry-after``), send HTML or a body
+that is not JSON, echo the request's ``Authorization`` header in an error, or close the connection
+after the headers. `ScriptedChatServer.https_url` points an https client at this plain-HTTP server, so
+its TLS handshake fails.
 
 Example:
     >>> with ScriptedChatServer([Reply('{"skill": "done"}')]) as server:
@@ -12,6 +16,7 @@ Example:
 from __future__ import annotations
 
 import json
+import socket
 import threading
 import time
 from collections.abc import Callable, Iterable, Mapping
@@ -27,11 +32,18 @@ class Reply:
     Attributes:
         content: the assistant message's content (None sends ``null``).
         status: the HTTP status; anything but 200 sends an OpenAI-style error body.
-        raw_body: sent verbatim instead of a ChatCompletion (e.g. malformed JSON).
+        raw_body: sent verbatim instead of a ChatCompletion or error body (malformed JSON, HTML, "").
         delay_s: wait this long before answering (to exceed a client's timeout).
-        headers: extra response headers (e.g. ``retry-after-ms``).
-        finish_reason: the choice's finish reason.
+        headers: extra response headers (e.g. ``retry-after``).
+        finish_reason: the choice's finish reason (``stop``, ``length``, ``content_filter``).
         error: the error message for a non-200 status.
+        refusal: the assistant message's ``refusal`` (OpenAI's structured-output refusal).
+        completion_tokens: the usage to report; None counts the words of ``content``.
+        content_type: the response's ``content-type``.
+        echo_authorization: append the request's ``Authorization`` header to ``error`` (a proxy that
+            quotes the request back).
+        cut_body_at: send the headers (with the full ``content-length``), then only this many bytes of
+            the body, then close the connection; None sends the whole body.
     """
 
     content: str | None = ""
@@ -41,7 +53,22 @@ class Reply:
     headers: Mapping[str, str] = field(default_factory=dict)
     finish_reason: str = "stop"
     error: str = "scripted error"
+    refusal: str | None = None
+    completion_tokens: int | None = None
+    content_type: str = "application/json"
+    echo_authorization: bool = False
+    cut_body_at: int | None = None
 
+
+PROMPT_TOKENS = 100
+"""The ``prompt_tokens`` every scripted completion reports."""
+
+BAD_GATEWAY_HTML = (
+    "<html>\r\n<head><title>502 Bad Gateway</title></head>\r\n<body>\r\n"
+    "<center><h1>502 Bad Gateway</h1></center>\r\n<hr><center>nginx/1.25.3</center>\r\n"
+    "</body>\r\n</html>\r\n"
+)
+"""What nginx sends when the model server behind it is down."""
 
 Script = Reply | Callable[[dict[str, Any]], Reply]
 
@@ -54,11 +81,13 @@ class RecordedRequest:
         path: the URL path (``/v1/chat/completions``).
         headers: the request headers (lower-case names).
         body: the decoded JSON body ({} when there was none).
+        at_s: ``time.monotonic()`` when it arrived.
     """
 
     path: str
     headers: Mapping[str, str]
     body: dict[str, Any]
+    at_s: float = 0.0
 
 
 class ScriptedChatServer:
@@ -85,6 +114,11 @@ class ScriptedChatServer:
         """The ``base_url`` to give a client (``http://127.0.0.1:PORT/v1``)."""
         host, port = self._httpd.server_address[:2]
         return f"http://{host}:{port}/v1"
+
+    @property
+    def https_url(self) -> str:
+        """An ``https://`` URL for this plain-HTTP server: a client's TLS handshake fails on it."""
+        return self.base_url.replace("http://", "https://", 1)
 
     @property
     def chat_requests(self) -> list[RecordedRequest]:
@@ -137,10 +171,12 @@ class ScriptedChatServer:
             def log_message(self, format: str, *args: Any) -> None:
                 """Silence the default stderr access log."""
 
+            def log_error(self, format: str, *args: Any) -> None:
+                """Silence the garbage-request log (a TLS handshake sent to plain HTTP)."""
+
             def do_GET(self) -> None:
-                self._send(
-                    200, json.dumps({"object": "list", "data": [{"id": "scripted", "object": "model"}]})
-                )
+                models = {"object": "list", "data": [{"id": "scripted", "object": "model"}]}
+                self._send(Reply(), json.dumps(models))
 
             def do_POST(self) -> None:
                 length = int(self.headers.get("content-length") or 0)
@@ -151,31 +187,39 @@ class ScriptedChatServer:
                     body = {}
                 headers = {k.lower(): v for k, v in self.headers.items()}
                 with server._lock:
-                    server.requests.append(RecordedRequest(self.path, headers, body))
+                    server.requests.append(RecordedRequest(self.path, headers, body, time.monotonic()))
                 reply = server._next(body)
                 if reply.delay_s > 0 and server._closing.wait(reply.delay_s):
                     return
                 if reply.raw_body is not None:
                     payload = reply.raw_body
                 elif reply.status != 200:
-                    payload = json.dumps(
-                        {"error": {"message": reply.error, "type": "scripted", "param": None, "code": None}}
-                    )
+                    message = reply.error
+                    if reply.echo_authorization:
+                        message += f" (request header Authorization: {headers.get('authorization', '')})"
+                    error = {"message": message, "type": "scripted", "param": None, "code": None}
+                    payload = json.dumps({"error": error})
                 else:
                     payload = json.dumps(_completion(body.get("model", "scripted"), reply))
-                self._send(reply.status, payload, reply.headers)
+                self._send(reply, payload)
 
-            def _send(self, status: int, payload: str, headers: Mapping[str, str] | None = None) -> None:
+            def _send(self, reply: Reply, payload: str) -> None:
                 data = payload.encode("utf-8")
                 try:
-                    self.send_response(status)
-                    self.send_header("content-type", "application/json")
+                    self.send_response(reply.status)
+                    self.send_header("content-type", reply.content_type)
                     self.send_header("content-length", str(len(data)))
-                    for k, v in (headers or {}).items():
+                    for k, v in reply.headers.items():
                         self.send_header(k, v)
                     self.end_headers()
-                    self.wfile.write(data)
-                except (BrokenPipeError, ConnectionResetError):
+                    if reply.cut_body_at is None:
+                        self.wfile.write(data)
+                        return
+                    self.wfile.write(data[: reply.cut_body_at])
+                    self.wfile.flush()
+                    self.close_connection = True
+                    self.connection.shutdown(socket.SHUT_RDWR)
+                except OSError:
                     pass  # the client gave up (timeout) before the answer came
 
         return Handler
@@ -183,7 +227,9 @@ class ScriptedChatServer:
 
 def _completion(model: str, reply: Reply) -> dict[str, Any]:
     """A ChatCompletion body carrying a scripted reply."""
-    completion_tokens = len((reply.content or "").split())
+    completion_tokens = (
+        len((reply.content or "").split()) if reply.completion_tokens is None else reply.completion_tokens
+    )
     return {
         "id": f"chatcmpl-scripted-{time.monotonic_ns()}",
         "object": "chat.completion",
@@ -192,14 +238,14 @@ def _completion(model: str, reply: Reply) -> dict[str, Any]:
         "choices": [
             {
                 "index": 0,
-                "message": {"role": "assistant", "content": reply.content, "refusal": None},
+                "message": {"role": "assistant", "content": reply.content, "refusal": reply.refusal},
                 "finish_reason": reply.finish_reason,
                 "logprobs": None,
             }
         ],
         "usage": {
-            "prompt_tokens": 100,
+            "prompt_tokens": PROMPT_TOKENS,
             "completion_tokens": completion_tokens,
-            "total_tokens": 100 + completion_tokens,
+            "total_tokens": PROMPT_TOKENS + completion_tokens,
         },
     }

@@ -9,7 +9,16 @@ from PIL import Image
 
 from mocks.chat_server import Reply, ScriptedChatServer
 from skillpoint.errors import BackendUnavailableError, ConfigError
-from skillpoint.vlm import JsonSchema, Turn, VLMClient, VLMConfig, encode_png, is_reasoning_model, profile_for
+from skillpoint.vlm import (
+    JsonSchema,
+    ResponseCache,
+    Turn,
+    VLMClient,
+    VLMConfig,
+    encode_png,
+    is_reasoning_model,
+    profile_for,
+)
 
 SECRET = "sk-leak-check-not-a-real-key-0042"
 KEY_ENV = "SKILLPOINT_TEST_KEY"
@@ -121,7 +130,7 @@ def test_429_then_success_is_retried(server):
 
 def test_500_gives_up_after_bounded_retries(server):
     server.push(*[Reply(status=500)] * 10)
-    with pytest.raises(BackendUnavailableError, match=r"HTTP 500 after 3 attempt"):
+    with pytest.raises(BackendUnavailableError, match=r"HTTP 500 \(scripted error\) after 3 attempt"):
         _client(server, max_retries=2).complete([Turn.user("q")])
     assert len(server.chat_requests) == 3
 
@@ -225,7 +234,7 @@ def test_cache_hit_makes_zero_requests(server, tmp_path):
     # a fresh client on the same directory hits too
     assert _client(server, cache_dir=tmp_path).complete(turns, schema=SCHEMA).call.cached
     assert len(server.chat_requests) == 1
-    # other image bytes, other sample index, other model parameters: misses
+    # other image bytes, other sample index: misses
     client.complete([Turn.user("q", _image(1))], schema=SCHEMA)
     client.complete(turns, schema=SCHEMA, sample=1)
     assert len(server.chat_requests) == 3
@@ -236,6 +245,137 @@ def test_cache_hit_makes_zero_requests(server, tmp_path):
         assert SECRET not in text and KEY_ENV not in text
         assert "base64" not in text  # images are stored as hashes, not as data
         assert json.loads(text)["request"]["model"] == "gpt-4.1"
+
+
+@pytest.mark.parametrize(
+    ("config", "call", "sent"),
+    [
+        ({"temperature": 0.5}, {}, {"temperature": 0.5}),
+        ({}, {"temperature": 0.7}, {"temperature": 0.7}),
+        ({"max_output_tokens": 77}, {}, {"max_tokens": 77}),
+        ({"model": "gpt-4o"}, {}, {"model": "gpt-4o"}),
+        ({"model": "gpt-5-mini", "reasoning_effort": "low"}, {}, {"reasoning_effort": "low"}),
+        ({}, {"schema": JsonSchema("other", {"type": "object"})}, {}),
+        ({}, {"system": "You are terse."}, {}),
+    ],
+)
+def test_other_model_parameters_miss_the_cache(server, tmp_path, config, call, sent):
+    server.push(Reply('{"n": 1}'), Reply('{"n": 2}'))
+    turns = [Turn.user("q", _image(0))]
+    first = _client(server, cache_dir=tmp_path).complete(turns, schema=SCHEMA)
+    kwargs = {"schema": SCHEMA, **call}
+    other = _client(server, cache_dir=tmp_path, **config).complete(turns, **kwargs)
+    assert len(server.chat_requests) == 2  # a real request reached the server
+    assert (first.call.cached, other.call.cached, other.text) == (False, False, '{"n": 2}')
+    assert {k: server.chat_requests[1].body[k] for k in sent} == sent
+    assert len(list(tmp_path.rglob("*.json"))) == 2
+    # and the same parameters again hit the entry just written
+    _client(server, cache_dir=tmp_path, **config).complete(turns, **kwargs)
+    assert len(server.chat_requests) == 2
+
+
+def test_finish_reason_is_recorded_for_every_call_and_cache_hit(server, tmp_path):
+    server.push(Reply('{"n": 1}', finish_reason="stop"))
+    client = _client(server, cache_dir=tmp_path)
+    fresh = client.complete([Turn.user("q")])
+    hit = client.complete([Turn.user("q")])
+    assert (fresh.call.finish_reason, hit.call.finish_reason) == ("stop", "stop")
+    assert hit.call.cached and (fresh.call.refusal, fresh.problem) == (None, None)
+
+
+def test_a_refusal_is_recorded_not_cached(server, tmp_path):
+    server.push(Reply(None, refusal="I can't help with that."), Reply('{"n": 1}'))
+    client = _client(server, cache_dir=tmp_path)
+    reply = client.complete([Turn.user("q")], schema=SCHEMA)
+    refusal = "I can't help with that."
+    assert (reply.text, reply.refusal, reply.call.refusal) == ("", refusal, refusal)
+    assert reply.problem == 'the model refused: "I can\'t help with that."'
+    assert reply.call.error == reply.problem and reply.call.finish_reason == "stop"
+    assert list(tmp_path.rglob("*.json")) == []
+    assert client.complete([Turn.user("q")], schema=SCHEMA).text == '{"n": 1}'  # asked again
+    assert len(server.chat_requests) == 2
+
+
+@pytest.mark.parametrize(
+    ("reply", "problem"),
+    [
+        (
+            Reply('{"n": ', finish_reason="length", completion_tokens=1024),
+            "the answer was cut off at the output token limit (finish_reason=length after 1024 completion "
+            "tokens); raise VLMConfig.max_output_tokens (now 1024)",
+        ),
+        (
+            Reply("partial", finish_reason="content_filter"),
+            "the server's content filter stopped the answer (finish_reason=content_filter)",
+        ),
+        (Reply(None), "the reply is empty (finish_reason=stop)"),
+        (Reply("  \n "), "the reply is empty (finish_reason=stop)"),
+    ],
+)
+def test_unfinished_replies_say_why_and_are_never_cached(server, tmp_path, reply, problem):
+    server.push(reply, reply, Reply('{"n": 1}'))
+    client = _client(server, cache_dir=tmp_path)
+    for _ in range(2):
+        got = client.complete([Turn.user("q")])
+        assert got.problem == problem and got.call.error == problem and not got.call.cached
+    assert list(tmp_path.rglob("*.json")) == []
+    assert _client(server, cache_dir=tmp_path).complete([Turn.user("q")]).problem is None
+    assert len(server.chat_requests) == 3
+
+
+def test_cut_off_reply_of_a_reasoning_model_names_both_settings(server):
+    server.push(Reply("", finish_reason="length", completion_tokens=16384))
+    reply = _client(server, model="gpt-5-mini").complete([Turn.user("q")])
+    assert reply.problem.endswith(
+        "after 16384 completion tokens); raise VLMConfig.max_output_tokens (now 16384) "
+        "or lower VLMConfig.reasoning_effort"
+    )
+
+
+def test_an_unusable_entry_left_by_an_older_version_is_not_served(server, tmp_path):
+    server.push(Reply('{"n": ', finish_reason="length"), Reply('{"n": 1}'))
+    client = _client(server, cache_dir=tmp_path, cache_mode="write")
+    first = client.complete([Turn.user("q")])
+    # what an older version stored: the cut-off reply
+    ResponseCache(tmp_path).path(first.cache_key).parent.mkdir(parents=True)
+    ResponseCache(tmp_path).path(first.cache_key).write_text(
+        json.dumps({"response": {"text": '{"n": ', "usage": {}, "finish_reason": "length"}})
+    )
+    again = _client(server, cache_dir=tmp_path).complete([Turn.user("q")])
+    assert (again.call.cached, again.text) == (False, '{"n": 1}')
+    assert len(server.chat_requests) == 2
+
+
+def test_a_forgotten_reply_is_dropped_and_asked_again(server, tmp_path):
+    server.push(Reply('{"n": "wrong"}'), Reply('{"n": 2}'))
+    client = _client(server, cache_dir=tmp_path)
+    rejected = client.complete([Turn.user("q")], schema=SCHEMA)
+    assert ResponseCache(tmp_path).path(rejected.cache_key).exists()
+    client.forget(rejected)
+    assert not ResponseCache(tmp_path).path(rejected.cache_key).exists()
+    again = _client(server, cache_dir=tmp_path).complete([Turn.user("q")], schema=SCHEMA)
+    assert (again.call.cached, again.text) == (False, '{"n": 2}')
+    assert len(server.chat_requests) == 2
+
+
+def test_read_mode_keeps_the_entry_but_does_not_serve_a_forgotten_reply_again(server, tmp_path):
+    server.push(Reply('{"n": "wrong"}'), Reply('{"n": 2}'))
+    _client(server, cache_dir=tmp_path, cache_mode="write").complete([Turn.user("q")])
+    client = _client(server, cache_dir=tmp_path, cache_mode="read")
+    hit = client.complete([Turn.user("q")])
+    assert hit.call.cached
+    client.forget(hit)
+    assert ResponseCache(tmp_path).path(hit.cache_key).exists()  # read mode writes nothing
+    assert client.complete([Turn.user("q")]).text == '{"n": 2}'
+    assert len(server.chat_requests) == 2
+
+
+def test_forget_without_a_cache_is_a_no_op(server):
+    server.push(Reply("a"))
+    client = _client(server)
+    reply = client.complete([Turn.user("q")])
+    assert reply.cache_key == ""
+    client.forget(reply)
 
 
 @pytest.mark.parametrize(("mode", "requests", "stored"), [("off", 2, 0), ("read", 2, 0), ("write", 2, 1)])

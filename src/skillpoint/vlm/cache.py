@@ -10,6 +10,10 @@ Modes:
     ``off``: neither read nor written. ``read``: hits are served, misses go to the server and are not
     stored. ``write``: every request goes to the server and its answer is stored (refreshes entries).
     ``readwrite``: hits are served, misses are stored.
+
+Only whole answers are served: `VLMClient` stores no empty, refused, filtered or cut-off reply, drops
+the entry of a reply its caller rejected (`ResponseCache.drop`), and `ResponseCache.get` treats an
+entry that is empty or was cut off (written by an older version) as a miss.
 """
 
 from __future__ import annotations
@@ -27,6 +31,8 @@ from typing import Any, Literal
 CacheMode = Literal["off", "read", "write", "readwrite"]
 CACHE_MODES: tuple[CacheMode, ...] = ("off", "read", "write", "readwrite")
 CACHE_FORMAT = 1
+UNFINISHED = frozenset({"length", "content_filter"})
+"""Finish reasons of a reply that stopped before the answer was whole; never served."""
 
 
 def cache_key(request: Mapping[str, Any]) -> str:
@@ -48,6 +54,11 @@ class CachedResponse:
     text: str
     usage: Mapping[str, int] = field(default_factory=dict)
     finish_reason: str | None = None
+
+    @property
+    def usable(self) -> bool:
+        """Whether it is a whole answer worth serving (not empty, not cut off or filtered)."""
+        return bool(self.text.strip()) and self.finish_reason not in UNFINISHED
 
 
 @dataclass(frozen=True)
@@ -82,29 +93,50 @@ class ResponseCache:
         return self.root / key[:2] / f"{key}.json"
 
     def get(self, key: str) -> CachedResponse | None:
-        """The stored answer for a key, or None (also when reading is off or the entry is unreadable)."""
+        """The stored answer for a key, or None.
+
+        None also when reading is off, the entry is unreadable, or it is not `CachedResponse.usable`.
+        """
         if not self.reads:
             return None
         try:
             entry = json.loads(self.path(key).read_text(encoding="utf-8"))
             response = entry["response"]
-            return CachedResponse(
+            hit = CachedResponse(
                 text=str(response["text"]),
                 usage={str(k): int(v) for k, v in response.get("usage", {}).items()},
                 finish_reason=response.get("finish_reason"),
             )
-        except (OSError, ValueError, KeyError, TypeError):
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):
             return None
+        return hit if hit.usable else None
+
+    def drop(self, key: str) -> bool:
+        """Delete the entry for a key (no-op when writing is off).
+
+        Args:
+            key: `cache_key` of the request whose answer was rejected.
+
+        Returns:
+            Whether an entry was deleted.
+        """
+        if not self.writes:
+            return False
+        try:
+            self.path(key).unlink()
+        except FileNotFoundError:
+            return False
+        return True
 
     def put(self, key: str, request: Mapping[str, Any], response: CachedResponse) -> None:
-        """Store an answer (no-op when writing is off).
+        """Store an answer (no-op when writing is off, or for a response that is not usable).
 
         Args:
             key: `cache_key` of the request.
             request: the logical request (stored for inspection; it holds no credentials).
             response: the answer.
         """
-        if not self.writes:
+        if not self.writes or not response.usable:
             return
         path = self.path(key)
         path.parent.mkdir(parents=True, exist_ok=True)

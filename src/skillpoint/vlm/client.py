@@ -3,21 +3,32 @@
 Retries are this module's own loop, not the SDK's (the SDK is built with ``max_retries=0``): the loop is
 bounded by `VLMConfig.max_retries`, its backoff is configurable (tests run it at milliseconds), every
 transient failure is noted in the `ModelCall`, and when it gives up the error says what to do.
-Retried: timeouts, connection errors, 408, 409, 429 and 5xx. Not retried: 400/422 (but see the
-structured-output fallback), 401/403, 404.
+Retried: timeouts, refused or dropped connections (also a reply cut off mid-body), 408, 409, 429
+(waiting as long as the server's ``retry-after`` says, up to `VLMConfig.max_backoff_s`) and 5xx. Not
+retried: 400/422 (but see the structured-output fallback), 401, 403, 404, a failed TLS handshake, and a
+body that is not a chat completion (HTML, malformed or empty JSON).
 
 Structured output: a request with a `JsonSchema` is sent with ``response_format`` (strict JSON schema).
 A server that rejects it (400/422) is asked again once with the schema written into the prompt
 instead, and the client remembers not to send ``response_format`` to that server again.
 
+A reply that came back but cannot be an answer as it stands (the model refused, a content filter
+stopped it, it was cut off at the output token limit, or it is empty) is returned with
+`VLMReply.problem` saying so, and is never stored in the response cache. A caller that rejects a reply
+for its own reasons (an invalid decision) calls `VLMClient.forget`, and the cache never serves it again.
+
 The API key is read from the environment variable named in the config and handed to the SDK only; it is
-never part of a `ModelCall`, a cache entry, a log line or an error message.
+never part of a `ModelCall`, a cache entry, a log line or an error message: every message this module
+builds from a server's words goes through `skillpoint.vlm.secrets.scrub` (the key's value, ``Bearer``
+tokens and ``sk-`` keys), because a proxy may quote the request's ``Authorization`` header back.
 """
 
 from __future__ import annotations
 
 import logging
 import os
+import re
+import ssl
 import threading
 import time
 from collections.abc import Mapping, Sequence
@@ -30,6 +41,7 @@ from skillpoint.types import ModelCall
 from skillpoint.vlm.cache import CACHE_MODES, CachedResponse, CacheMode, ResponseCache, cache_key
 from skillpoint.vlm.messages import JsonSchema, Turn, fingerprint, render_text, to_openai_messages
 from skillpoint.vlm.profiles import REASONING_EFFORTS, ModelProfile, ReasoningEffort, profile_for
+from skillpoint.vlm.secrets import scrub
 
 log = logging.getLogger(__name__)
 
@@ -136,13 +148,22 @@ class VLMReply:
 
     Attributes:
         text: the reply text ("" when the model said nothing).
-        call: the record of the call (prompt text, response, latency, token usage, cache hit, notes).
+        call: the record of the call (prompt text, response, latency, token usage, finish reason,
+            refusal, cache hit, notes).
         finish_reason: why generation stopped (``stop``, ``length``, ...), when known.
+        refusal: the model's refusal text, when it refused (OpenAI's ``message.refusal``).
+        problem: why the reply cannot be an answer as it stands (refused, stopped by a content filter,
+            cut off at the output token limit, empty), in words for the user; None for a whole answer.
+            A reply with a problem is never cached.
+        cache_key: the request's response-cache key ("" without a cache), for `VLMClient.forget`.
     """
 
     text: str
     call: ModelCall
     finish_reason: str | None = None
+    refusal: str | None = None
+    problem: str | None = None
+    cache_key: str = ""
 
 
 @dataclass
@@ -150,8 +171,18 @@ class _Outcome:
     text: str
     usage: dict[str, int] = field(default_factory=dict)
     finish_reason: str | None = None
+    refusal: str | None = None
     prompt: str = ""
     notes: list[str] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class _Transient:
+    """A failure worth another attempt: what happened, what to do if it keeps happening."""
+
+    reason: str
+    hint: str
+    retry_after_s: float = 0.0
 
 
 class VLMClient:
@@ -177,6 +208,8 @@ class VLMClient:
         self._lock = threading.Lock()
         self._sdk: Any = None
         self._openai: Any = None
+        self._secrets: tuple[str, ...] = ()
+        self._rejected: set[str] = set()
 
     def _client(self) -> Any:
         """The SDK client, made on the first request (a cache hit needs neither the SDK nor a key)."""
@@ -192,11 +225,17 @@ class VLMClient:
                             "or pass --base-url for a local server (vLLM, Ollama)"
                         )
                     key = "unused"  # vLLM and Ollama accept any key
+                else:
+                    self._secrets = (key,)
                 self._openai = openai
                 self._sdk = openai.OpenAI(
                     api_key=key, base_url=self.config.base_url, timeout=self.config.timeout_s, max_retries=0
                 )
             return self._sdk
+
+    def scrub(self, text: str) -> str:
+        """A message with this client's API key and anything key-shaped removed (see `scrub`)."""
+        return scrub(text, self._secrets)
 
     def sampling_params(self, temperature: float | None = None) -> dict[str, Any]:
         """The sampling parameters sent with every request.
@@ -228,6 +267,9 @@ class VLMClient:
     ) -> VLMReply:
         """Ask the model; served from the cache when the same request was answered before.
 
+        A reply that came back is returned even when it cannot be an answer (refused, filtered, cut
+        off, empty): `VLMReply.problem` says why, and it is not cached.
+
         Args:
             turns: the conversation, oldest first; the last is the user's question.
             schema: ask for JSON matching this schema (structured output, or JSON-in-text fallback).
@@ -251,8 +293,8 @@ class VLMClient:
             "turns": fingerprint(turns),
             "sample": sample,
         }
-        key = cache_key(request)
-        if self.cache is not None and (hit := self.cache.get(key)) is not None:
+        key = cache_key(request) if self.cache is not None else ""
+        if self.cache is not None and key not in self._rejected and (hit := self.cache.get(key)) is not None:
             call = ModelCall(
                 backend=self.backend,
                 model=self.config.model,
@@ -261,18 +303,22 @@ class VLMClient:
                 latency_s=0.0,
                 usage=hit.usage,
                 cached=True,
+                finish_reason=hit.finish_reason,
             )
-            return VLMReply(hit.text, call, hit.finish_reason)
+            return VLMReply(hit.text, call, hit.finish_reason, cache_key=key)
 
         self._client()  # outside the timing: the first call imports the SDK
         start = time.monotonic()
         outcome = self._request(turns, schema, system, params)
         latency = time.monotonic() - start
-        if not outcome.text:
-            outcome.notes.append(f"empty reply (finish_reason={outcome.finish_reason})")
-        if self.cache is not None:
+        problem = self._problem(outcome)
+        if problem is not None:
+            outcome.notes.append(problem)
+        elif self.cache is not None:
             request["prompt"] = outcome.prompt
             self.cache.put(key, request, CachedResponse(outcome.text, outcome.usage, outcome.finish_reason))
+            with self._lock:
+                self._rejected.discard(key)
         call = ModelCall(
             backend=self.backend,
             model=self.config.model,
@@ -281,9 +327,47 @@ class VLMClient:
             latency_s=latency,
             usage=outcome.usage,
             cached=False,
-            error="; ".join(outcome.notes) or None,
+            error=self.scrub("; ".join(outcome.notes)) or None,
+            finish_reason=outcome.finish_reason,
+            refusal=outcome.refusal,
         )
-        return VLMReply(outcome.text, call, outcome.finish_reason)
+        return VLMReply(outcome.text, call, outcome.finish_reason, outcome.refusal, problem, key)
+
+    def forget(self, reply: VLMReply) -> None:
+        """Never serve this reply from the cache again: the caller rejected it (an invalid answer).
+
+        Its entry is deleted (when the cache is written to) and, for the rest of this client's life,
+        the same request goes to the server even in ``read`` mode. No-op without a cache.
+
+        Args:
+            reply: a reply `complete` returned.
+        """
+        if self.cache is None or not reply.cache_key:
+            return
+        with self._lock:
+            self._rejected.add(reply.cache_key)
+        self.cache.drop(reply.cache_key)
+
+    def _problem(self, outcome: _Outcome) -> str | None:
+        """Why a reply that came back cannot be an answer as it stands, for the user; None if it can."""
+        finish = outcome.finish_reason
+        if outcome.refusal:
+            return self.scrub(f"the model refused: {outcome.refusal!r}")
+        if finish == "content_filter":
+            return "the server's content filter stopped the answer (finish_reason=content_filter)"
+        if finish == "length":
+            used = outcome.usage.get("completion_tokens")
+            thinking = outcome.usage.get("reasoning_tokens")
+            spent = "" if used is None else f" after {used} completion tokens"
+            if used is not None and thinking:
+                spent += f", {thinking} of them reasoning"
+            advice = f"raise VLMConfig.max_output_tokens (now {self.profile.max_output_tokens})"
+            if self.profile.kind == "reasoning":
+                advice += " or lower VLMConfig.reasoning_effort"
+            return f"the answer was cut off at the output token limit (finish_reason=length{spent}); {advice}"
+        if not outcome.text.strip():
+            return f"the reply is empty (finish_reason={finish})"
+        return None
 
     def _request(
         self, turns: Sequence[Turn], schema: JsonSchema | None, system: str | None, params: Mapping[str, Any]
@@ -306,52 +390,111 @@ class VLMClient:
                 kwargs["response_format"] = schema.response_format()
             try:
                 response = sdk.chat.completions.create(**kwargs)
-            except (openai.BadRequestError, openai.UnprocessableEntityError) as exc:
-                if use_schema and cfg.structured_output == "auto":
+            except openai.APIStatusError as exc:
+                status = exc.status_code
+                if status in (400, 422) and use_schema and cfg.structured_output == "auto":
                     self._structured = False
-                    note = f"server rejected response_format ({exc.status_code}); asked for JSON in the text"
+                    note = f"server rejected response_format ({status}); asked for JSON in the text"
                     log.warning("%s: %s", cfg.server, note)
                     notes.append(note)
                     continue
-                raise BackendUnavailableError(
-                    f"{cfg.server} rejected the request for {cfg.model!r} "
-                    f"({exc.status_code}): {_message(exc)}"
-                ) from None
-            except (openai.AuthenticationError, openai.PermissionDeniedError) as exc:
-                raise BackendUnavailableError(
-                    f"{cfg.server} refused the credentials ({exc.status_code}): "
-                    f"set {cfg.api_key_env} to a valid key"
-                ) from None
-            except openai.NotFoundError:
-                raise BackendUnavailableError(
-                    f"{cfg.server} has no model {cfg.model!r} or no chat-completions endpoint (404): "
-                    "check --model, and that --base-url ends in /v1"
-                ) from None
-            except (openai.APITimeoutError, openai.APIConnectionError, openai.APIStatusError) as exc:
-                status = getattr(exc, "status_code", None)
-                if isinstance(exc, openai.APIStatusError) and not (status in _RETRY_STATUS or status >= 500):
+                if not (status in _RETRY_STATUS or status >= 500):
+                    raise BackendUnavailableError(self.scrub(self._refused(exc))) from None
+                failure = _status_failure(exc)
+            except openai.APITimeoutError:
+                failure = _Transient(
+                    f"no answer within {cfg.timeout_s:g} s",
+                    "raise --timeout (VLMConfig.timeout_s) or use a smaller model",
+                )
+            except openai.APIConnectionError as exc:
+                if _tls_failure(exc):
                     raise BackendUnavailableError(
-                        f"{cfg.server} answered {status} for {cfg.model!r}: {_message(exc)}"
+                        self.scrub(
+                            f"{cfg.server}: the TLS handshake failed ({_cause_text(exc)}); a local server "
+                            "(vLLM, Ollama) usually speaks plain http://: check the scheme of --base-url, "
+                            "or the server's certificate"
+                        )
                     ) from None
-                reason = _describe(exc, cfg.timeout_s)
-                if attempt >= cfg.max_retries:
-                    raise BackendUnavailableError(_give_up_message(cfg, reason, attempt + 1)) from None
-                delay = min(cfg.max_backoff_s, max(cfg.backoff_s * 2**attempt, _retry_after_s(exc)))
-                notes.append(f"attempt {attempt + 1}: {reason}; retried after {delay:.2f} s")
-                log.warning("%s: %s; retrying in %.2f s", cfg.server, reason, delay)
-                time.sleep(delay)
-                attempt += 1
-                continue
+                failure = _connection_failure(exc)
             except openai.APIError as exc:
                 raise BackendUnavailableError(
-                    f"{cfg.server} sent an unusable response: {_message(exc)}"
+                    self.scrub(f"{cfg.server} sent an unusable response: {_message(exc)}")
                 ) from None
             except ValueError as exc:  # the SDK lets a body that is not JSON through as JSONDecodeError
-                raise BackendUnavailableError(
-                    f"{cfg.server} sent a response that is not JSON ({exc}); "
-                    "is --base-url an OpenAI-compatible /v1 root?"
-                ) from None
-            return _read_response(response, render_text(sent, system), notes, cfg.server)
+                raise BackendUnavailableError(self.scrub(_not_json_message(cfg.server, exc))) from None
+            else:
+                return self._read_response(response, render_text(sent, system), notes)
+            if attempt >= cfg.max_retries:
+                gave_up = f"{cfg.server} ({cfg.model}): {failure.reason} after {attempt + 1} attempt(s)"
+                raise BackendUnavailableError(self.scrub(f"{gave_up}; {failure.hint}")) from None
+            delay = min(cfg.max_backoff_s, max(cfg.backoff_s * 2**attempt, failure.retry_after_s))
+            note = self.scrub(f"attempt {attempt + 1}: {failure.reason}; retried after {delay:.2f} s")
+            notes.append(note)
+            log.warning("%s: %s", cfg.server, note)
+            time.sleep(delay)
+            attempt += 1
+
+    def _refused(self, exc: Any) -> str:
+        """The message for a status that is not retried (the request itself is wrong)."""
+        cfg = self.config
+        status = exc.status_code
+        said = _message(exc)
+        if status == 401:
+            return f"{cfg.server} refused the credentials (401: {said}); set {cfg.api_key_env} to a valid key"
+        if status == 403:
+            return (
+                f"{cfg.server} denied access to {cfg.model!r} (403: {said}); check that the key in "
+                f"{cfg.api_key_env} may use this model"
+            )
+        if status == 404:
+            return (
+                f"{cfg.server} has no model {cfg.model!r} or no chat-completions endpoint (404: {said}); "
+                "check --model, and that --base-url ends in /v1"
+            )
+        if status in (400, 422):
+            return f"{cfg.server} rejected the request for {cfg.model!r} ({status}): {said}"
+        return f"{cfg.server} answered {status} for {cfg.model!r}: {said}"
+
+    def _read_response(self, response: Any, prompt: str, notes: list[str]) -> _Outcome:
+        """Text, finish reason, refusal and token usage of a ChatCompletion (tolerating omitted fields).
+
+        Raises:
+            BackendUnavailableError: the body is not a chat completion (HTML from a proxy, no choices).
+        """
+        server = self.config.server
+        if isinstance(response, str | bytes):  # the SDK hands a non-JSON content type over as text
+            snippet = _summary(response if isinstance(response, str) else response.decode("utf-8", "replace"))
+            raise BackendUnavailableError(
+                self.scrub(
+                    f"{server} sent a page that is not a chat completion (it reads: {snippet!r}); is "
+                    "--base-url the OpenAI-compatible /v1 root of the model server, not a proxy's page?"
+                )
+            )
+        try:
+            choice = response.choices[0]
+            message = choice.message
+            text = message.content or ""
+            finish = choice.finish_reason
+        except (AttributeError, IndexError, TypeError):
+            raise BackendUnavailableError(f"{server} sent a response without choices") from None
+        refusal = getattr(message, "refusal", None)
+        usage: dict[str, int] = {}
+        u = getattr(response, "usage", None)
+        for name in ("prompt_tokens", "completion_tokens", "total_tokens"):
+            value = getattr(u, name, None)
+            if isinstance(value, int):
+                usage[name] = value
+        reasoning = getattr(getattr(u, "completion_tokens_details", None), "reasoning_tokens", None)
+        if isinstance(reasoning, int):
+            usage["reasoning_tokens"] = reasoning
+        return _Outcome(
+            text=text if isinstance(text, str) else str(text),
+            usage=usage,
+            finish_reason=finish if isinstance(finish, str) else None,
+            refusal=refusal if isinstance(refusal, str) and refusal else None,
+            prompt=prompt,
+            notes=notes,
+        )
 
 
 def _with_instructions(turns: Sequence[Turn], schema: JsonSchema) -> list[Turn]:
@@ -360,38 +503,19 @@ def _with_instructions(turns: Sequence[Turn], schema: JsonSchema) -> list[Turn]:
     return [*turns[:-1], Turn(last.role, (*last.parts, schema.instructions()))]
 
 
-def _read_response(response: Any, prompt: str, notes: list[str], server: str) -> _Outcome:
-    """Text, finish reason and token usage of a ChatCompletion (tolerating servers that omit fields)."""
-    try:
-        choice = response.choices[0]
-        message = choice.message
-        text = message.content or ""
-        finish = choice.finish_reason
-    except (AttributeError, IndexError, TypeError):
-        raise BackendUnavailableError(f"{server} sent a response without choices") from None
-    refusal = getattr(message, "refusal", None)
-    if refusal:
-        notes.append(f"refusal: {refusal}")
-    usage: dict[str, int] = {}
-    u = getattr(response, "usage", None)
-    for name in ("prompt_tokens", "completion_tokens", "total_tokens"):
-        value = getattr(u, name, None)
-        if isinstance(value, int):
-            usage[name] = value
-    reasoning = getattr(getattr(u, "completion_tokens_details", None), "reasoning_tokens", None)
-    if isinstance(reasoning, int):
-        usage["reasoning_tokens"] = reasoning
-    return _Outcome(
-        text=text if isinstance(text, str) else str(text),
-        usage=usage,
-        finish_reason=finish,
-        prompt=prompt,
-        notes=notes,
-    )
+_TAGS = re.compile(r"<[^>]{0,500}>")
+_TITLE = re.compile(r"<title[^>]{0,200}>(.{0,300}?)</title>", re.IGNORECASE | re.DOTALL)
+
+
+def _summary(text: str, limit: int = 160) -> str:
+    """A short plain-text summary of a body: an HTML page's title (or its text without tags)."""
+    title = _TITLE.search(text)
+    plain = title.group(1) if title else _TAGS.sub(" ", text)
+    return " ".join(plain.split())[:limit]
 
 
 def _message(exc: Exception) -> str:
-    """The server's error message, short."""
+    """The server's error message, short (an HTML body is summarised)."""
     body = getattr(exc, "body", None)
     if isinstance(body, dict):
         inner = body.get("error", body)
@@ -399,30 +523,94 @@ def _message(exc: Exception) -> str:
             return str(inner["message"])[:300]
         if isinstance(inner, str):
             return inner[:300]
+    if isinstance(body, str) and body.strip():
+        return _summary(body, 300)
     return str(exc)[:300]
 
 
-def _describe(exc: Exception, timeout_s: float) -> str:
-    """One phrase for a transient failure."""
-    status = getattr(exc, "status_code", None)
-    if status is not None:
-        return f"HTTP {status}" + (" (rate limited)" if status == 429 else "")
-    if "Timeout" in type(exc).__name__:
-        return f"no answer within {timeout_s:g} s"
-    return f"connection failed ({type(exc).__name__})"
+def _status_failure(exc: Any) -> _Transient:
+    """A retried status (408, 409, 429, 5xx): what it was and what to do if it persists."""
+    status = exc.status_code
+    said = _message(exc)
+    retry_after = _retry_after_s(exc)
+    if status == 429:
+        wait = f", retry-after {retry_after:g} s" if retry_after else ""
+        return _Transient(
+            f"HTTP 429 (rate limited{wait}: {said})",
+            "you are rate limited: wait, lower --votes, or use the cache (--cache)",
+            retry_after,
+        )
+    reason = f"HTTP {status} ({said})" if said and said != f"Error code: {status}" else f"HTTP {status}"
+    if status in (502, 504):
+        hint = (
+            "a gateway or proxy in front of the model server got no answer from it: check that the model "
+            "server behind it is running"
+        )
+    elif status == 503:
+        hint = "the server is overloaded or still loading the model: wait and try again"
+    else:
+        hint = "the server keeps failing: check its logs, or try again later"
+    return _Transient(reason, hint, retry_after)
 
 
-def _give_up_message(cfg: VLMConfig, reason: str, attempts: int) -> str:
-    """What to do when the retries are spent."""
-    advice = {
-        "no answer": "raise --timeout or use a smaller model",
-        "connection": "is the server running and is --base-url right (it should end in /v1)?",
-        "HTTP 429": "you are rate limited: wait, lower --votes, or use the cache",
-    }
-    hint = next(
-        (v for k, v in advice.items() if reason.startswith(k)), "the server keeps failing; try again later"
+def _causes(exc: BaseException) -> list[BaseException]:
+    """The exception's chain of causes (``__cause__`` / ``__context__``), innermost last."""
+    chain: list[BaseException] = []
+    current = exc.__cause__ or exc.__context__
+    while current is not None and current not in chain and len(chain) < 10:
+        chain.append(current)
+        current = current.__cause__ or current.__context__
+    return chain
+
+
+def _cause_text(exc: BaseException) -> str:
+    """The innermost non-empty cause message (what httpx or ssl said), short."""
+    for cause in reversed(_causes(exc)):
+        if str(cause):
+            return f"{type(cause).__name__}: {str(cause)[:200]}"
+    return type(exc).__name__
+
+
+def _tls_failure(exc: BaseException) -> bool:
+    """Whether a connection failed in the TLS handshake (not worth retrying: it fails the same way)."""
+    return any(isinstance(c, ssl.SSLError) or "SSL" in str(c) for c in _causes(exc))
+
+
+_INCOMPLETE = re.compile(r"received (\d+) bytes, expected (\d+)")
+
+
+def _connection_failure(exc: BaseException) -> _Transient:
+    """A connection that failed or dropped: refused or unreachable, closed unanswered, or cut mid-body."""
+    text = " ".join(str(c) for c in _causes(exc))
+    if "complete message body" in text or "incomplete" in text.lower():
+        got = _INCOMPLETE.search(text)
+        size = f" after {got.group(1)} of {got.group(2)} bytes" if got else ""
+        return _Transient(
+            f"the reply was cut off mid-body (the connection closed{size})",
+            "the server or a proxy in front of it dropped the connection mid-reply: check their logs "
+            "and their response size and time limits",
+        )
+    if "without sending a response" in text or "disconnected" in text.lower():
+        return _Transient(
+            "the server closed the connection without answering",
+            "it may have crashed on the request (check its logs), or --base-url is not its HTTP address",
+        )
+    return _Transient(
+        f"connection failed ({_cause_text(exc)})",
+        "is the server running and is --base-url right (it should end in /v1)?",
     )
-    return f"{cfg.server} ({cfg.model}): {reason} after {attempts} attempt(s); {hint}"
+
+
+def _not_json_message(server: str, exc: ValueError) -> str:
+    """The message for a 2xx body that is not JSON (malformed, or empty)."""
+    doc = getattr(exc, "doc", None)
+    if isinstance(doc, str) and not doc.strip():
+        what = "an empty body"
+    elif isinstance(doc, str):
+        what = f"a body that is not JSON (it starts: {_summary(doc, 80)!r}; {exc})"
+    else:
+        what = f"a response that is not JSON ({exc})"
+    return f"{server} sent {what}; is --base-url an OpenAI-compatible /v1 root?"
 
 
 def _retry_after_s(exc: Exception) -> float:
