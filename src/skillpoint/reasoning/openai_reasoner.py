@@ -2,10 +2,16 @@
 
 One decision is one conversation per sample: the three marked images and the rendered prompt, asked
 with the strict decision schema. An answer that is not valid JSON or fails `check_decision` is sent
-back with the exact error and asked again, at most ``max_reasks`` times. With ``votes`` > 1, that many
-independent samples are drawn (concurrently) and the most frequent (skill, object_id, target_id) wins
-(ties: the earliest sample). When no sample yields a valid decision, `DecisionError` carries every raw
-reply. Transport failures (`BackendUnavailableError`) propagate as they are.
+back with the exact error and asked again, at most ``max_reasks`` times; its response-cache entry is
+dropped (`VLMClient.forget`), so a re-run asks the server again instead of replaying the failure. An
+answer cut off at the output token limit is re-asked with a request to be brief, and if every attempt
+is cut off the error names the setting to raise. A refusal (or a content filter's stop) ends that
+sample without a re-ask: the same question would be refused again, and the refusal is quoted in the
+error. With ``votes`` > 1, that many independent samples are drawn (concurrently) and the most frequent
+(skill, object_id, target_id) wins (ties: the earliest sample). When no sample yields a valid
+decision, `DecisionError` carries every raw reply (``attempts``) and every `ModelCall` (``calls``:
+text, finish reason, refusal, latency, tokens). Transport failures (`BackendUnavailableError`)
+propagate as they are.
 """
 
 from __future__ import annotations
@@ -20,6 +26,10 @@ from skillpoint.reasoning.validation import parse_decision
 from skillpoint.types import Decision, DecisionContext, MarkedScene, ModelCall
 from skillpoint.vlm import EncodedImage, Turn, VLMClient, VLMConfig, encode_png
 
+_CUT_OFF_REASK = (
+    "your answer was cut off at the output token limit before it was complete; answer again with only "
+    "the JSON object, and keep its reasoning to one short sentence"
+)
 _CAPTIONS = {"object": "Image 1 (object):", "current": "Image 2 (current):", "goal": "Image 3 (goal):"}
 
 
@@ -93,15 +103,21 @@ class OpenAIReasoner:
             reply = self.client.complete(turns, schema=schema, temperature=temperature, sample=index)
             out.calls.append(reply.call)
             out.raws.append(reply.text)
+            if reply.refusal is not None or reply.finish_reason == "content_filter":
+                out.errors.append(reply.problem or f"the model refused: {reply.refusal!r}")
+                return out
             try:
                 out.decision = parse_decision(reply.text, scene, context.holding)
                 return out
             except ModelOutputError as exc:
-                out.errors.append(str(exc))
+                self.client.forget(reply)
+                cut_off = reply.finish_reason == "length"
+                out.errors.append(reply.problem if cut_off and reply.problem else str(exc))
+                reask = _CUT_OFF_REASK if cut_off else str(exc)
                 turns = [
                     *turns,
                     Turn.assistant(reply.text or "(no answer)"),
-                    Turn.user(render_reask(str(exc))),
+                    Turn.user(render_reask(reask, self.config.prompt)),
                 ]
         return out
 
@@ -110,7 +126,7 @@ class OpenAIReasoner:
 
         Raises:
             DecisionError: no valid decision within the re-ask budget of any sample; ``attempts``
-                holds every raw reply.
+                holds every raw reply and ``calls`` every model call.
             BackendUnavailableError: the server could not be reached or kept failing.
         """
         first = self.first_turn(scene, context)
@@ -126,9 +142,12 @@ class OpenAIReasoner:
             attempts = tuple(r for s in samples for r in s.raws)
             last = samples[-1].errors[-1] if samples[-1].errors else "no answer"
             raise DecisionError(
-                f"{self.client.config.model} gave no valid decision in {len(attempts)} attempt(s); "
-                f"last error: {last}",
+                self.client.scrub(
+                    f"{self.client.config.model} gave no valid decision in {len(attempts)} attempt(s); "
+                    f"last error: {last}"
+                ),
                 attempts=attempts,
+                calls=calls,
             )
         counts = Counter((d.skill, d.object_id, d.target_id) for d in valid)
         top = max(counts.values())

@@ -16,7 +16,7 @@ from skillpoint.errors import ModelOutputError
 from skillpoint.primitives import PRIMITIVES
 from skillpoint.reasoning.prompt import with_article
 from skillpoint.types import Decision, MarkedScene, ModelCall
-from skillpoint.vlm.jsontext import extract_json_object
+from skillpoint.vlm.jsontext import find_json_objects, no_object_message
 
 
 def _current_table(scene: MarkedScene) -> str:
@@ -129,7 +129,25 @@ def parse_decision(
 ) -> Decision:
     """A validated `Decision` from a model's reply text (JSON, possibly fenced or inside prose).
 
+    Every top-level JSON object in the reply is a candidate (a model may write an example, or a
+    placeholder, before its answer): the ones that validate win, and of those the last, since an
+    answer comes after its examples.
+
     Raises:
-        ModelOutputError: empty, no JSON object, or an invalid decision; the message says exactly why.
+        ModelOutputError: empty, no JSON object, or no valid decision; the message says exactly why
+            (for several objects, what is wrong with the last one).
     """
-    return decision_from_payload(extract_json_object(text), scene, holding, raw=text, calls=calls)
+    objects = find_json_objects(text)
+    if not objects:
+        raise ModelOutputError(no_object_message(text))
+    errors: list[str] = []
+    for payload in reversed(objects):
+        try:
+            return decision_from_payload(payload, scene, holding, raw=text, calls=calls)
+        except ModelOutputError as exc:
+            errors.append(str(exc))
+    if len(objects) == 1:
+        raise ModelOutputError(errors[0])
+    raise ModelOutputError(
+        f"none of the {len(objects)} JSON objects in the reply is a valid decision; the last one: {errors[0]}"
+    )
