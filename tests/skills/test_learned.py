@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+import torch
 
 from skillpoint.data.collect import CollectConfig, collect
 from skillpoint.errors import CheckpointError
@@ -20,20 +21,54 @@ def test_missing_checkpoint_names_the_commands_that_make_it(tmp_path):
         learned_skills(tmp_path)
 
 
-def test_a_trained_checkpoint_runs_as_a_skill_for_its_fixed_steps(tmp_path, train_tiny):
+class RecordingPolicy:
+    """Wraps a policy and keeps every action it chose, to compare with what the arm was sent."""
+
+    def __init__(self, policy):
+        self.policy, self.actions = policy, []
+
+    def reset(self):
+        self.policy.reset()
+
+    def select_action(self, obs):
+        action = self.policy.select_action(obs)
+        self.actions.append(np.asarray(action, np.float32).copy())
+        return action
+
+
+def _run_pick(skill, env):
+    """The pick skill from seed 5's handover; (result, steps seen, pose before, pose after)."""
+    env.reset(seed=5)
+    start_skill(env, "pick", np.random.default_rng(0), HandoverNoise())
+    before = env.tcp_pose().copy()
+    torch.manual_seed(0)  # the policy's sampling noise
+    seen = []
+    result = skill.run(env, on_step=seen.append)
+    return result, seen, before, env.tcp_pose().copy()
+
+
+def test_a_trained_checkpoint_drives_the_gripper_for_its_fixed_steps(tmp_path, train_tiny):
+    from skillpoint.policy import load_policy
+
     data = collect(tmp_path / "pick.zarr", CollectConfig(skill="pick", episodes=1, image_size=32)).path
     ckpt = train_tiny(data, tmp_path / "ckpt" / "pick")
     skill = learned_skills(tmp_path / "ckpt", names=("pick",))["pick"]
     assert isinstance(skill, LearnedSkill) and skill.checkpoint == ckpt
+    recording = RecordingPolicy(load_policy(ckpt))
+    skill = LearnedSkill("pick", ckpt, _policy=recording)
     env = GearAssemblyEnv(EnvConfig(task="gear-3", policy_size=(32, 32), scene_size=(64, 64)))
     try:
-        env.reset(seed=5)
-        start_skill(env, "pick", np.random.default_rng(0), HandoverNoise())
-        seen = []
-        result = skill.run(env, on_step=seen.append)
+        result, seen, before, after = _run_pick(skill, env)
+        chosen = list(recording.actions)
+        again = _run_pick(skill, env)[0]
     finally:
         env.close()
-    assert result.steps == SKILL_SPECS["pick"].steps == len(seen)
-    assert result.trajectory.shape == (SKILL_SPECS["pick"].steps, 4)
-    assert all(np.abs(s["action"]).max() <= 1.0 + 1e-6 for s in seen)
-    assert isinstance(result.success, bool) and result.note
+    assert SKILL_SPECS["pick"].steps == 32
+    assert result.steps == len(seen) == len(chosen) == 32 and result.trajectory.shape == (32, 4)
+    # The arm was sent the policy's own actions, clipped to the action space, one per step.
+    for step, action in zip(seen, chosen, strict=True):
+        np.testing.assert_array_equal(np.clip(step["action"], -1, 1), np.clip(action, -1, 1))
+    np.testing.assert_array_equal(result.trajectory[-1], after)  # the path is the gripper's own
+    # They moved it (two training steps give a policy that still acts): > 5 mm from the handover.
+    assert np.linalg.norm(after[:3] - before[:3]) > 0.005
+    np.testing.assert_array_equal(again.trajectory, result.trajectory)  # same seeds, same run
