@@ -394,3 +394,23 @@ def test_read_mode_serves_entries_written_before(server, tmp_path):
     hit = _client(server, cache_dir=tmp_path, cache_mode="read").complete([Turn.user("q")])
     assert hit.call.cached and hit.text == "stored"
     assert len(server.chat_requests) == 1
+
+
+def test_the_configured_key_is_scrubbed_even_when_it_has_no_key_shape(server, monkeypatch):
+    local_key = "local.proxy.token.7f3a"  # no Bearer, no sk-: only its value can find it
+    monkeypatch.setenv(KEY_ENV, local_key)
+    server.push(*[Reply(status=500, error=f"upstream rejected token {local_key}")] * 2)
+    with pytest.raises(BackendUnavailableError) as info:
+        _client(server, max_retries=1).complete([Turn.user("q")])
+    assert str(info.value) == (
+        f"{server.base_url} (gpt-4.1): HTTP 500 (upstream rejected token [redacted]) after 2 attempt(s); "
+        "the server keeps failing: check its logs, or try again later"
+    )
+
+
+def test_notes_on_a_recorded_call_are_scrubbed(server, monkeypatch):
+    local_key = "local.proxy.token.7f3a"
+    monkeypatch.setenv(KEY_ENV, local_key)
+    server.push(Reply(status=503, error=f"token {local_key} throttled"), Reply("ok"))
+    reply = _client(server).complete([Turn.user("q")])
+    assert reply.call.error == "attempt 1: HTTP 503 (token [redacted] throttled); retried after 0.00 s"
