@@ -6,6 +6,11 @@ How it asks depends on the model's native pointing format:
     ``qwen2.5`` / ``qwen3``: one request per image for all names, in Qwen's grounding phrasing, answered
         as ``[{"point_2d": [x, y], "label": ...}]``.
     ``molmo`` / ``molmo2`` (Molmo served by vLLM): one request per image and name, "Point to the {name}.".
+
+A reply that holds no point (the model refused, was cut off before the first point, or said it sees
+nothing) leaves its names missing, and its `ModelCall` keeps the refusal and finish reason; a JSON list
+cut off at the token limit keeps the points before the cut. Transport failures raise
+`BackendUnavailableError` (a server that is down is an error, not a missing part).
 """
 
 from __future__ import annotations
