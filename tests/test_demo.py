@@ -21,9 +21,28 @@ def test_demo_fast_runs_every_stage_and_reuses_its_artefacts(tmp_path):
     meta = json.loads((out / "run" / "run.json").read_text())
     assert meta["skills"] == f"learned:{out / 'ckpt'}"
 
-    # A second run collects and trains nothing new.
-    weights = (out / "ckpt" / "pick" / "model.safetensors").read_bytes()
+    # A second run collects and trains nothing new. Training is bit-repeatable, so equal weights (or
+    # losses) cannot tell a reuse from a retrain; what can: a retrain rewrites the periodic training
+    # checkpoints and logs its steps again (with new it/s), a reuse only reads them. (Reuse does
+    # re-save the top-level model.safetensors from the latest checkpoint, so that copy is not checked.)
+    metrics = {s: (out / "ckpt" / s / "metrics.jsonl").read_text() for s in ("pick", "insert")}
+    assert all(m.count("\n") == 2 for m in metrics.values())  # 20 steps, logged every 10
+    kept = [out / "data", *(out / "ckpt" / s / "checkpoints" for s in metrics)]
+    before = _stat_tree(*kept)
+    assert any("training_state" in f for f in before)
     again = runner.invoke(app, ["demo", "--fast", "--out", str(out)])
     assert again.exit_code == 0, again.output
     assert "1/2 demonstrations" not in again.output
-    assert (out / "ckpt" / "pick" / "model.safetensors").read_bytes() == weights
+    after = _stat_tree(*kept)
+    assert after == before, sorted(set(after.items()) ^ set(before.items()))
+    assert {s: (out / "ckpt" / s / "metrics.jsonl").read_text() for s in metrics} == metrics
+
+
+def _stat_tree(*roots):
+    """Every file under the roots -> (inode, mtime in ns, size): what any rewrite changes."""
+    return {
+        str(f): (f.stat().st_ino, f.stat().st_mtime_ns, f.stat().st_size)
+        for root in roots
+        for f in sorted(root.rglob("*"))
+        if f.is_file()
+    }
