@@ -14,8 +14,9 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from skillpoint.control import drive
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
-from skillpoint.sim.expert import ScriptedExpert, run
+from skillpoint.sim.expert import ScriptedExpert
 from skillpoint.skills.handover import HandoverError, HandoverNoise, start_skill
 from skillpoint.skills.scripted import ScriptedSkill
 from skillpoint.stats import format_rate, median
@@ -53,12 +54,13 @@ def task_trials(seeds: range, task: str) -> tuple[int, int, list[float], list[st
         for seed in seeds:
             env.reset(seed=seed)
             t = time.perf_counter()
-            steps = run(env, ScriptedExpert(env).task(), max_steps=1200)
+            drive(env, ScriptedExpert(env).task(), max_steps=1200)
             times.append(time.perf_counter() - t)
-            success = steps[-1]["info"]["is_success"]
+            info = env.task_info()
+            success = info["is_success"]
             ok += success
             if not success:
-                failures.append(f"seed {seed}: {steps[-1]['info']['gears']}")
+                failures.append(f"seed {seed}: {info['gears']}")
     finally:
         env.close()
     return ok, len(seeds), times, failures

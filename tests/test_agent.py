@@ -1,13 +1,19 @@
 import numpy as np
 import pytest
 
-from skillpoint.agent import AgentConfig, AssemblyAgent, sim_stages
-from skillpoint.decide import StageOptions
+from skillpoint.agent import AgentConfig, AssemblyAgent
 from skillpoint.errors import BackendUnavailableError, DecisionError
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
+from skillpoint.sim.oracle import SimTruth
 from skillpoint.skills import load_skills
-from skillpoint.skills.base import SkillResult
-from skillpoint.types import Decision
+from skillpoint.skills.base import SkillRun
+from skillpoint.stages import StageOptions, build_stages
+from skillpoint.types import Decision, DecisionContext
+
+
+def sim_stages(env, options=None):
+    stages = build_stages(options, SimTruth(env))
+    return stages.pointer, stages.reasoner, stages.locate
 
 
 @pytest.fixture
@@ -38,14 +44,16 @@ class ScriptedReasoner:
 
 
 class FailingSkill:
-    name, kind = "pick", "scripted"
+    """A pick that does nothing: the simulator's check finds the gripper empty."""
+
+    name = "pick"
 
     def __init__(self):
         self.calls = 0
 
     def run(self, env, on_step=None):
         self.calls += 1
-        return SkillResult(False, 0, note="the gripper closed on nothing: no part is held")
+        return SkillRun(0)
 
 
 def test_oracle_stages_and_scripted_skills_assemble_and_end_on_done(env):
@@ -59,9 +67,9 @@ def test_oracle_stages_and_scripted_skills_assemble_and_end_on_done(env):
 
 
 def test_rule_reasoner_with_depth_locate_assembles(env):
-    pointer, reasoner, _ = sim_stages(env)
     # Locate through the depth image instead of the oracle's true positions.
-    result = AssemblyAgent(env, pointer, reasoner, load_skills("scripted")).run()
+    pointer, reasoner, locate = sim_stages(env, StageOptions(locate="depth"))
+    result = AssemblyAgent(env, pointer, reasoner, load_skills("scripted"), locate=locate).run()
     assert result.success, [(s.decision and s.decision.skill, s.outcome, s.error) for s in result.steps]
 
 
@@ -114,3 +122,57 @@ def test_unreachable_server_ends_the_episode_with_an_error(env):
     result = AssemblyAgent(env, pointer, reasoner, {}, locate=locate).run()
     assert result.ended_by == "error" and len(result.steps) == 1
     assert "cannot reach" in result.steps[0].error
+
+
+def test_the_same_invalid_decision_twice_goes_back_to_init_and_a_third_time_ends_stuck(env):
+    """Identical invalid answers do not burn the budget: init after two, stuck after three."""
+    pointer, _, locate = sim_stages(env)
+    stuck = DecisionError("the gripper holds the medium gear; pick needs an empty gripper")
+    reasoner = ScriptedReasoner([stuck] * 10)
+    result = AssemblyAgent(env, pointer, reasoner, {}, AgentConfig(max_iterations=12), locate=locate).run()
+    assert result.ended_by == "stuck"
+    assert [s.outcome for s in result.steps] == ["invalid"] * 3
+    assert "back to init" in result.steps[1].error and "stuck" in result.steps[2].error
+    assert len(reasoner.contexts) == 3  # the budget of 12 was not spent
+
+
+def test_a_different_invalid_decision_resets_the_count(env):
+    pointer, _, locate = sim_stages(env)
+    a, b = DecisionError("answer A is wrong"), DecisionError("answer B is wrong")
+    reasoner = ScriptedReasoner([a, b, a, b, ("done", None, None)])
+    result = AssemblyAgent(env, pointer, reasoner, {}, locate=locate).run()
+    assert [s.outcome for s in result.steps] == ["invalid"] * 4 + ["skipped"]
+    assert result.ended_by == "done"
+
+
+def test_the_ground_truth_reasoner_answers_from_the_agents_holding(env):
+    """One truth for holding: the oracle's answer follows the context's holding (what the agent
+    knows, from the judge), never a second reading of the simulator that could disagree with it."""
+    truth = SimTruth(env)
+    assert truth.held_part() is None
+    holding = DecisionContext("", ("medium gear",), ("middle shaft",), holding="medium gear")
+    empty = DecisionContext("", ("medium gear",), ("middle shaft",), holding=None)
+    assert truth.answer(holding) == ("insert", "medium gear", "middle shaft")
+    assert truth.answer(empty) == ("pick", "medium gear", None)
+
+
+def test_a_wrong_gear_grasp_is_a_failed_pick_that_names_the_gear_held():
+    env = GearAssemblyEnv(EnvConfig(task="gear-2", scene_size=(160, 160), render_policy_cameras=False))
+    try:
+        env.reset(seed=5)
+        pointer, _, _ = sim_stages(env)
+        truth = SimTruth(env)
+        small = truth.true_point("small gear")
+        # Ask to pick the large gear, but Move goes to the small one (a pointer confusion).
+        reasoner = ScriptedReasoner([("pick", "large gear", None), ("done", None, None)])
+        agent = AssemblyAgent(
+            env, pointer, reasoner, load_skills("scripted"), locate=lambda marker, images: small
+        )
+        result = agent.run()
+        first = result.steps[0]
+        assert first.outcome == "failed"
+        assert first.error == "grasped the small gear instead of the large gear: the small gear is held"
+        assert reasoner.contexts[1].holding == "small gear"
+        assert reasoner.contexts[1].history[0].note == first.error
+    finally:
+        env.close()

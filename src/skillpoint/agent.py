@@ -2,48 +2,51 @@
 
 ``init``, then per iteration: observe the three images -> Stage 1 (pointer) -> marking -> Stage 2
 (reasoner) -> locate the chosen marker in 3-D -> Move there with the skill's z-offset -> run the skill
--> record. The loop ends when the reasoner says ``done`` or the iteration budget is spent. A failed
-skill, an invalid decision or a refused target is recorded and shown to the reasoner in the history,
-so it can re-plan. Everything an iteration produced goes to the `Recorder` as soon as it exists, so a
-run that fails half-way still leaves its trace.
+-> judge its outcome -> record. The loop ends when the reasoner says ``done``, the iteration budget is
+spent, or it is stuck. A failed skill, an invalid decision or a refused target is recorded and shown to
+the reasoner in the history, so it can re-plan. The same invalid decision twice in a row is not
+retried as it is: the robot goes back to ``init`` (which opens the gripper) and looks again; a third
+time ends the episode as ``stuck`` with the reason. Everything an iteration produced goes to the
+`Recorder` as soon as it exists, so a run that fails half-way still leaves its trace.
+
+The agent touches the world only through `skillpoint.types.Robot`. Whether a skill worked, and what
+the gripper holds afterwards, comes from a `Judge` (in simulation the simulator's success checks,
+`skillpoint.skills.outcome.SimJudge`): the agent's ``holding`` is the judge's answer, so the agent,
+the reasoners' context and the ground-truth reasoner share one truth.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, Literal, Protocol
 
 import numpy as np
 
-from skillpoint.decide import StageOptions
-from skillpoint.errors import BackendUnavailableError, DecisionError, WorkspaceError
-from skillpoint.geometry import surface_depth
+from skillpoint.control import CLOSE, OPEN, StepCallback, drive, hold, move_to
+from skillpoint.errors import BackendUnavailableError, DecisionError, SkillpointError, WorkspaceError
 from skillpoint.perception import mark
+from skillpoint.perception.locate import LocateFn, depth_locate
 from skillpoint.perception.pointing import Pointer
 from skillpoint.reasoning import Reasoner, render_prompt
 from skillpoint.sim import constants as C
-from skillpoint.sim.env import GearAssemblyEnv
-from skillpoint.sim.expert import CLOSE, OPEN, ScriptedExpert
-from skillpoint.skills.base import Skill, StepCallback
+from skillpoint.skills.base import Skill, SkillOutcome
 from skillpoint.skills.move import approach_pose, move
-from skillpoint.skills.outcome import gripper_holds_something
 from skillpoint.types import (
     Decision,
     DecisionContext,
     EpisodeResult,
     HistoryEntry,
     MarkedScene,
-    Marker,
     ModelCall,
+    Outcome,
     PointingResult,
+    Robot,
     SceneImages,
     StepRecord,
 )
-
-LocateFn = Callable[[Marker, SceneImages], np.ndarray]
-"""Marker + the images it was drawn on -> (3,) world point."""
 
 
 @dataclass(frozen=True)
@@ -55,17 +58,34 @@ class AgentConfig:
         park_before_observe: move the gripper to its home pose (top-right, out of the way) before
             taking the scene image, so the camera sees every part; what it holds stays held.
         depth_window_px: half-size of the window in which the marker's surface depth is read.
+        max_repeats: the same invalid decision this many times in a row sends the robot back to
+            ``init`` to look again; once more after that ends the episode as ``stuck``.
     """
 
     max_iterations: int = 12
     park_before_observe: bool = True
     depth_window_px: int = 6
+    max_repeats: int = 2
 
     def __post_init__(self) -> None:
         if not 1 <= self.max_iterations <= 200:
             raise ValueError(f"max_iterations must be in [1, 200], got {self.max_iterations}")
         if not 0 <= self.depth_window_px <= 50:
             raise ValueError(f"depth_window_px must be in [0, 50], got {self.depth_window_px}")
+        if not 1 <= self.max_repeats <= 10:
+            raise ValueError(f"max_repeats must be in [1, 10], got {self.max_repeats}")
+
+
+class Judge(Protocol):
+    """Says whether a skill worked and what the gripper holds (`skillpoint.skills.outcome.SimJudge`)."""
+
+    def skill_outcome(self, skill: str, intended: str | None, held_before: str | None) -> SkillOutcome:
+        """The outcome of ``skill`` that was meant to act on ``intended`` while holding ``held_before``."""
+        ...
+
+    def task_status(self) -> tuple[bool, dict[str, bool]]:
+        """(task success, part label -> at its goal) now."""
+        ...
 
 
 @dataclass(eq=False)
@@ -80,6 +100,7 @@ class IterationTrace:
         prompt: the Stage-2 prompt (the one sent, for a model reasoner; else the one it would get).
         decision: Stage 2's answer (None when it failed).
         attempts: raw model texts of a failed decision.
+        failed_calls: the model calls of a failed decision.
         record: the step record (outcome, target, timings, tokens).
         trajectory: (T, 4) tool-centre-point poses during Move and the skill.
     """
@@ -91,14 +112,15 @@ class IterationTrace:
     prompt: str = ""
     decision: Decision | None = None
     attempts: tuple[str, ...] = ()
+    failed_calls: tuple[ModelCall, ...] = ()
     record: StepRecord | None = None
     trajectory: list[np.ndarray] = field(default_factory=list)
 
     def calls(self) -> dict[str, tuple[ModelCall, ...]]:
-        """Model calls by stage."""
+        """Model calls by stage (a failed decision's calls included)."""
         return {
             "pointing": self.pointing.calls if self.pointing else (),
-            "reasoning": self.decision.calls if self.decision else (),
+            "reasoning": self.decision.calls if self.decision else self.failed_calls,
         }
 
 
@@ -109,27 +131,13 @@ class Recorder(Protocol):
         """One iteration finished (successfully or not)."""
         ...
 
-    def on_frame(self, env: GearAssemblyEnv) -> None:
+    def on_frame(self, robot: Robot) -> None:
         """One control step happened (for the episode video)."""
         ...
 
     def on_end(self, result: EpisodeResult) -> None:
         """The episode ended."""
         ...
-
-
-def depth_locate(window_px: int = 6) -> LocateFn:
-    """Locate a marker by back-projecting its pixel with the surface depth around it."""
-
-    def locate(marker: Marker, images: SceneImages) -> np.ndarray:
-        if images.depth is None or images.camera is None:
-            raise WorkspaceError(
-                "the current image has no depth or camera: the marker cannot be located in 3-D"
-            )
-        d = surface_depth(images.depth, marker.u, marker.v, window=window_px)
-        return images.camera.pixel_to_world((marker.u, marker.v), d)[0]
-
-    return locate
 
 
 def _tokens(calls: tuple[ModelCall, ...]) -> dict[str, int]:
@@ -140,89 +148,121 @@ def _tokens(calls: tuple[ModelCall, ...]) -> dict[str, int]:
     return out
 
 
+@contextmanager
+def _timed(timings: dict[str, float], stage: str) -> Iterator[None]:
+    """Add the wall time of the ``with`` block to ``timings[stage]``."""
+    t = time.perf_counter()
+    try:
+        yield
+    finally:
+        timings[stage] = timings.get(stage, 0.0) + time.perf_counter() - t
+
+
+class _Iteration:
+    """One iteration's bookkeeping: its trace, timings, and the labels its decision names."""
+
+    def __init__(self, index: int) -> None:
+        self.trace = IterationTrace(index)
+        self.timings: dict[str, float] = {}
+        self.object_label: str | None = None
+        self.target_label: str | None = None
+        self.skill = "(invalid)"
+
+
 class AssemblyAgent:
-    """Runs Algorithm 1 on a `GearAssemblyEnv` with a pointer, a reasoner and per-primitive skills.
+    """Runs Algorithm 1 on a `Robot` with a pointer, a reasoner and per-primitive skills.
 
     Args:
-        env: a reset environment.
+        robot: the world (a reset `skillpoint.sim.env.GearAssemblyEnv`, or a real robot).
         pointer: Stage 1.
         reasoner: Stage 2.
         skills: primitive name -> skill (``pick``, ``place``, ``insert``).
         config: loop settings.
-        locate: marker -> world point; defaults to depth back-projection (`depth_locate`).
+        locate: marker -> world point; defaults to depth back-projection
+            (`skillpoint.perception.locate.depth_locate`).
         recorder: receives every artefact as it is produced.
+        judge: skill outcomes and task status; None: the simulator's checks (the robot must be the
+            simulator then).
     """
 
     def __init__(
         self,
-        env: GearAssemblyEnv,
+        robot: Robot,
         pointer: Pointer,
         reasoner: Reasoner,
         skills: dict[str, Skill],
         config: AgentConfig | None = None,
         locate: LocateFn | None = None,
         recorder: Recorder | None = None,
+        judge: Judge | None = None,
     ) -> None:
-        self.env = env
+        from skillpoint.skills.outcome import sim_judge
+
+        self.robot = robot
         self.pointer = pointer
         self.reasoner = reasoner
         self.skills = skills
         self.config = config or AgentConfig()
         self.locate = locate or depth_locate(self.config.depth_window_px)
         self.recorder = recorder
+        self.judge = judge or sim_judge(robot)
         self.history: list[HistoryEntry] = []
         self.holding: str | None = None
+        self._steps: list[StepRecord] = []
+        self._invalid_streak: tuple[str, int] = ("", 0)  # the latest invalid note, times in a row
 
     # ------------------------------------------------------------------ motions
-    def _on_step(self, trace: IterationTrace) -> StepCallback:
+    def _on_step(self, trace: IterationTrace | None) -> StepCallback | None:
+        if trace is None and self.recorder is None:
+            return None
+
         def callback(step: dict[str, Any]) -> None:
-            trace.trajectory.append(self.env.tcp_pose())
+            if trace is not None:
+                trace.trajectory.append(self.robot.tcp_pose())
             if self.recorder is not None:
-                self.recorder.on_frame(self.env)
+                self.recorder.on_frame(self.robot)
 
         return callback
 
-    def _drive(self, actions: Any, trace: IterationTrace | None) -> None:
-        cb = self._on_step(trace) if trace is not None else None
-        for a in actions:
-            obs, _, _, _, info = self.env.step(a)
-            if cb is not None:
-                cb({"obs": obs, "action": a, "info": info})
+    def _grip(self) -> float:
+        return CLOSE if self.holding is not None else OPEN
 
-    def _park(self, trace: IterationTrace | None) -> None:
-        grip = CLOSE if self.holding is not None else OPEN
+    def _init(self, trace: IterationTrace | None) -> None:
+        """``init``: open the gripper and go home; nothing is held afterwards."""
+        drive(self.robot, hold(4, OPEN), self._on_step(trace))
+        drive(self.robot, move_to(self.robot, np.asarray(C.HOME_POSE), OPEN), self._on_step(trace))
+        self.holding = None
+
+    def _park(self, trace: IterationTrace) -> None:
         home = np.asarray(C.HOME_POSE)
-        if np.linalg.norm(self.env.tcp_pose()[:3] - home[:3]) > 0.01:
-            self._drive(ScriptedExpert(self.env).move_to(home, grip=grip), trace)
+        if np.linalg.norm(self.robot.tcp_pose()[:3] - home[:3]) > 0.01:
+            drive(self.robot, move_to(self.robot, home, self._grip()), self._on_step(trace))
 
     # ------------------------------------------------------------------ loop
     def run(self) -> EpisodeResult:
-        """Run until ``done`` or the budget; returns the episode result (also given to the recorder)."""
-        env = self.env
-        self._drive(ScriptedExpert(env).init(), None)  # skill = init()
-        steps: list[StepRecord] = []
-        ended_by = "budget"
+        """Run until ``done``, the budget or stuck; returns the result (also given to the recorder)."""
+        self._init(None)  # skill = init()
+        self._steps = []
+        ended_by: Literal["done", "budget", "error", "stuck"] = "budget"
         for it in range(self.config.max_iterations):
-            trace = IterationTrace(it)
+            step = _Iteration(it)
             try:
-                record, finished = self._iteration(it, trace)
+                ended = self._iteration(step)
             except BackendUnavailableError as exc:
                 # The model server is gone: stop, keeping everything recorded so far.
-                record = StepRecord(it, trace.decision, None, None, None, "invalid", error=str(exc))
-                finished, ended_by = True, "error"
-            trace.record = record
-            steps.append(record)
-            if self.recorder is not None:
-                self.recorder.on_iteration(trace)
-            if finished:
-                ended_by = "done" if ended_by != "error" else ended_by
+                self._finish(step, "invalid", f"model server unavailable: {exc}")
+                ended = "error"
+            except SkillpointError as exc:
+                # The world or a skill failed (unstable physics, a policy that outputs NaN, a checkpoint
+                # that does not fit the cameras): end the episode with the reason, keep the trace.
+                self._finish(step, "failed", f"{type(exc).__name__}: {exc}")
+                ended = "error"
+            if ended is not None:
+                ended_by = ended
                 break
-        info = env.task_info()
+        success, parts = self.judge.task_status()
         result = EpisodeResult(
-            success=bool(info["is_success"]),
-            steps=tuple(steps),
-            ended_by=ended_by,  # type: ignore[arg-type]
-            part_status={g["label"]: bool(g["seated"]) for g in info["gears"].values()},
+            success=success, steps=tuple(self._steps), ended_by=ended_by, part_status=parts
         )
         if self.recorder is not None:
             self.recorder.on_end(result)
@@ -230,155 +270,116 @@ class AssemblyAgent:
 
     def _context(self) -> DecisionContext:
         return DecisionContext(
-            instruction=self.env.instruction(),
-            objects=self.env.object_labels(),
-            locations=self.env.location_labels(),
+            instruction=self.robot.instruction(),
+            objects=self.robot.object_labels(),
+            locations=self.robot.location_labels(),
             holding=self.holding,
             history=tuple(self.history),
         )
 
-    def _iteration(self, it: int, trace: IterationTrace) -> tuple[StepRecord, bool]:
-        """One iteration; returns its record and whether the loop is finished."""
-        timings: dict[str, float] = {}
-        t = time.perf_counter()
-        if self.config.park_before_observe:
-            self._park(trace)
-        images = self.env.scene_images()
-        trace.images = images
-        timings["observe"] = time.perf_counter() - t
+    def _finish(
+        self, step: _Iteration, outcome: Outcome, note: str = "", point: np.ndarray | None = None
+    ) -> None:
+        """Write the iteration's history entry and step record, and hand its trace to the recorder."""
+        trace = step.trace
+        if outcome != "invalid":
+            self._invalid_streak = ("", 0)
+        error = None if outcome in ("success", "skipped") else (note or None)
+        self.history.append(
+            HistoryEntry(trace.iteration, step.skill, step.object_label, step.target_label, outcome, note)
+        )
+        calls = trace.calls()
+        record = StepRecord(
+            iteration=trace.iteration,
+            decision=trace.decision,
+            object_label=step.object_label,
+            target_label=step.target_label,
+            target_world=None if point is None else np.asarray(point, float),
+            outcome=outcome,
+            error=error,
+            timings_s=dict(step.timings),
+            tokens=_tokens((*calls["pointing"], *calls["reasoning"])),
+        )
+        trace.record = record
+        self._steps.append(record)
+        if self.recorder is not None:
+            self.recorder.on_iteration(trace)
 
+    def _iteration(self, step: _Iteration) -> Literal["done", "stuck"] | None:
+        """One iteration; returns how the episode ended, or None to go on."""
+        trace, timings = step.trace, step.timings
+        with _timed(timings, "observe"):
+            if self.config.park_before_observe:
+                self._park(trace)
+            images = trace.images = self.robot.scene_images()
         context = self._context()
-        t = time.perf_counter()
-        trace.pointing = self.pointer.point(images, context.objects, context.locations)
-        timings["pointing"] = time.perf_counter() - t
-        t = time.perf_counter()
-        scene = mark(images, trace.pointing, context.objects, context.locations)
-        trace.scene = scene
-        timings["marking"] = time.perf_counter() - t
+        with _timed(timings, "pointing"):
+            trace.pointing = self.pointer.point(images, context.objects, context.locations)
+        with _timed(timings, "marking"):
+            scene = trace.scene = mark(images, trace.pointing, context.objects, context.locations)
 
-        t = time.perf_counter()
         try:
-            decision = self.reasoner.decide(scene, context)
+            with _timed(timings, "reasoning"):
+                decision = self.reasoner.decide(scene, context)
         except DecisionError as exc:
-            timings["reasoning"] = time.perf_counter() - t
-            trace.attempts = exc.attempts
+            trace.attempts, trace.failed_calls = exc.attempts, tuple(exc.calls)
             trace.prompt = render_prompt(scene, context)
-            self.history.append(HistoryEntry(it, "(invalid)", None, None, "invalid", str(exc)))
-            return self._record(it, None, None, None, None, "invalid", str(exc), timings, trace), False
-        timings["reasoning"] = time.perf_counter() - t
+            return self._invalid(step, str(exc))
         trace.decision = decision
         trace.prompt = decision.calls[0].prompt if decision.calls else render_prompt(scene, context)
-        obj = scene.marker(decision.object_id).label if decision.object_id is not None else None
-        tgt = scene.marker(decision.target_id).label if decision.target_id is not None else None
+        step.skill = decision.skill
+        if decision.object_id is not None:
+            step.object_label = scene.marker(decision.object_id).label
+        if decision.target_id is not None:
+            step.target_label = scene.marker(decision.target_id).label
 
         if decision.skill == "done":
-            self.history.append(HistoryEntry(it, "done", None, None, "skipped", "declared done"))
-            return self._record(it, decision, obj, tgt, None, "skipped", None, timings, trace), True
+            self._finish(step, "skipped", "declared done")
+            return "done"
         if decision.skill == "init":
-            t = time.perf_counter()
-            self._drive(ScriptedExpert(self.env).init(), trace)
-            self.holding = None  # init opens the gripper
-            timings["skill"] = time.perf_counter() - t
-            self.history.append(HistoryEntry(it, "init", None, None, "success", "back at the start pose"))
-            return self._record(it, decision, obj, tgt, None, "success", None, timings, trace), False
-
+            with _timed(timings, "skill"):
+                self._init(trace)
+            self._finish(step, "success", "back at the start pose")
+            return None
         skill = self.skills.get(decision.skill)
         if skill is None:
-            note = f"no executor for skill {decision.skill!r}; available: {', '.join(self.skills)}"
-            self.history.append(HistoryEntry(it, decision.skill, obj, tgt, "invalid", note))
-            return self._record(it, decision, obj, tgt, None, "invalid", note, timings, trace), False
+            return self._invalid(
+                step, f"no executor for skill {decision.skill!r}; available: {', '.join(self.skills)}"
+            )
 
         marker_id = decision.object_id if decision.skill == "pick" else decision.target_id
-        t = time.perf_counter()
         try:
-            point = self.locate(scene.marker(marker_id), images)
-            pose = approach_pose(decision.skill, point, yaw=self.env.tcp_pose()[3])
+            with _timed(timings, "locate"):
+                assert marker_id is not None  # validated: pick needs object_id, place/insert target_id
+                point = self.locate(scene.marker(marker_id), images)
+                pose = approach_pose(decision.skill, point, yaw=self.robot.tcp_pose()[3])
         except WorkspaceError as exc:
-            timings["locate"] = time.perf_counter() - t
-            self.history.append(HistoryEntry(it, decision.skill, obj, tgt, "refused", str(exc)))
-            return self._record(it, decision, obj, tgt, None, "refused", str(exc), timings, trace), False
-        timings["locate"] = time.perf_counter() - t
+            self._finish(step, "refused", str(exc))
+            return None
+        with _timed(timings, "move"):
+            move(self.robot, pose, self._grip(), on_step=self._on_step(trace))
+        with _timed(timings, "skill"):
+            skill.run(self.robot, on_step=self._on_step(trace))
+        intended = step.object_label if decision.skill == "pick" else self.holding
+        outcome = self.judge.skill_outcome(decision.skill, intended, self.holding)
+        self.holding = outcome.holding
+        self._finish(step, "success" if outcome.success else "failed", outcome.note, point)
+        return None
 
-        t = time.perf_counter()
-        move(self.env, pose, on_step=self._on_step(trace))
-        timings["move"] = time.perf_counter() - t
-        t = time.perf_counter()
-        result = skill.run(self.env, on_step=self._on_step(trace))
-        timings["skill"] = time.perf_counter() - t
-
-        # What the gripper holds afterwards, from the gripper itself (closed fingers held apart).
-        if not gripper_holds_something(self.env):
-            self.holding = None
-        elif decision.skill == "pick":
-            self.holding = obj
-        outcome = "success" if result.success else "failed"
-        self.history.append(HistoryEntry(it, decision.skill, obj, tgt, outcome, result.note))
-        error = None if result.success else result.note
-        return self._record(it, decision, obj, tgt, point, outcome, error, timings, trace), False
-
-    def _record(
-        self,
-        it: int,
-        decision: Decision | None,
-        obj: str | None,
-        tgt: str | None,
-        point: np.ndarray | None,
-        outcome: str,
-        error: str | None,
-        timings: dict[str, float],
-        trace: IterationTrace,
-    ) -> StepRecord:
-        calls = (*(trace.pointing.calls if trace.pointing else ()), *(decision.calls if decision else ()))
-        return StepRecord(
-            iteration=it,
-            decision=decision,
-            object_label=obj,
-            target_label=tgt,
-            target_world=None if point is None else np.asarray(point, float),
-            outcome=outcome,  # type: ignore[arg-type]
-            error=error,
-            timings_s=timings,
-            tokens=_tokens(calls),
-        )
-
-
-def sim_stages(
-    env: GearAssemblyEnv, options: StageOptions | None = None
-) -> tuple[Pointer, Reasoner, LocateFn]:
-    """Build Stage 1, Stage 2 and the locate function for a simulated run.
-
-    The ``oracle`` pointer projects the simulator's true part positions and locates a marker at the
-    true position of what it labels; model pointers locate through the depth image. The ``oracle``
-    reasoner answers from the simulator's task state (`next_step_answer`). Model backends take their
-    server, model and sampling settings from ``options`` (as ``skillpoint decide`` does).
-
-    Args:
-        env: the environment the stages observe.
-        options: the stage choices (default: ``oracle`` pointer, ``rule`` reasoner).
-    """
-    from skillpoint.perception import build_pointer
-    from skillpoint.reasoning import build_reasoner
-    from skillpoint.sim.env import next_step_answer, true_point
-
-    o = options or StageOptions()
-    stage1 = build_pointer(
-        o.pointer,
-        points=env.ground_truth_points,
-        vlm=o.pointer_vlm(),
-        point_format=o.point_format,
-        molmo_model=o.pointer_model,
-    )
-    stage2 = build_reasoner(
-        o.reasoner,
-        vlm=o.reasoner_vlm(),
-        votes=o.votes,
-        max_reasks=o.max_reasks,
-        answer=lambda _context: next_step_answer(env),
-    )
-    if o.pointer == "oracle":
-
-        def locate(marker: Marker, images: SceneImages) -> np.ndarray:
-            return true_point(env, marker.label)
-
-        return stage1, stage2, locate
-    return stage1, stage2, depth_locate()
+    def _invalid(self, step: _Iteration, note: str) -> Literal["stuck"] | None:
+        """Record an invalid decision; repeated, go back to ``init`` and look again, or end stuck."""
+        last, n = self._invalid_streak
+        repeats = n + 1 if note == last else 1
+        self._invalid_streak = (note, repeats)
+        if repeats > self.config.max_repeats:
+            self._finish(
+                step, "invalid", f"{note} (the same invalid decision {repeats} times in a row: stuck)"
+            )
+            return "stuck"
+        if repeats == self.config.max_repeats:
+            with _timed(step.timings, "skill"):
+                self._init(step.trace)  # open the gripper, go home, look again next iteration
+            self._finish(step, "invalid", f"{note} (the same invalid decision {repeats} times: back to init)")
+            return None
+        self._finish(step, "invalid", note)
+        return None

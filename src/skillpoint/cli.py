@@ -1,21 +1,24 @@
 """The `skillpoint` command line.
 
 Each command imports its stage lazily, so `skillpoint --help` starts fast and a command only needs the
-dependencies it uses. Errors a user can cause (`SkillpointError`) print one clear line and exit 2.
+dependencies it uses; the option groups (stage choices and model settings, loop settings, training
+settings) are declared once, from the config dataclasses' fields (`skillpoint.cli_options`). Errors a
+user can cause (`SkillpointError`) print one clear line and exit 2.
 """
 
 from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import Annotated
 
 import typer
 
+from skillpoint.agent import AgentConfig
+from skillpoint.cli_options import options_from
 from skillpoint.errors import SkillpointError
-
-if TYPE_CHECKING:
-    from skillpoint.decide import StageOptions
+from skillpoint.policy.config import TrainConfig
+from skillpoint.stages import StageOptions
 
 app = typer.Typer(
     name="skillpoint",
@@ -30,8 +33,10 @@ scenes_app = typer.Typer(
 bench_app = typer.Typer(
     help="The paper's experiments: primitive selection and execution.", no_args_is_help=True
 )
+data_app = typer.Typer(help="Demonstration datasets: export for other tools.", no_args_is_help=True)
 app.add_typer(scenes_app, name="scenes")
 app.add_typer(bench_app, name="bench")
+app.add_typer(data_app, name="data")
 
 
 def _fail(message: str, code: int) -> None:
@@ -89,56 +94,24 @@ def _known_task(name: str) -> str:
 TaskOpt = Annotated[str, typer.Option(help="Task variant (see `skillpoint tasks`).", callback=_known_task)]
 
 
+# --- option groups, declared once from the config dataclasses ----------------------------------
+
+STAGE_NAMES = {"timeout_s": "--timeout", "cache_dir": "--cache"}
+"""Option names that differ from ``--field-name``."""
+stage_options = options_from("stages", StageOptions, names=STAGE_NAMES)
+"""Stage 1 / Stage 2 choices, model servers, sampling and cache (`skillpoint.stages.StageOptions`)."""
+loop_options = options_from("loop", AgentConfig)
+"""The loop's settings (`skillpoint.agent.AgentConfig`)."""
+
+
 # --- Stage 1 and Stage 2 on one scene pack ------------------------------------------------------
-
-# Stage choices and model, server and cache options shared by `decide`, `run` and the benches.
-PointerOpt = Annotated[str, typer.Option(help="Stage 1: oracle | molmo | openai.")]
-ReasonerOpt = Annotated[str, typer.Option(help="Stage 2: rule | oracle | openai.")]
-ModelOpt = Annotated[str, typer.Option(help="Reasoning model (openai reasoner).")]
-BaseUrlOpt = Annotated[
-    str | None, typer.Option(help="OpenAI-compatible server, e.g. http://localhost:8000/v1 (vLLM).")
-]
-ApiKeyEnvOpt = Annotated[str, typer.Option(help="Environment variable holding the API key.")]
-PointerModelOpt = Annotated[
-    str | None, typer.Option(help="Pointing model: HF id/dir (molmo) or served model (openai).")
-]
-PointerBaseUrlOpt = Annotated[str | None, typer.Option(help="Server of the pointing model.")]
-PointFormatOpt = Annotated[
-    str,
-    typer.Option(help="openai pointer format: json-1000 | json-pixel | qwen2.5 | qwen3 | molmo | molmo2."),
-]
-VotesOpt = Annotated[int, typer.Option(help="Self-consistency samples (majority vote).")]
-MaxReasksOpt = Annotated[int, typer.Option(help="Re-asks after an invalid answer.")]
-EffortOpt = Annotated[str | None, typer.Option(help="minimal | low | medium | high (reasoning models only).")]
-TimeoutOpt = Annotated[float, typer.Option(help="Per-request timeout, seconds.")]
-CacheOpt = Annotated[Path | None, typer.Option(help="Response cache directory.")]
-CacheModeOpt = Annotated[str, typer.Option(help="off | read | write | readwrite.")]
-
-
-def _stage_options(*, timeout: float, cache: Path | None, **options: Any) -> StageOptions:
-    """The stage options of a command (validated: a bad choice is a `ConfigError` naming the valid ones)."""
-    from skillpoint.decide import StageOptions
-
-    return StageOptions(timeout_s=timeout, cache_dir=cache, **options)
 
 
 @app.command()
+@stage_options
 def decide(
     scene: Annotated[Path, typer.Option("--scene", help="Scene pack directory (three images + scene.json).")],
-    pointer: PointerOpt = "oracle",
-    reasoner: ReasonerOpt = "rule",
-    model: ModelOpt = "gpt-5-mini",
-    base_url: BaseUrlOpt = None,
-    api_key_env: ApiKeyEnvOpt = "OPENAI_API_KEY",
-    pointer_model: PointerModelOpt = None,
-    pointer_base_url: PointerBaseUrlOpt = None,
-    point_format: PointFormatOpt = "json-1000",
-    votes: VotesOpt = 1,
-    max_reasks: MaxReasksOpt = 2,
-    reasoning_effort: EffortOpt = None,
-    timeout: TimeoutOpt = 120.0,
-    cache: CacheOpt = None,
-    cache_mode: CacheModeOpt = "readwrite",
+    stages: StageOptions,
     out: Annotated[
         Path | None, typer.Option("--out", help="Output directory (default: SCENE/decision).")
     ] = None,
@@ -148,36 +121,13 @@ def decide(
     from rich.markup import escape
     from rich.table import Table
 
-    from skillpoint.decide import Stages, decide_pack, write_pack_decision
+    from skillpoint.decide import PackStages, decide_pack, write_pack_decision
     from skillpoint.scenepack import load_scene_pack
 
-    options = _stage_options(
-        pointer=pointer,
-        reasoner=reasoner,
-        model=model,
-        base_url=base_url,
-        api_key_env=api_key_env,
-        pointer_model=pointer_model,
-        pointer_base_url=pointer_base_url,
-        point_format=point_format,
-        votes=votes,
-        max_reasks=max_reasks,
-        reasoning_effort=reasoning_effort,
-        timeout=timeout,
-        cache=cache,
-        cache_mode=cache_mode,
-    )
     spec, images = load_scene_pack(scene)
-    stages = Stages(options)
-    result = decide_pack(spec, images, stages.pointer(spec), stages.reasoner(spec))
-    record = write_pack_decision(
-        out or scene / "decision",
-        result,
-        scene=str(scene),
-        pointer=pointer,
-        reasoner=reasoner,
-        model=model if reasoner == "openai" else None,
-    )
+    built = PackStages(stages).build(spec)
+    result = decide_pack(spec, images, built.pointer, built.reasoner)
+    record = write_pack_decision(out or scene / "decision", result, scene=str(scene), **stages.settings())
     marked, points, decision = result.scene, result.points, result.decision
     error, correct = result.error, result.correct
 
@@ -203,11 +153,13 @@ def decide(
 
 
 @bench_app.command("select")
+@options_from("stages", StageOptions, names=STAGE_NAMES, exclude=("pointer", "reasoner"))
 def bench_select(
     packs: Annotated[
         list[Path], typer.Option("--packs", help="Scene-pack root (searched recursively); repeat for more.")
     ],
     out: OutDir,
+    stages: StageOptions,
     pointer: Annotated[
         list[str] | None, typer.Option("--pointer", help="Stage 1: oracle | molmo | openai; repeatable.")
     ] = None,
@@ -218,22 +170,8 @@ def bench_select(
             help="Stage 2: rule | oracle | openai | openai:MODEL; repeat for one column group each.",
         ),
     ] = None,
-    model: Annotated[
-        str, typer.Option(help="Model of --reasoner openai and the openai pointer.")
-    ] = "gpt-5-mini",
     trials: Annotated[int, typer.Option(help="Trials per pack and column.")] = 10,
     workers: Annotated[int, typer.Option(help="Trials run at once (for slow model servers).")] = 1,
-    base_url: BaseUrlOpt = None,
-    api_key_env: ApiKeyEnvOpt = "OPENAI_API_KEY",
-    pointer_model: PointerModelOpt = None,
-    pointer_base_url: PointerBaseUrlOpt = None,
-    point_format: PointFormatOpt = "json-1000",
-    votes: VotesOpt = 1,
-    max_reasks: MaxReasksOpt = 2,
-    reasoning_effort: EffortOpt = None,
-    timeout: TimeoutOpt = 120.0,
-    cache: CacheOpt = None,
-    cache_mode: CacheModeOpt = "readwrite",
 ) -> None:
     """Experiment 1: score pointer + reasoner choices on scene packs (the paper's Table 1); resumes."""
     from rich.console import Console
@@ -248,20 +186,7 @@ def bench_select(
         reasoners=tuple(reasoner or ("rule",)),  # type: ignore[arg-type]  (parsed by SelectConfig)
         trials=trials,
         workers=workers,
-        stages=_stage_options(
-            model=model,
-            base_url=base_url,
-            api_key_env=api_key_env,
-            pointer_model=pointer_model,
-            pointer_base_url=pointer_base_url,
-            point_format=point_format,
-            votes=votes,
-            max_reasks=max_reasks,
-            reasoning_effort=reasoning_effort,
-            timeout=timeout,
-            cache=cache,
-            cache_mode=cache_mode,
-        ),
+        stages=stages,
     )
     console = Console()
     columns = (TextColumn("bench select"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
@@ -339,7 +264,7 @@ def scenes_export(
     image_size: Annotated[int, typer.Option(help="Scene camera size (square), pixels.")] = 512,
 ) -> None:
     """Write scene packs (three images + scene.json) at the expert's pick and insert decision points."""
-    from skillpoint.sim.export import export_scene_packs
+    from skillpoint.bench.packs import export_scene_packs
 
     packs = export_scene_packs(task, count, out, first_seed=seed, image_size=image_size)
     typer.echo(f"wrote {len(packs)} scene packs under {out}")
@@ -349,53 +274,71 @@ def scenes_export(
 
 
 @app.command()
+@options_from(
+    "config",
+    TrainConfig,
+    names={"num_threads": "--threads"},
+    exclude=("lowdim_dims", "action_dim", "image_shape"),  # resolved from the data
+    prepare=lambda v: v.update({("policy", "lowdim_dims"): (1,) * len(v[("policy", "lowdim_keys")])}),
+)
 def train(
-    data: Annotated[Path, typer.Option("--data", help="Demonstration store (zarr) from skillpoint collect.")],
+    data: Annotated[
+        str,
+        typer.Option(
+            "--data",
+            help="Demonstration store (zarr) from skillpoint collect, or lerobot:DIR for a local "
+            "LeRobotDataset v3.0.",
+        ),
+    ],
     out: OutDir,
-    steps: Annotated[int, typer.Option(help="Optimisation steps (the paper: 500).")] = 500,
-    batch_size: Annotated[int, typer.Option(help="Samples per step.")] = 64,
-    lr: Annotated[float, typer.Option(help="Peak AdamW learning rate (1e-4 for long runs).")] = 1e-3,
-    seed: Annotated[int, typer.Option(help="Seed of init, batches, crops, noise and dropout.")] = 0,
-    encoder: Annotated[str, typer.Option(help="Image encoder: resnet18 | dino.")] = "resnet18",
-    dino_model: Annotated[str, typer.Option(help="DINO weights (HF id or dir) for --encoder dino.")] = "",
-    lowdim_keys: Annotated[str, typer.Option(help="Comma-separated state keys.")] = "ee_pose,gripper,wrench",
-    image_keys: Annotated[str, typer.Option(help="Comma-separated cameras.")] = "wrist,front,side",
-    save_every: Annotated[int, typer.Option(help="Checkpoint every this many steps.")] = 250,
-    val_fraction: Annotated[float, typer.Option(help="Episodes held out for a val loss.")] = 0.0,
-    device: Annotated[str, typer.Option(help="auto | cpu | cuda.")] = "auto",
-    threads: Annotated[int, typer.Option(help="torch CPU threads (0: one per core).")] = 0,
-    precision: Annotated[str, typer.Option(help="auto | fp32 | bf16 (auto: bf16 where native).")] = "auto",
-    resume: Annotated[bool, typer.Option(help="Resume from the latest checkpoint in --out.")] = True,
+    config: TrainConfig,
+    key_map: Annotated[
+        str,
+        typer.Option(
+            "--map",
+            help="For --data lerobot:DIR: LEROBOT_KEY=OUR_KEY,... e.g. observation.images.top=front,"
+            "observation.state[0:4]=ee_pose. Not needed for a dataset skillpoint exported.",
+        ),
+    ] = "",
     progress: Annotated[bool, typer.Option(help="Show a progress bar.")] = True,
 ) -> None:
     """Train a Diffusion Policy (DiT denoiser) on demonstrations; --out then loads as a checkpoint."""
-    from skillpoint.policy.config import DiffusionPolicyConfig, TrainConfig
+    from skillpoint.data.lerobot import parse_key_map
     from skillpoint.policy.train import train_policy
 
-    def keys(text: str) -> tuple[str, ...]:
-        return tuple(k.strip() for k in text.split(",") if k.strip())
+    typer.echo(train_policy(data, out, config, progress=progress, key_map=parse_key_map(key_map) or None))
 
-    policy = DiffusionPolicyConfig(
-        image_keys=keys(image_keys),
-        lowdim_keys=keys(lowdim_keys),
-        lowdim_dims=(1,) * len(keys(lowdim_keys)),  # resolved from the data
-        encoder=encoder,  # type: ignore[arg-type]
-        dino_model=dino_model,
+
+@data_app.command("export")
+def data_export(
+    data: Annotated[Path, typer.Option("--data", help="Demonstration store (zarr) from skillpoint collect.")],
+    out: OutDir,
+    format: Annotated[str, typer.Option("--format", help="Output format: lerobot (LeRobotDataset v3.0).")] = (
+        "lerobot"
+    ),
+    task: Annotated[
+        str, typer.Option(help="LeRobot task string of every episode (default: '<skill> (<task>)').")
+    ] = "",
+    robot_type: Annotated[str, typer.Option(help="LeRobot robot_type.")] = "skillpoint",
+    codec: Annotated[
+        str,
+        typer.Option(
+            help="Camera video codec: h264 (closer to the images) or libsvtav1 (LeRobot's default, smaller)."
+        ),
+    ] = "h264",
+    overwrite: Annotated[bool, typer.Option(help="Replace an existing --out.")] = False,
+) -> None:
+    """Export a demonstration store for other tools (LeRobotDataset v3.0: parquet + mp4)."""
+    from skillpoint.errors import ConfigError
+
+    if format != "lerobot":
+        raise ConfigError(f"unknown format {format!r}; valid: lerobot")
+    from skillpoint.data.lerobot import export_lerobot
+
+    path = export_lerobot(
+        data, out, task=task or None, robot_type=robot_type, codec=codec, overwrite=overwrite
     )
-    config = TrainConfig(
-        policy=policy,
-        steps=steps,
-        batch_size=batch_size,
-        lr=lr,
-        seed=seed,
-        save_every=save_every,
-        val_fraction=val_fraction,
-        device=device,  # type: ignore[arg-type]
-        num_threads=threads,
-        precision=precision,  # type: ignore[arg-type]
-        resume=resume,
-    )
-    typer.echo(train_policy(data, out, config, progress=progress))
+    typer.echo(f"wrote a LeRobotDataset v3.0 at {path}")
 
 
 # --- demonstrations -----------------------------------------------------------------------------
@@ -450,13 +393,13 @@ def eval_skill(
     from rich.console import Console
     from rich.progress import Progress
 
-    from skillpoint.policy.checkpoint import read_checkpoint_config
+    from skillpoint.policy.view import checkpoint_image_size
     from skillpoint.skills.evaluate import HELD_OUT_SEED, evaluate_skill, trials_table
     from skillpoint.skills.handover import HandoverNoise
     from skillpoint.skills.learned import LearnedSkill
     from skillpoint.skills.scripted import ScriptedSkill
 
-    image_size = int(read_checkpoint_config(ckpt)["policy"]["image_shape"][0])
+    image_size = checkpoint_image_size(ckpt)
     rows = {f"learned ({ckpt})": LearnedSkill(skill, ckpt)}
     if scripted:
         rows["scripted expert"] = ScriptedSkill(skill)
@@ -480,59 +423,34 @@ def eval_skill(
 
 # --- the loop -----------------------------------------------------------------------------------
 
+SkillsOpt = Annotated[
+    str, typer.Option(help="scripted | learned:DIR (checkpoints DIR/pick, DIR/insert, DIR/place).")
+]
+SceneSizeOpt = Annotated[int, typer.Option(help="Scene camera size (the VLM images), pixels.")]
+
 
 @app.command()
+@stage_options
+@loop_options
 def run(
     out: OutDir,
+    stages: StageOptions,
+    loop: AgentConfig,
     task: TaskOpt = "gear-3",
     seed: Annotated[int, typer.Option(help="Episode seed.")] = 0,
-    skills: Annotated[
-        str, typer.Option(help="scripted | learned:DIR (checkpoints DIR/pick, DIR/insert, ...).")
-    ] = "scripted",
-    pointer: PointerOpt = "oracle",
-    reasoner: ReasonerOpt = "rule",
-    model: ModelOpt = "gpt-5-mini",
-    base_url: BaseUrlOpt = None,
-    api_key_env: ApiKeyEnvOpt = "OPENAI_API_KEY",
-    pointer_model: PointerModelOpt = None,
-    pointer_base_url: PointerBaseUrlOpt = None,
-    point_format: PointFormatOpt = "json-1000",
-    votes: VotesOpt = 1,
-    max_reasks: MaxReasksOpt = 2,
-    reasoning_effort: EffortOpt = None,
-    timeout: TimeoutOpt = 120.0,
-    cache: CacheOpt = None,
-    cache_mode: CacheModeOpt = "readwrite",
-    max_iterations: Annotated[int, typer.Option(help="Iteration budget.")] = 12,
+    skills: SkillsOpt = "scripted",
     video_size: Annotated[int, typer.Option(help="Episode video size in pixels (0: no video).")] = 320,
-    scene_size: Annotated[int, typer.Option(help="Scene camera size (the VLM images), pixels.")] = 512,
+    scene_size: SceneSizeOpt = 512,
 ) -> None:
     """Run the assembly loop once: trace, episode video and HTML report in --out."""
-    from skillpoint.agent import AgentConfig
     from skillpoint.runs import RunConfig, run_episode
 
-    stages = _stage_options(
-        pointer=pointer,
-        reasoner=reasoner,
-        model=model,
-        base_url=base_url,
-        api_key_env=api_key_env,
-        pointer_model=pointer_model,
-        pointer_base_url=pointer_base_url,
-        point_format=point_format,
-        votes=votes,
-        max_reasks=max_reasks,
-        reasoning_effort=reasoning_effort,
-        timeout=timeout,
-        cache=cache,
-        cache_mode=cache_mode,
-    )
     config = RunConfig(
         task=task,
         seed=seed,
         stages=stages,
         skills=skills,
-        agent=AgentConfig(max_iterations=max_iterations),
+        agent=loop,
         video_size=video_size,
         scene_size=scene_size,
     )
@@ -542,8 +460,12 @@ def run(
 
 
 @bench_app.command("execute")
+@stage_options
+@loop_options
 def bench_execute(
     out: OutDir,
+    stages: StageOptions,
+    loop: AgentConfig,
     task: TaskOpt = "gear-3",
     episodes: Annotated[int, typer.Option(help="Held-out episodes per row (seeds from 100000).")] = 50,
     skills: Annotated[str | None, typer.Option(help="learned:DIR for the proposed system's row.")] = None,
@@ -551,21 +473,7 @@ def bench_execute(
         str | None, typer.Option(help="Whole-task policy checkpoint (baseline row).")
     ] = None,
     scripted: Annotated[bool, typer.Option(help="Include the scripted-skills upper bound.")] = True,
-    pointer: PointerOpt = "oracle",
-    reasoner: ReasonerOpt = "rule",
-    model: ModelOpt = "gpt-5-mini",
-    base_url: BaseUrlOpt = None,
-    api_key_env: ApiKeyEnvOpt = "OPENAI_API_KEY",
-    pointer_model: PointerModelOpt = None,
-    pointer_base_url: PointerBaseUrlOpt = None,
-    point_format: PointFormatOpt = "json-1000",
-    reasoning_effort: EffortOpt = None,
-    timeout: TimeoutOpt = 120.0,
-    cache: CacheOpt = None,
-    max_iterations: Annotated[int, typer.Option(help="The loop's iteration budget.")] = 12,
-    scene_size: Annotated[
-        int, typer.Option(help="Scene camera size (the VLM images), pixels; 256 is enough for oracle.")
-    ] = 512,
+    scene_size: SceneSizeOpt = 512,
 ) -> None:
     """Experiment 2: full-task and per-gear success of reasoner + learned skills vs a monolithic policy."""
     from rich.console import Console
@@ -574,19 +482,6 @@ def bench_execute(
 
     from skillpoint.bench.execute import ExecuteConfig, format_table, run_execute
 
-    stages = _stage_options(
-        pointer=pointer,
-        reasoner=reasoner,
-        model=model,
-        base_url=base_url,
-        api_key_env=api_key_env,
-        pointer_model=pointer_model,
-        pointer_base_url=pointer_base_url,
-        point_format=point_format,
-        reasoning_effort=reasoning_effort,
-        timeout=timeout,
-        cache=cache,
-    )
     config = ExecuteConfig(
         task=task,
         episodes=episodes,
@@ -594,7 +489,7 @@ def bench_execute(
         skills=skills,
         monolithic=monolithic,
         scripted=scripted,
-        max_iterations=max_iterations,
+        agent=loop,
         scene_size=scene_size,
     )
     with Progress() as progress:

@@ -21,9 +21,9 @@ from pathlib import Path
 
 from skillpoint.agent import AgentConfig
 from skillpoint.data.collect import CollectConfig, collect
-from skillpoint.decide import StageOptions
 from skillpoint.policy.config import DiffusionPolicyConfig, TrainConfig
 from skillpoint.runs import RunConfig, run_episode
+from skillpoint.stages import StageOptions
 from skillpoint.types import EpisodeResult
 
 SKILL_POLICY = DiffusionPolicyConfig()

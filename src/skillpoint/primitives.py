@@ -101,11 +101,3 @@ PRIMITIVES: dict[str, Primitive] = {
         target_id="unused",
     ),
 }
-
-
-def get_primitive(name: str) -> Primitive:
-    """Look up a primitive by name; the error lists the valid names."""
-    try:
-        return PRIMITIVES[name]
-    except KeyError:
-        raise KeyError(f"unknown primitive {name!r}; valid: {', '.join(PRIMITIVES)}") from None

@@ -11,22 +11,13 @@ from typing import Any
 import torch
 
 from skillpoint import __version__
-from skillpoint.agent import AgentConfig, AssemblyAgent, IterationTrace, sim_stages
-from skillpoint.decide import StageOptions
+from skillpoint.agent import AgentConfig, AssemblyAgent, IterationTrace
 from skillpoint.report.trace import TraceWriter
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
-from skillpoint.skills import load_skills
-from skillpoint.types import EpisodeResult
-
-
-def skills_image_size(skills_spec: str) -> int:
-    """The policy camera size the skills need (a learned checkpoint fixes it; scripted: 96)."""
-    kind, _, root = skills_spec.partition(":")
-    if kind != "learned":
-        return 96
-    from skillpoint.policy.checkpoint import read_checkpoint_config
-
-    return int(read_checkpoint_config(Path(root) / "pick")["policy"]["image_shape"][0])
+from skillpoint.sim.oracle import SimTruth
+from skillpoint.skills import load_skills, skills_image_size
+from skillpoint.stages import StageOptions, build_stages
+from skillpoint.types import EpisodeResult, Robot
 
 
 @dataclass(frozen=True)
@@ -85,8 +76,8 @@ class _Echo:
         tail = f": {r.error}" if r.error else ""
         self.echo(f"[{r.iteration + 1}] {what} {r.outcome}{tail}")
 
-    def on_frame(self, env: GearAssemblyEnv) -> None:
-        self.writer.on_frame(env)
+    def on_frame(self, robot: Robot) -> None:
+        self.writer.on_frame(robot)
 
     def on_end(self, result: EpisodeResult) -> None:
         self.writer.on_end(result)
@@ -116,8 +107,16 @@ def run_episode(
     try:
         env.reset(seed=config.seed)
         torch.manual_seed(config.seed)  # learned skills' sampling noise: same seed, same episode
-        pointer, reasoner, locate = sim_stages(env, config.stages)
-        agent = AssemblyAgent(env, pointer, reasoner, skills, config.agent, locate=locate, recorder=recorder)
+        stages = build_stages(config.stages, SimTruth(env), depth_window_px=config.agent.depth_window_px)
+        agent = AssemblyAgent(
+            env,
+            stages.pointer,
+            stages.reasoner,
+            skills,
+            config.agent,
+            locate=stages.locate,
+            recorder=recorder,
+        )
         return agent.run()
     finally:
         writer.close()

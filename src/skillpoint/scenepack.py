@@ -47,9 +47,10 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from skillpoint.errors import ScenePackError
+from skillpoint.errors import ConfigError, ScenePackError
 from skillpoint.geometry import CameraModel
 from skillpoint.primitives import PRIMITIVES
+from skillpoint.reasoning.oracle import LabelAnswer
 from skillpoint.types import (
     IMAGE_NAMES,
     Decision,
@@ -166,6 +167,41 @@ class ScenePackSpec(_Strict):
     def camera_model(self) -> CameraModel | None:
         """The current image's camera, when the pack has one."""
         return None if self.camera is None else CameraModel.from_dict(self.camera)
+
+
+class PackTruth:
+    """A scene pack's ground truth for the oracles: its ``points`` and its first accepted answer.
+
+    Args:
+        spec: the pack.
+    """
+
+    def __init__(self, spec: ScenePackSpec) -> None:
+        self.spec = spec
+
+    def ground_truth_points(self) -> dict[ImageName, dict[str, tuple[float, float]]]:
+        """The pack's ``points`` (may be empty)."""
+        return self.spec.points
+
+    def answer(self, context: DecisionContext) -> LabelAnswer:
+        """The pack's first accepted skill, object and target.
+
+        Raises:
+            ConfigError: the pack accepts no skill.
+        """
+        accept = self.spec.accept
+        if not accept.skill:
+            raise ConfigError("the oracle reasoner needs accept.skill; this scene has none")
+        obj, tgt = accept.object, accept.target
+        return LabelAnswer(accept.skill[0], obj[0] if obj else None, tgt[0] if tgt else None)
+
+    def true_point(self, label: str) -> np.ndarray:
+        """Not available: a pack has no 3-D ground truth.
+
+        Raises:
+            ConfigError: always.
+        """
+        raise ConfigError("a scene pack has no true 3-D positions; use --locate depth")
 
 
 def _errors(exc: ValidationError) -> str:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -43,6 +43,93 @@ class Observation:
     ee_pose: np.ndarray
     gripper: float
     wrench: np.ndarray
+
+
+StepResult = tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]
+"""What `Robot.step` returns (Gymnasium's ``obs, reward, terminated, truncated, info``)."""
+
+
+@runtime_checkable
+class Robot(Protocol):
+    """The world as the agent and the skills may use it: a robot cell set up for one task.
+
+    This is everything the loop and a learned skill touch. What the simulator knows besides (true part
+    poses, which gear the finger pads touch, the next ground-truth step) is not here: it sits behind
+    `skillpoint.sim.oracle.SimTruth`, which only oracles, benches and success checks use. A real robot
+    implements this protocol; `skillpoint.sim.env.GearAssemblyEnv` is the simulated one.
+    """
+
+    control_hz: float
+    """Rate of `step`, Hz."""
+    max_delta_m: float
+    """Translation commanded by an action component of 1.0, metres."""
+    max_delta_yaw_rad: float
+    """Rotation commanded by an action component of 1.0, radians."""
+
+    def step(self, action: np.ndarray) -> StepResult:
+        """Apply one ``(dx, dy, dz, dyaw, grip)`` action in [-1, 1] and wait for the next control tick."""
+        ...
+
+    def policy_observation(self) -> dict[str, np.ndarray]:
+        """The policy's observation now (the dict `step` returns).
+
+        ``wrist``/``front``/``side`` images, ``ee_pose``, ``gripper``, ``wrench``.
+        """
+        ...
+
+    def tcp_pose(self) -> np.ndarray:
+        """(4,) measured tool-centre-point x, y, z (m) and yaw (rad)."""
+        ...
+
+    def gripper_opening(self) -> float:
+        """Distance between the finger pads, metres."""
+        ...
+
+    def wrench(self) -> np.ndarray:
+        """(6,) wrist force (N) and torque (N m)."""
+        ...
+
+    def scene_images(self) -> SceneImages:
+        """The three Stage-1 images.
+
+        ``current`` is observed now (with depth and camera); ``goal`` and ``object`` are the task's.
+        """
+        ...
+
+    def camera_view(self, camera: str, size: tuple[int, int]) -> CameraView:
+        """One camera's RGB image, metric depth and model at ``size`` (e.g. the wrist camera close up)."""
+        ...
+
+    def snapshot(self, size: tuple[int, int]) -> np.ndarray:
+        """An RGB frame of the scene camera at ``size`` (for the episode video)."""
+        ...
+
+    def instruction(self) -> str:
+        """The task in words."""
+        ...
+
+    def object_labels(self) -> tuple[str, ...]:
+        """The names of the task's parts (what Stage 1 is asked to point at)."""
+        ...
+
+    def location_labels(self) -> tuple[str, ...]:
+        """The names of the places parts go."""
+        ...
+
+
+@dataclass(frozen=True, eq=False)
+class CameraView:
+    """One camera's image with its depth and camera model.
+
+    Attributes:
+        image: (H, W, 3) uint8 RGB.
+        depth: (H, W) float32 metric planar depth, or None.
+        camera: the camera's intrinsics and extrinsics when the image was taken.
+    """
+
+    image: np.ndarray
+    depth: np.ndarray | None
+    camera: CameraModel
 
 
 @dataclass(frozen=True, eq=False)
@@ -272,11 +359,13 @@ class EpisodeResult:
     Attributes:
         success: the task predicate held at the end.
         steps: every iteration's record.
-        ended_by: ``"done"`` (the reasoner said so), ``"budget"`` (iteration budget spent) or ``"error"``.
+        ended_by: ``"done"`` (the reasoner said so), ``"budget"`` (iteration budget spent), ``"stuck"``
+            (the same invalid decision again after going back to ``init``) or ``"error"`` (a model
+            server, the simulator or a skill failed; the last step says why).
         part_status: part label -> whether it ended where the goal wants it.
     """
 
     success: bool
     steps: tuple[StepRecord, ...]
-    ended_by: Literal["done", "budget", "error"]
+    ended_by: Literal["done", "budget", "stuck", "error"]
     part_status: Mapping[str, bool] = field(default_factory=dict)

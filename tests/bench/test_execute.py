@@ -2,6 +2,7 @@ import json
 
 import pytest
 
+from skillpoint.agent import AgentConfig
 from skillpoint.bench.execute import ExecuteConfig, format_table, run_execute
 from skillpoint.data.collect import CollectConfig, collect
 from skillpoint.errors import ConfigError
@@ -190,7 +191,7 @@ def test_ctrl_c_through_the_cli_exits_130_and_writes_the_results(tmp_path, fake_
 def test_a_log_without_its_config_or_with_other_settings_is_refused(tmp_path, fake_episodes):
     run_execute(_config(1), tmp_path)
     with pytest.raises(ConfigError, match=r"max_iterations: 12 there, 3 now"):
-        run_execute(ExecuteConfig(task="gear-1", episodes=1, max_iterations=3), tmp_path)
+        run_execute(ExecuteConfig(task="gear-1", episodes=1, agent=AgentConfig(max_iterations=3)), tmp_path)
     (tmp_path / "config.json").unlink()
     with pytest.raises(ConfigError, match=r"episodes\.jsonl but no config\.json"):
         run_execute(_config(1), tmp_path)

@@ -22,8 +22,9 @@ from skillpoint.bench.select import (
 from skillpoint.cli import app
 from skillpoint.errors import ConfigError
 from skillpoint.perception import OraclePointer, mark
-from skillpoint.reasoning import REASONERS, RuleReasoner
+from skillpoint.reasoning import RuleReasoner
 from skillpoint.scenepack import ScenePackSpec, load_scene_pack, write_scene_pack
+from skillpoint.stages import REASONERS
 from skillpoint.types import Decision, SceneImages
 
 OBJECTS = ["small gear", "large gear"]
@@ -104,7 +105,7 @@ class CountingReasoner:
 
 @pytest.fixture
 def counting(monkeypatch):
-    monkeypatch.setitem(REASONERS, "counting", CountingReasoner)
+    monkeypatch.setitem(REASONERS, "counting", lambda *_: CountingReasoner())
     monkeypatch.setattr(CountingReasoner, "calls", 0)
     monkeypatch.setattr(CountingReasoner, "interrupt_at", None)
     return CountingReasoner
@@ -120,7 +121,7 @@ def _cell(results_json, column, question, env="sim"):
 
 
 def test_wrong_reasoner_scores_zero_and_oracle_scores_all(packs, tmp_path, monkeypatch):
-    monkeypatch.setitem(REASONERS, "wrong", WrongReasoner)
+    monkeypatch.setitem(REASONERS, "wrong", lambda *_: WrongReasoner())
     config = SelectConfig(packs=(packs,), reasoners=("wrong", "oracle", "rule"), trials=3)
     results = run_select(config, tmp_path / "out")
     data = json.loads((tmp_path / "out" / RESULTS_FILE).read_text())
@@ -143,7 +144,7 @@ def test_wrong_reasoner_scores_zero_and_oracle_scores_all(packs, tmp_path, monke
 
 
 def test_rule_with_oracle_pointer_is_perfect_on_sim_packs(tmp_path):
-    from skillpoint.sim.export import export_scene_packs
+    from skillpoint.bench.packs import export_scene_packs
 
     export_scene_packs("gear-3-shuffled", 4, tmp_path / "sim", image_size=160)
     out = tmp_path / "runs"
@@ -282,17 +283,19 @@ def test_openai_reasoner_against_a_scripted_server(packs, tmp_path, monkeypatch)
     assert failed["question"] == "insert" and failed["trial"] == 2
     record = json.loads((out / failed["trace"] / "decision.json").read_text())
     assert record["attempts"] == ["not json"] * 3
-    # (a failed decision's calls are not in DecisionError, so only decided trials carry tokens)
-    assert all(t["tokens"]["prompt_tokens"] >= 100 for t in data["trials"] if t["decision"])
+    # every call counts, a failed decision's three included
+    assert all(t["tokens"]["prompt_tokens"] >= 100 for t in data["trials"])
+    assert failed["calls"] == 3 and failed["latency_s"] > 0
     assert not next(c for c in data["columns"] if c["id"] == column)["baseline"]
 
-    # Each trial is its own cache entry: a fresh bench replays all of them with no server at all.
-    with ScriptedChatServer([]) as server:
+    # Each trial is its own cache entry: a fresh bench replays the answered ones with no request; the
+    # replies rejected as invalid were never served from the cache, so that trial asks again.
+    with ScriptedChatServer([Reply("not json")] * 3) as server:
         again = CliRunner().invoke(
             app, [*base, *opts, "--base-url", server.base_url, "--out", str(tmp_path / "o2")]
         )
         assert again.exit_code == 0, _text(again)
-        assert server.chat_requests == []
+        assert len(server.chat_requests) == 3
     replay = json.loads((tmp_path / "o2" / RESULTS_FILE).read_text())
     assert replay["table"] == data["table"]
 

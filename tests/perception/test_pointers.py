@@ -7,14 +7,7 @@ import pytest
 
 from mocks.chat_server import Reply, ScriptedChatServer
 from skillpoint.errors import BackendUnavailableError, ConfigError
-from skillpoint.perception import (
-    POINTERS,
-    OpenAIPointer,
-    OpenAIPointerConfig,
-    OraclePointer,
-    build_pointer,
-    make_pointer,
-)
+from skillpoint.perception import OpenAIPointer, OpenAIPointerConfig, OraclePointer
 from skillpoint.types import SceneImages
 from skillpoint.vlm import VLMConfig
 
@@ -27,12 +20,6 @@ def _images(w=200, h=100):
     return SceneImages(
         {n: rng.integers(0, 255, (h, w, 3), dtype=np.uint8) for n in ("object", "current", "goal")}
     )
-
-
-def test_registry_lists_valid_names():
-    assert set(POINTERS) == {"oracle", "molmo", "openai"}
-    with pytest.raises(ConfigError, match="oracle, molmo, openai"):
-        make_pointer("sam")
 
 
 def test_oracle_orders_points_and_records_missing_and_out_of_image():
@@ -75,8 +62,6 @@ def test_oracle_rejects_bad_tables():
         OraclePointer({"goal": {"a": (1, 2, 3)}})
     with pytest.raises(ConfigError, match="unique"):
         OraclePointer({}).point(_images(), ["a", "a"], [])
-    with pytest.raises(ConfigError, match="needs ground-truth points"):
-        build_pointer("oracle", points={})
 
 
 ARRIVALS: list[float] = []

@@ -2,11 +2,12 @@ import json
 
 import pytest
 import torch
+import typer
 from typer.testing import CliRunner
 
 from skillpoint.cli import app
 from skillpoint.errors import CheckpointError
-from skillpoint.policy import TrainConfig, load_policy, train_policy
+from skillpoint.policy import load_policy, train_policy
 
 
 def losses(out):
@@ -31,6 +32,10 @@ def test_cli_trains_two_steps_and_the_output_loads(tmp_path, reaching_store, mak
             "cpu",
             "--threads",
             "1",
+            "--lowdim-keys",
+            "ee_pose,gripper,wrench",  # the synthetic store has no ee_pose_rel
+            "--n-layers",
+            "1",
             "--no-progress",
         ],
     )
@@ -40,28 +45,9 @@ def test_cli_trains_two_steps_and_the_output_loads(tmp_path, reaching_store, mak
     policy = load_policy(out)
     # Data-dependent fields were resolved from the store (32x32 images here, not the 96x96 default).
     assert policy.config.image_shape == (32, 32) and policy.config.lowdim_dims == (4, 1, 6)
+    assert policy.config.n_layers == 1  # a policy option reached the config
     meta = json.loads((out / "config.json").read_text())
     assert meta["extra"]["step"] == 2 and meta["extra"]["data"]["episodes"] == 3
-
-
-def test_cli_defaults_match_the_train_config():
-    import inspect
-
-    from skillpoint.cli import train
-
-    params = inspect.signature(train).parameters
-    defaults = TrainConfig()
-    for name, field in [
-        ("steps", "steps"),
-        ("batch_size", "batch_size"),
-        ("lr", "lr"),
-        ("seed", "seed"),
-        ("save_every", "save_every"),
-        ("val_fraction", "val_fraction"),
-        ("device", "device"),
-        ("precision", "precision"),
-    ]:
-        assert params[name].default == getattr(defaults, field), name
 
 
 def test_training_is_repeatable_and_resume_continues_the_same_curve(tmp_path, reaching_store, train_config):
@@ -103,3 +89,17 @@ def test_resume_refuses_another_policy_config(tmp_path, reaching_store, train_co
         train_policy(reaching_store.path, tmp_path / "run", other, progress=False)
     with pytest.raises(CheckpointError, match="already holds a run"):
         train_policy(reaching_store.path, tmp_path / "run", train_config(resume=False), progress=False)
+
+
+def test_train_command_defaults_are_the_configs_defaults():
+    """`skillpoint train` declares its options from TrainConfig/DiffusionPolicyConfig: same defaults."""
+    from skillpoint.policy.config import DiffusionPolicyConfig, TrainConfig
+
+    command = typer.main.get_command(app).commands["train"]
+    defaults = {p.name: p.default for p in command.params}
+    policy, train = DiffusionPolicyConfig(), TrainConfig()
+    assert defaults["__policy__lowdim_keys"] == ",".join(policy.lowdim_keys)
+    assert defaults["__policy__image_keys"] == ",".join(policy.image_keys)
+    assert defaults["__policy__n_action_steps"] == policy.n_action_steps
+    assert defaults["__steps"] == train.steps and defaults["__lr"] == train.lr
+    assert defaults["__num_threads"] == train.num_threads

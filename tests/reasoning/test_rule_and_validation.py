@@ -5,13 +5,11 @@ from skillpoint.errors import DecisionError, ModelOutputError
 from skillpoint.perception import mark
 from skillpoint.primitives import PRIMITIVES
 from skillpoint.reasoning import (
-    REASONERS,
     LabelAnswer,
     OracleReasoner,
     RuleConfig,
     RuleReasoner,
     check_decision,
-    make_reasoner,
     parse_decision,
 )
 from skillpoint.types import DecisionContext, Point, PointingResult, SceneImages
@@ -43,12 +41,6 @@ def marker_id(sc, image, label):
 
 
 ON_TABLE = {"small gear": (100.0, 400.0), "medium gear": (250.0, 420.0), "large gear": (400.0, 400.0)}
-
-
-def test_registry_and_unknown_name():
-    assert set(REASONERS) == {"openai", "rule", "oracle"}
-    with pytest.raises(Exception, match="openai, rule, oracle"):
-        make_reasoner("llama")
 
 
 def test_rule_picks_the_first_unfinished_part_in_task_order():
@@ -184,7 +176,7 @@ def test_oracle_maps_labels_to_current_marker_ids():
         marker_id(sc, "current", "right shaft"),
     )
     assert seen == ["large gear"] and d.rationale.startswith("[oracle baseline]")
-    pick = OracleReasoner.from_accept({"skill": ["pick"], "object": ["medium gear"], "target": None})
+    pick = OracleReasoner(lambda c: LabelAnswer("pick", "medium gear"))
     assert pick.decide(sc, ctx()).object_id == marker_id(sc, "current", "medium gear")
 
 

@@ -3,11 +3,13 @@ import json
 import imageio.v2 as imageio
 import pytest
 
-from skillpoint.agent import AssemblyAgent, sim_stages
+from skillpoint.agent import AssemblyAgent
 from skillpoint.report.html import render_report
 from skillpoint.report.trace import TraceWriter
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
+from skillpoint.sim.oracle import SimTruth
 from skillpoint.skills import load_skills
+from skillpoint.stages import build_stages
 
 
 @pytest.fixture
@@ -19,7 +21,8 @@ def env():
 
 
 def test_a_run_writes_its_trace_video_and_a_self_contained_report(env, tmp_path):
-    pointer, reasoner, locate = sim_stages(env)
+    stages = build_stages(truth=SimTruth(env))
+    pointer, reasoner, locate = stages.pointer, stages.reasoner, stages.locate
     writer = TraceWriter(tmp_path, {"task": "gear-1", "seed": 1, "reasoner": "rule"}, video_size=(64, 64))
     result = AssemblyAgent(
         env, pointer, reasoner, load_skills("scripted"), locate=locate, recorder=writer

@@ -1,8 +1,9 @@
 import numpy as np
 import pytest
 
+from skillpoint.control import drive
 from skillpoint.sim import constants as C
-from skillpoint.sim.expert import CLOSE, OPEN, ScriptedExpert, run
+from skillpoint.sim.expert import CLOSE, OPEN, ScriptedExpert
 
 
 @pytest.mark.parametrize("seed", [0, 1])
@@ -10,9 +11,9 @@ def test_expert_picks_each_gear(blind_env, seed):
     for gear in ("small", "large"):
         blind_env.reset(seed=seed)
         expert = ScriptedExpert(blind_env)
-        run(blind_env, expert.move_to(expert.pick_hover(gear), grip=OPEN))
+        drive(blind_env, expert.move_to(expert.pick_hover(gear), grip=OPEN))
         start_z = blind_env.gear_states()[gear].pos[2]
-        run(blind_env, expert.pick(gear))
+        drive(blind_env, expert.pick(gear))
         assert blind_env.held_gear() == gear
         assert blind_env.gear_states()[gear].pos[2] > start_z + 0.05
 
@@ -23,11 +24,11 @@ def test_expert_inserts_the_held_gear(blind_env, seed):
     expert = ScriptedExpert(blind_env)
     gear = "medium"
     shaft = blind_env.layout.assignment[gear]
-    run(blind_env, expert.move_to(expert.pick_hover(gear), grip=OPEN))
-    run(blind_env, expert.pick(gear))
-    run(blind_env, expert.move_to(expert.insert_hover(shaft), grip=CLOSE))
-    steps = run(blind_env, expert.insert(gear, shaft))
-    info = steps[-1]["info"]
+    drive(blind_env, expert.move_to(expert.pick_hover(gear), grip=OPEN))
+    drive(blind_env, expert.pick(gear))
+    drive(blind_env, expert.move_to(expert.insert_hover(shaft), grip=CLOSE))
+    drive(blind_env, expert.insert(gear, shaft))
+    info = blind_env.task_info()
     assert info["gears"][gear]["seated"]
     assert not info["gears"][gear]["held"]
 
@@ -36,14 +37,14 @@ def test_misaligned_insertion_does_not_seat(blind_env):
     """Physics check: 12 mm off the shaft axis the bore lands on the tip and stays up."""
     blind_env.reset(seed=1)
     expert = ScriptedExpert(blind_env)
-    run(blind_env, expert.move_to(expert.pick_hover("large"), grip=OPEN))
-    run(blind_env, expert.pick("large"))
+    drive(blind_env, expert.move_to(expert.pick_hover("large"), grip=OPEN))
+    drive(blind_env, expert.pick("large"))
     hover = expert.insert_hover("right")
     hover[0] += 0.012
-    run(blind_env, expert.move_to(hover, grip=CLOSE))
+    drive(blind_env, expert.move_to(hover, grip=CLOSE))
     down = blind_env.tcp_pose()
     down[2] -= 0.04  # push straight down, well past the seated height
-    run(blind_env, expert._reach(down, CLOSE, max_steps=30, max_step_m=0.004))
+    drive(blind_env, expert._reach(down, CLOSE, max_steps=30, max_step_m=0.004))
     info = blind_env.task_info()
     assert not info["gears"]["large"]["seated"]
     assert info["gears"]["large"]["pos"][2] > C.PLATE_TOP_Z + 0.01  # it did not tunnel through
@@ -51,6 +52,7 @@ def test_misaligned_insertion_does_not_seat(blind_env):
 
 def test_expert_solves_the_full_task(blind_env):
     blind_env.reset(seed=4)
-    steps = run(blind_env, ScriptedExpert(blind_env).task(), max_steps=600)
-    assert steps[-1]["info"]["is_success"]
-    assert np.all([g["seated"] for g in steps[-1]["info"]["gears"].values()])
+    drive(blind_env, ScriptedExpert(blind_env).task(), max_steps=600)
+    info = blind_env.task_info()
+    assert info["is_success"]
+    assert np.all([g["seated"] for g in info["gears"].values()])

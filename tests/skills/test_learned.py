@@ -6,14 +6,8 @@ from skillpoint.data.collect import CollectConfig, collect
 from skillpoint.errors import CheckpointError
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.skills.handover import HandoverNoise, start_skill
-from skillpoint.skills.learned import LearnedSkill, learned_skills, with_relative_pose
+from skillpoint.skills.learned import LearnedSkill, learned_skills
 from skillpoint.skills.spec import SKILL_SPECS
-
-
-def test_relative_pose_wraps_yaw():
-    obs = {"ee_pose": np.array([0.1, 0.2, 0.3, -3.1], np.float32)}
-    rel = with_relative_pose(obs, np.array([0.0, 0.2, 0.1, 3.1]))["ee_pose_rel"]
-    np.testing.assert_allclose(rel, [0.1, 0.0, 0.2, 2 * np.pi - 6.2], atol=1e-5)
 
 
 def test_missing_checkpoint_names_the_commands_that_make_it(tmp_path):

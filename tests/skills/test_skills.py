@@ -1,11 +1,17 @@
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
+from skillpoint.control import drive
 from skillpoint.errors import WorkspaceError
 from skillpoint.sim import constants as C
-from skillpoint.sim.expert import ScriptedExpert, run
+from skillpoint.sim.expert import OPEN, ScriptedExpert
+from skillpoint.sim.oracle import SimTruth
+from skillpoint.skills.base import SkillOutcome
 from skillpoint.skills.handover import HandoverNoise, start_skill
 from skillpoint.skills.move import approach_pose, move
+from skillpoint.skills.outcome import skill_outcome
 from skillpoint.skills.scripted import ScriptedSkill
 from skillpoint.skills.spec import SKILL_SPECS
 
@@ -21,7 +27,7 @@ def test_targets_outside_the_workspace_are_refused_before_moving(blind_env, poin
     before = blind_env.tcp_pose()
     with pytest.raises(WorkspaceError, match="outside the workspace"):
         pose = approach_pose("pick", np.array(point), yaw=0.0)
-        move(blind_env, pose)
+        move(blind_env, pose, OPEN)
     np.testing.assert_allclose(blind_env.tcp_pose(), before)
 
 
@@ -49,27 +55,29 @@ def test_insert_handover_holds_the_gear_over_its_shaft(blind_env):
 def test_scripted_skills_run_their_fixed_length_and_report_outcomes(blind_env):
     blind_env.reset(seed=1)
     start = start_skill(blind_env, "pick", np.random.default_rng(1), HandoverNoise())
-    result = ScriptedSkill("pick").run(blind_env)
-    assert result.steps == SKILL_SPECS["pick"].steps
-    assert result.trajectory.shape == (SKILL_SPECS["pick"].steps, 4)
-    assert result.success and blind_env.held_gear() == start.gear
+    run = ScriptedSkill("pick").run(blind_env)
+    assert run.steps == SKILL_SPECS["pick"].steps
+    assert run.trajectory.shape == (SKILL_SPECS["pick"].steps, 4)
+    label = C.GEARS[start.gear].label
+    outcome = skill_outcome(SimTruth(blind_env), "pick", intended=label)
+    assert outcome == SkillOutcome(True, f"holding the {label}", label)
 
     shaft = blind_env.layout.assignment[start.gear]
     expert = ScriptedExpert(blind_env)
-    run(blind_env, expert.move_to(expert.insert_hover(shaft)))
-    result = ScriptedSkill("insert").run(blind_env)
-    assert result.success, result.note
-    assert "seated" in result.note
+    drive(blind_env, expert.move_to(expert.insert_hover(shaft)))
+    ScriptedSkill("insert").run(blind_env)
+    outcome = skill_outcome(SimTruth(blind_env), "insert", held_before=label)
+    assert outcome == SkillOutcome(True, f"the {label} is seated on the {C.shaft_label(shaft)}", None)
 
 
 def test_scripted_pick_far_from_any_gear_fails_with_a_note(blind_env):
     blind_env.reset(seed=0)
     empty = np.array([0.22, -0.2, 0.0])
     assert all(np.linalg.norm(st.pos[:2] - empty[:2]) > 0.05 for st in blind_env.gear_states().values())
-    move(blind_env, approach_pose("pick", empty, 0.0))
-    result = ScriptedSkill("pick").run(blind_env)
-    assert not result.success
-    assert "nothing" in result.note
+    move(blind_env, approach_pose("pick", empty, 0.0), OPEN)
+    ScriptedSkill("pick").run(blind_env)
+    outcome = skill_outcome(SimTruth(blind_env), "pick")
+    assert outcome == SkillOutcome(False, "the gripper closed on nothing: no part is held", None)
     assert blind_env.held_gear() is None
     assert blind_env.tcp_pose()[2] > C.GEAR_HEIGHT  # it did not crash into the table
 
@@ -83,16 +91,18 @@ class _NoiseRecorder:
     def run(self, env, on_step=None):
         import torch
 
-        from skillpoint.skills.base import SkillResult
+        from skillpoint.skills.base import SkillRun
 
         self.draws.append(float(torch.rand(())))
-        return SkillResult(success=True, steps=0)
+        return SkillRun(steps=0)
 
 
 def test_evaluation_noise_does_not_depend_on_the_rows_before(monkeypatch):
     import skillpoint.skills.evaluate as evaluate
 
-    monkeypatch.setattr(evaluate, "start_skill", lambda *args, **kwargs: None)  # no physics needed
+    start = SimpleNamespace(gear="small")
+    monkeypatch.setattr(evaluate, "start_skill", lambda *args, **kwargs: start)  # no physics needed
+    monkeypatch.setattr(evaluate, "skill_outcome", lambda *args, **kwargs: SkillOutcome(True, "ok"))
     a, b = _NoiseRecorder(), _NoiseRecorder()
     evaluate.evaluate_skill("pick", {"a": a}, episodes=2)
     evaluate.evaluate_skill("pick", {"b0": _NoiseRecorder(), "b": b}, episodes=2)

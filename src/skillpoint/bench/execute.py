@@ -19,15 +19,16 @@ from typing import Any
 
 import torch
 
-from skillpoint.agent import AgentConfig, AssemblyAgent, sim_stages
+from skillpoint.agent import AgentConfig, AssemblyAgent
 from skillpoint.bench.monolithic import MONOLITHIC_MAX_STEPS, MonolithicPolicy
 from skillpoint.bench.trials import TrialLog, write_json
-from skillpoint.decide import StageOptions
 from skillpoint.errors import ConfigError
-from skillpoint.runs import skills_image_size
+from skillpoint.policy.view import checkpoint_image_size
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
-from skillpoint.skills import load_skills
+from skillpoint.sim.oracle import SimTruth
+from skillpoint.skills import load_skills, skills_image_size
 from skillpoint.skills.evaluate import HELD_OUT_SEED
+from skillpoint.stages import StageOptions, build_stages
 from skillpoint.stats import format_rate, wilson_interval
 
 
@@ -43,7 +44,7 @@ class ExecuteConfig:
         skills: ``learned:DIR`` for row (a), or None to leave it out.
         monolithic: checkpoint of the whole-task policy for row (b), or None.
         scripted: include row (c).
-        max_iterations: the loop's iteration budget.
+        agent: the loop's settings (iteration budget, ...).
         monolithic_max_steps: control-step budget of the monolithic policy.
         scene_size: scene camera size for the VLM images.
     """
@@ -55,7 +56,7 @@ class ExecuteConfig:
     skills: str | None = None
     monolithic: str | None = None
     scripted: bool = True
-    max_iterations: int = 12
+    agent: AgentConfig = field(default_factory=AgentConfig)
     monolithic_max_steps: int = MONOLITHIC_MAX_STEPS
     scene_size: int = 256
 
@@ -87,6 +88,7 @@ class ExecuteConfig:
         """JSON form (the resume check compares it)."""
         data = asdict(self)
         data["stages"] = self.stages.settings()
+        data.update(data.pop("agent"))  # the loop's settings at the top level, as the CLI names them
         data.pop("episodes")
         return data
 
@@ -160,13 +162,10 @@ class _EpisodeRunner:
         cfg = self.config
         t = time.perf_counter()
         if row.startswith("monolithic"):
-            from skillpoint.policy.checkpoint import read_checkpoint_config
-
             assert cfg.monolithic is not None
             if self.monolithic is None:
                 self.monolithic = MonolithicPolicy(Path(cfg.monolithic), max_steps=cfg.monolithic_max_steps)
-            size = int(read_checkpoint_config(cfg.monolithic)["policy"]["image_shape"][0])
-            env = self._env(size)
+            env = self._env(checkpoint_image_size(cfg.monolithic))
             env.reset(seed=seed)
             torch.manual_seed(seed)  # the policy's sampling noise, as in `skillpoint run`
             success, parts, steps = self.monolithic.run(env)
@@ -177,9 +176,11 @@ class _EpisodeRunner:
         env = self._env(skills_image_size(spec))
         env.reset(seed=seed)
         torch.manual_seed(seed)
-        pointer, reasoner, locate = sim_stages(env, cfg.stages)
-        agent_cfg = AgentConfig(max_iterations=cfg.max_iterations)
-        result = AssemblyAgent(env, pointer, reasoner, self.skills[spec], agent_cfg, locate=locate).run()
+        stages = build_stages(cfg.stages, SimTruth(env), depth_window_px=cfg.agent.depth_window_px)
+        agent = AssemblyAgent(
+            env, stages.pointer, stages.reasoner, self.skills[spec], cfg.agent, locate=stages.locate
+        )
+        result = agent.run()
         return {
             "success": result.success,
             "parts": dict(result.part_status),

@@ -7,14 +7,16 @@ and insert every gear by itself.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from skillpoint.control import drive
+from skillpoint.policy.view import policy_frame
 from skillpoint.sim.env import GearAssemblyEnv
-from skillpoint.skills.learned import with_relative_pose
 
 MONOLITHIC_MAX_STEPS = 450
 """Control steps a monolithic episode may take: about twice the expert's ~220 for three gears."""
@@ -45,14 +47,19 @@ class MonolithicPolicy:
         """
         policy = self.policy
         policy.reset()
-        obs = env.policy_observation()
-        start = obs["ee_pose"].astype(np.float64)
+        latest = env.policy_observation()
+        start = latest["ee_pose"].astype(np.float64)
+        done = False
+
+        def actions() -> Iterator[np.ndarray]:
+            while not done:
+                yield np.clip(policy.select_action(policy_frame(latest, start)), -1.0, 1.0)
+
+        def observed(step: dict[str, Any]) -> None:
+            nonlocal latest, done
+            latest, done = step["obs"], bool(step["info"]["is_success"])
+
+        steps = drive(env, actions(), observed, max_steps=self.max_steps)
         info = env.task_info()
-        steps = 0
-        for steps in range(1, self.max_steps + 1):  # noqa: B007  (steps is reported)
-            action = np.clip(policy.select_action(with_relative_pose(obs, start)), -1.0, 1.0)
-            obs, _, terminated, _, info = env.step(action)
-            if terminated:
-                break
         parts = {g["label"]: bool(g["seated"]) for g in info["gears"].values()}
         return bool(info["is_success"]), parts, steps

@@ -41,12 +41,11 @@ from pathlib import Path
 from typing import Any
 
 from skillpoint.bench.trials import TrialLog
-from skillpoint.decide import PackDecision, StageOptions, Stages, decide_pack, write_pack_decision
+from skillpoint.decide import PackDecision, PackStages, decide_pack, write_pack_decision
 from skillpoint.errors import BackendUnavailableError, ConfigError, MissingExtraError
-from skillpoint.perception import POINTERS
 from skillpoint.primitives import PRIMITIVES
-from skillpoint.reasoning import REASONERS
 from skillpoint.scenepack import ScenePackSpec, find_scene_packs, load_scene_pack, read_spec
+from skillpoint.stages import POINTERS, REASONERS, StageOptions
 from skillpoint.stats import format_rate, median, wilson_interval
 from skillpoint.types import IMAGE_NAMES
 from skillpoint.vlm.profiles import is_reasoning_model
@@ -73,7 +72,7 @@ class ReasonerSpec:
     """A Stage-2 choice of one column: a reasoner name and, for ``openai``, a model.
 
     Attributes:
-        name: a key of `skillpoint.reasoning.REASONERS`.
+        name: a key of `skillpoint.stages.REASONERS`.
         model: the model id (``openai`` only); None takes the bench's ``--model``.
     """
 
@@ -154,7 +153,7 @@ class SelectConfig:
 
     Attributes:
         packs: scene-pack roots (each is searched recursively; a root may itself be a pack).
-        pointers: Stage-1 names (keys of `skillpoint.perception.POINTERS`).
+        pointers: Stage-1 names (keys of `skillpoint.stages.POINTERS`).
         reasoners: Stage-2 choices (`ReasonerSpec`, or ``"NAME[:MODEL]"`` strings).
         trials: trials per pack and column (VLMs are stochastic; baselines are still counted).
         stages: the model, server, sampling and cache options shared by every column; its
@@ -624,12 +623,11 @@ def run_select(config: SelectConfig, out: str | Path, on_trial: OnTrial | None =
     out = Path(out)
     packs = discover_packs(config.packs)
     columns = config.columns()
-    stages = {c.id: Stages(c.options) for c in columns}
+    stages = {c.id: PackStages(c.options) for c in columns}
     for column in columns:  # refuse a pack a column cannot run on before any trial runs
         for pack in packs:
             try:
-                stages[column.id].pointer(pack.spec)
-                stages[column.id].reasoner(pack.spec)
+                stages[column.id].build(pack.spec)
             except ConfigError as exc:
                 raise ConfigError(f"column {column.id} cannot run on pack {pack.path}: {exc}") from None
     trial_log = _open_output(out, columns, packs)
@@ -650,7 +648,8 @@ def run_select(config: SelectConfig, out: str | Path, on_trial: OnTrial | None =
         spec, images = load_scene_pack(pack.path)
         stage = stages[column.id]
         try:
-            result = decide_pack(spec, images, stage.pointer(spec, t), stage.reasoner(spec, t))
+            built = stage.build(spec, t)
+            result = decide_pack(spec, images, built.pointer, built.reasoner)
         except _UNAVAILABLE as exc:
             if column.id not in unavailable:
                 unavailable[column.id] = str(exc)

@@ -14,7 +14,6 @@ interrupted run loses no finished episode (the store commits whole episodes only
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -22,11 +21,14 @@ from typing import Literal
 
 import numpy as np
 
-from skillpoint.data.store import DemoStore
+from skillpoint.control import drive
+from skillpoint.data.store import DemoStore, EpisodeWriter
 from skillpoint.errors import ConfigError
+from skillpoint.policy.view import policy_frame
 from skillpoint.sim import constants as C
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.expert import ScriptedExpert
+from skillpoint.sim.oracle import SimTruth
 from skillpoint.skills.handover import HandoverError, HandoverNoise, start_skill
 from skillpoint.skills.outcome import skill_outcome
 from skillpoint.skills.scripted import expert_actions, padded
@@ -77,14 +79,6 @@ class CollectConfig:
         return data
 
 
-def _obs_step(obs: dict[str, np.ndarray], start_pose: np.ndarray) -> dict[str, np.ndarray]:
-    rel = obs["ee_pose"].astype(np.float64) - start_pose
-    rel[3] = (rel[3] + math.pi) % (2 * math.pi) - math.pi
-    step = {k: obs[k] for k in (*C.POLICY_CAMERAS, "ee_pose", "gripper", "wrench")}
-    step["ee_pose_rel"] = rel.astype(np.float32)
-    return step
-
-
 def _episode(
     env: GearAssemblyEnv, config: CollectConfig, rng: np.random.Generator
 ) -> tuple[Iterator[np.ndarray], str | None]:
@@ -95,10 +89,26 @@ def _episode(
     return padded(expert_actions(env, config.skill), get_skill_spec(config.skill).steps, env), start.gear
 
 
-def _succeeded(env: GearAssemblyEnv, config: CollectConfig, gear: str | None, info: dict) -> bool:
+def _succeeded(env: GearAssemblyEnv, config: CollectConfig, gear: str | None) -> bool:
     if config.skill == "task":
-        return bool(info["is_success"])
-    return skill_outcome(env, config.skill, gear)[0]
+        return bool(env.task_info()["is_success"])
+    part = C.GEARS[gear].label if gear is not None else None
+    return skill_outcome(SimTruth(env), config.skill, intended=part, held_before=part).success
+
+
+def _record(
+    env: GearAssemblyEnv, actions: Iterator[np.ndarray], writer: EpisodeWriter, max_steps: int | None
+) -> None:
+    """Drive ``env`` through ``actions``, storing each action with the observation it was chosen on."""
+    before = env.policy_observation()
+    start_pose = before["ee_pose"].astype(np.float64)
+
+    def record(step: dict) -> None:
+        nonlocal before
+        writer.add_step(policy_frame(before, start_pose), action=np.asarray(step["action"], np.float32))
+        before = step["obs"]
+
+    drive(env, actions, record, max_steps=max_steps)
 
 
 def collect(
@@ -140,16 +150,9 @@ def collect(
                 actions, gear = _episode(env, config, rng)
             except HandoverError:
                 continue
-            obs = env.policy_observation()
-            start_pose = obs["ee_pose"].astype(np.float64)
             writer = store.episode_writer(seed=seed)
-            info: dict = {}
-            for i, action in enumerate(actions):
-                if config.skill == "task" and i >= TASK_MAX_STEPS:
-                    break
-                writer.add_step(_obs_step(obs, start_pose), action=np.asarray(action, np.float32))
-                obs, _, _, _, info = env.step(action)
-            if _succeeded(env, config, gear, info):
+            _record(env, actions, writer, max_steps=TASK_MAX_STEPS if config.skill == "task" else None)
+            if _succeeded(env, config, gear):
                 writer.commit()
                 if on_episode is not None:
                     on_episode(store.n_episodes, config.episodes)

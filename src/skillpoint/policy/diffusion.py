@@ -30,13 +30,12 @@ import torch.nn.functional as F
 from diffusers import DDIMScheduler, DDPMScheduler
 from torch import nn
 
+from skillpoint.data.store import ACTION_KEY
 from skillpoint.policy.config import DiffusionPolicyConfig
 from skillpoint.policy.denoiser import DiTDenoiser
 from skillpoint.policy.encoders import DinoTrunk, ObservationEncoder, ResNet18GN, build_dino
 from skillpoint.policy.normalizer import MinMaxNormalizer, Stats
 from skillpoint.types import Observation
-
-ACTION_KEY = "action"
 
 
 class DiffusionPolicy(nn.Module):

@@ -1,16 +1,17 @@
 """The ``oracle`` reasoner: the ground-truth answer, mapped onto this scene's marker ids.
 
 The answer comes as labels (skill, object label, target label) from a callable: the simulator's task
-state, or a scene pack's ``accept``. It is the upper bound of Stage 2: with perfect reasoning, what is
+state (`skillpoint.sim.oracle.SimTruth.answer`), or a scene pack's ``accept``
+(`skillpoint.scenepack.PackTruth.answer`). It is the upper bound of Stage 2: with perfect reasoning, what is
 left to fail is pointing and execution. Every rationale starts with ``[oracle baseline]``.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable
 from typing import NamedTuple
 
-from skillpoint.errors import ConfigError, DecisionError
+from skillpoint.errors import DecisionError
 from skillpoint.primitives import PRIMITIVES
 from skillpoint.reasoning.validation import check_decision
 from skillpoint.types import Decision, DecisionContext, MarkedScene
@@ -40,23 +41,6 @@ class OracleReasoner:
 
     def __init__(self, answer: AnswerFn) -> None:
         self.answer = answer
-
-    @classmethod
-    def from_accept(cls, accept: Mapping[str, Sequence[str] | None]) -> OracleReasoner:
-        """An oracle answering a scene pack's first accepted skill, object and target.
-
-        Args:
-            accept: ``{"skill": [...], "object": [...] | None, "target": [...] | None}``.
-
-        Raises:
-            ConfigError: no accepted skill to answer with.
-        """
-        skills = accept.get("skill")
-        if not skills:
-            raise ConfigError("the oracle reasoner needs accept.skill; this scene has none")
-        obj, tgt = accept.get("object"), accept.get("target")
-        fixed = LabelAnswer(skills[0], obj[0] if obj else None, tgt[0] if tgt else None)
-        return cls(lambda _context: fixed)
 
     def decide(self, scene: MarkedScene, context: DecisionContext) -> Decision:
         """The ground-truth answer with marker ids (see `skillpoint.reasoning.Reasoner`).

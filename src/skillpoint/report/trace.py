@@ -30,9 +30,7 @@ from PIL import Image
 
 from skillpoint.agent import IterationTrace
 from skillpoint.scenepack import write_decision_record
-from skillpoint.sim import constants as C
-from skillpoint.sim.env import GearAssemblyEnv
-from skillpoint.types import IMAGE_NAMES, EpisodeResult, StepRecord
+from skillpoint.types import IMAGE_NAMES, EpisodeResult, Robot, StepRecord
 
 
 def _json_default(value: Any) -> Any:
@@ -103,7 +101,7 @@ class TraceWriter:
         traj = np.asarray(trace.trajectory).reshape(-1, 4)
         (step_dir / "trajectory.json").write_text(json.dumps(np.round(traj, 5).tolist()) + "\n")
 
-    def on_frame(self, env: GearAssemblyEnv) -> None:
+    def on_frame(self, robot: Robot) -> None:
         """Append the scene camera's view to the episode video."""
         if self.video_size is None or self._closed:
             return
@@ -112,12 +110,12 @@ class TraceWriter:
 
             self._video = imageio.get_writer(
                 self.out / "episode.mp4",
-                fps=int(env.config.control_hz),
+                fps=int(robot.control_hz),
                 codec="libx264",
                 quality=7,
                 macro_block_size=16,
             )
-        frame = env.render_camera(C.SCENE_CAMERA, self.video_size, shadows=False)
+        frame = robot.snapshot(self.video_size)
         self._video.append_data(frame)
         self._frames += 1
 

@@ -21,7 +21,6 @@ SHAFT_X = (-0.08, 0.0, 0.08)
 SHAFT_Y = PLATE_CENTER_XY[1]
 SHAFT_RADIUS = 0.0045
 SHAFT_HEIGHT = 0.020  # above the plate top, to the tip of the rounded end
-DEFAULT_CLEARANCE = 0.0005  # radial clearance between bore and shaft
 
 # --- gears -------------------------------------------------------------------------------------
 GEAR_THICKNESS = 0.008  # the toothed disc
@@ -64,7 +63,6 @@ GEARS: dict[str, GearSpec] = {
 
 # --- distractor --------------------------------------------------------------------------------
 DISTRACTOR_HALF = (0.014, 0.014, 0.01)  # a square spacer block
-DISTRACTOR_LABEL = "spacer block"
 
 # --- gripper -----------------------------------------------------------------------------------
 FINGER_MAX = 0.0225  # each finger's travel from the centre line (max opening 45 mm)
@@ -74,9 +72,6 @@ FINGER_HALF = (0.011, 0.002, 0.0205)  # finger plate: x (width), y (thickness), 
 FINGER_V_HALF_WIDTH = 0.013
 FINGER_V_ANGLE = math.radians(35.0)
 FINGER_V_THICKNESS = 0.003
-# Below tan(35 deg) = 0.7, so a hub closed on off-centre slides into the V instead of sticking; four
-# contacts at this friction still hold a gear many times its weight.
-FINGER_V_FRICTION = 0.3
 HOME_POSE = (
     0.20,
     0.06,

@@ -15,9 +15,10 @@ from skillpoint.errors import SkillpointError
 from skillpoint.geometry import CameraModel
 from skillpoint.sim import constants as C
 from skillpoint.sim import predicates as P
-from skillpoint.sim.scene import SceneConfig, build_model
+from skillpoint.sim import views
+from skillpoint.sim.scene import CLEARANCE_M, SceneConfig, build_model
 from skillpoint.sim.tasks import INSTRUCTION, EpisodeLayout, TaskSpec, get_task, sample_layout
-from skillpoint.types import ImageName, Observation, SceneImages
+from skillpoint.types import CameraView, ImageName, Observation, SceneImages
 
 
 @dataclass(frozen=True)
@@ -40,7 +41,7 @@ class EnvConfig:
     control_hz: float = 10.0
     max_delta_m: float = 0.02
     max_delta_yaw_rad: float = 0.2
-    clearance_m: float = C.DEFAULT_CLEARANCE
+    clearance_m: float = CLEARANCE_M
     scene_size: tuple[int, int] = (512, 512)
     policy_size: tuple[int, int] = (96, 96)
     render_policy_cameras: bool = True
@@ -80,7 +81,6 @@ class _Ids:
     finger_act: np.ndarray
     gear_body: dict[str, int]
     gear_qpos: dict[str, int]
-    gear_dof: dict[str, int]
     gear_geoms: dict[str, set[int]]
     fingers: tuple[int, int]
     force_adr: int
@@ -193,7 +193,6 @@ class GearAssemblyEnv(gym.Env):
             finger_act=np.array([m.actuator(a).id for a in C.FINGER_ACTUATORS]),
             gear_body=gear_body,
             gear_qpos={k: m.joint(f"{C.gear_body(k)}_free").qposadr[0] for k in self.task.gears},
-            gear_dof={k: m.joint(f"{C.gear_body(k)}_free").dofadr[0] for k in self.task.gears},
             gear_geoms=gear_geoms,
             fingers=(m.body(C.FINGER_BODIES[0]).id, m.body(C.FINGER_BODIES[1]).id),
             force_adr=m.sensor(C.FORCE_SENSOR).adr[0],
@@ -296,6 +295,21 @@ class GearAssemblyEnv(gym.Env):
         d = self.data
         d.ctrl[self._ids.arm_act] = self._target
         d.ctrl[self._ids.finger_act] = C.FINGER_MAX * (1.0 - self._grip_cmd) / 2.0
+
+    @property
+    def control_hz(self) -> float:
+        """Rate of `step`, Hz."""
+        return self.config.control_hz
+
+    @property
+    def max_delta_m(self) -> float:
+        """Translation commanded by an action component of 1.0, metres."""
+        return self.config.max_delta_m
+
+    @property
+    def max_delta_yaw_rad(self) -> float:
+        """Rotation commanded by an action component of 1.0, radians."""
+        return self.config.max_delta_yaw_rad
 
     def tcp_pose(self) -> np.ndarray:
         """(4,) measured tool-centre-point x, y, z, yaw."""
@@ -443,78 +457,25 @@ class GearAssemblyEnv(gym.Env):
         return Observation(images, depth, cams, raw["ee_pose"], float(raw["gripper"][0]), raw["wrench"])
 
     # ------------------------------------------------------------------ the three VLM images
-    def _goal_state(self) -> mujoco.MjData:
-        """Scratch data with every gear seated on its goal shaft and the gripper at home."""
-        assert self.layout is not None, "call reset() first"
-        g = self._goal_data
-        g.qpos[:] = self.data.qpos
-        for key, shaft in self.layout.assignment.items():
-            x, y = P.shaft_xy(shaft)
-            self._set_free(g, self._ids.gear_qpos[key], (x, y, C.PLATE_TOP_Z), self.layout.gear_poses[key][2])
-        self._set_gripper(g, np.asarray(C.HOME_POSE), opening=2 * C.FINGER_MAX)
-        mujoco.mj_kinematics(self.model, g)
-        mujoco.mj_camlight(self.model, g)
-        return g
-
-    def object_positions(self) -> dict[str, np.ndarray]:
-        """Where each gear lies in the object image (a row across the camera's view)."""
-        assert self.layout is not None, "call reset() first"
-        order = self.layout.object_order
-        xs = np.linspace(-0.07, 0.07, len(order)) * (len(order) > 1)
-        return {k: np.array([x * 1.4, -0.02, 0.0]) for k, x in zip(order, xs, strict=True)}
-
-    def _object_state(self) -> mujoco.MjData:
-        """Scratch data with the gears laid out in a row on the neutral backdrop."""
-        o = self._object_data
-        o.qpos[:] = self.data.qpos
-        for key, pos in self.object_positions().items():
-            self._set_free(o, self._ids.gear_qpos[key], tuple(pos), 0.0)
-        mujoco.mj_kinematics(self.model, o)
-        mujoco.mj_camlight(self.model, o)
-        return o
-
     def scene_images(self) -> SceneImages:
-        """The Stage-1 images: parts (object), now (current), goal; with the current depth and camera."""
-        size = self.config.scene_size
-        if "goal" not in self._vlm_cache:
-            self._vlm_cache["goal"] = self.render_camera(C.SCENE_CAMERA, size, self._goal_state())
-            self._vlm_cache["object"] = self.render_camera(
-                C.SCENE_CAMERA, size, self._object_state(), groups=(C.GROUP_PARTS, C.GROUP_BACKDROP)
-            )
-        if "current" not in self._vlm_cache:
-            self._vlm_cache["current"] = self.render_camera(C.SCENE_CAMERA, size)
-            self._vlm_cache["depth"] = self.render_camera(C.SCENE_CAMERA, size, depth=True)
-        images: dict[ImageName, np.ndarray] = {n: self._vlm_cache[n] for n in ("object", "current", "goal")}
-        return SceneImages(
-            images=images, depth=self._vlm_cache["depth"], camera=self.camera_model(C.SCENE_CAMERA)
-        )
+        """The Stage-1 images: parts (object), now (current), goal (`skillpoint.sim.views`)."""
+        return views.scene_images(self)
 
     def ground_truth_points(self) -> dict[ImageName, dict[str, tuple[float, float]]]:
-        """Pixel of every named part and shaft in each Stage-1 image (gear: hub top; shaft: tip).
+        """Pixel of every named part and shaft in each Stage-1 image (`skillpoint.sim.views`)."""
+        return views.ground_truth_points(self)
 
-        Projections of the true 3-D positions; occlusion is not checked.
-        """
-        assert self.layout is not None, "call reset() first"
-        cam = self.camera_model(C.SCENE_CAMERA)
-        lift = np.array([0.0, 0.0, C.GEAR_HEIGHT])
-        states = self.gear_states()
+    def camera_view(self, camera: str, size: tuple[int, int]) -> CameraView:
+        """One camera's RGB image, metric depth and model at ``size`` (e.g. a close-up wrist view)."""
+        return CameraView(
+            image=self.render_camera(camera, size),
+            depth=self.render_camera(camera, size, depth=True),
+            camera=self.camera_model(camera, size),
+        )
 
-        def project(points: dict[str, np.ndarray]) -> dict[str, tuple[float, float]]:
-            uv, _ = cam.world_to_pixel(np.stack(list(points.values())))
-            return {k: (float(u), float(v)) for k, (u, v) in zip(points, uv, strict=True)}
-
-        shafts = {C.shaft_label(s): self.shaft_tip(s) for s in C.SHAFT_KEYS}
-        current = {C.GEARS[k].label: st.pos + st.axis * C.GEAR_HEIGHT for k, st in states.items()}
-        goal = {
-            C.GEARS[k].label: np.array([*P.shaft_xy(s), C.PLATE_TOP_Z]) + lift
-            for k, s in self.layout.assignment.items()
-        }
-        objects = {C.GEARS[k].label: p + lift for k, p in self.object_positions().items()}
-        return {
-            "object": project(objects),
-            "current": {**project(current), **project(shafts)},
-            "goal": {**project(goal), **project(shafts)},
-        }
+    def snapshot(self, size: tuple[int, int]) -> np.ndarray:
+        """An RGB frame of the scene camera at ``size``, without shadows (for the episode video)."""
+        return self.render_camera(C.SCENE_CAMERA, size, shadows=False)
 
     def instruction(self) -> str:
         """The task in words."""
@@ -527,33 +488,3 @@ class GearAssemblyEnv(gym.Env):
     def location_labels(self) -> tuple[str, ...]:
         """Pointer names of the shafts."""
         return tuple(C.shaft_label(s) for s in C.SHAFT_KEYS)
-
-
-def next_step_answer(env: GearAssemblyEnv) -> tuple[str, str | None, str | None]:
-    """The ground-truth next decision in labels (the ``oracle`` reasoner's answer for the simulator).
-
-    Holding a gear: insert it on its goal shaft. Otherwise pick the largest gear not yet seated on its
-    goal shaft (the order the scripted expert uses); when all are seated: done.
-    """
-    assert env.layout is not None, "call reset() first"
-    info = env.task_info()
-    held = env.held_gear()
-    if held is not None:
-        return "insert", C.GEARS[held].label, C.shaft_label(env.layout.assignment[held])
-    todo = [k for k, g in info["gears"].items() if not g["seated"]]
-    if not todo:
-        return "done", None, None
-    gear = max(todo, key=lambda k: C.GEARS[k].tip_radius)
-    return "pick", C.GEARS[gear].label, None
-
-
-def true_point(env: GearAssemblyEnv, label: str) -> np.ndarray:
-    """(3,) where a named thing really is now: a gear's hub top or a shaft's tip (the oracle's locate)."""
-    for key, gear in C.GEARS.items():
-        if gear.label == label and key in env.task.gears:
-            st = env.gear_states()[key]
-            return st.pos + st.axis * C.GEAR_HEIGHT
-    for key in C.SHAFT_KEYS:
-        if C.shaft_label(key) == label:
-            return env.shaft_tip(key)
-    raise KeyError(f"nothing called {label!r} in this scene")

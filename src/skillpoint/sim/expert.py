@@ -10,18 +10,16 @@ and `task()` (the whole assembly). `run` steps the env through a skill and colle
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
 
+from skillpoint import control
+from skillpoint.control import CLOSE, OPEN, TRAVEL_Z
 from skillpoint.sim import constants as C
 from skillpoint.sim import predicates as P
 from skillpoint.sim.env import GearAssemblyEnv
-
-OPEN, CLOSE = -1.0, 1.0
-TRAVEL_Z = 0.12  # tool-centre-point height for moves between places (clears every part)
 
 
 @dataclass(frozen=True)
@@ -66,34 +64,18 @@ class ScriptedExpert:
     # ------------------------------------------------------------ low level
     def _action(self, target: np.ndarray, grip: float, max_step_m: float | None = None) -> Action:
         """Proportional step from the measured pose toward ``target`` (x, y, z, yaw)."""
-        cfg, ecfg = self.config, self.env.config
-        err = np.asarray(target, float) - self.env.tcp_pose()
-        err[3] = (err[3] + math.pi) % (2 * math.pi) - math.pi
-        step = cfg.gain * err
-        limit = min(max_step_m or ecfg.max_delta_m, ecfg.max_delta_m)
-        step[:3] = np.clip(step[:3], -limit, limit)
-        a = np.empty(5, np.float32)
-        a[:3] = step[:3] / ecfg.max_delta_m
-        a[3] = np.clip(step[3] / ecfg.max_delta_yaw_rad, -1.0, 1.0)
-        a[4] = grip
-        return a
+        return control.p_action(self.env, target, grip, self.config.gain, max_step_m)
 
     def _reach(
         self, target: np.ndarray, grip: float, max_steps: int = 40, max_step_m: float | None = None
     ) -> Iterator[Action]:
         """Step toward ``target`` until within tolerance (or ``max_steps``)."""
-        target = np.asarray(target, float)
-        for _ in range(max_steps):
-            if np.linalg.norm(target[:3] - self.env.tcp_pose()[:3]) < self.config.tol_m:
-                return
-            yield self._action(target, grip, max_step_m)
+        cfg = self.config
+        return control.reach(self.env, target, grip, max_steps, max_step_m, cfg.gain, cfg.tol_m)
 
     def hold(self, steps: int, grip: float) -> Iterator[Action]:
         """Keep the current pose for ``steps`` steps with the given gripper command."""
-        for _ in range(steps):
-            a = np.zeros(5, np.float32)
-            a[4] = grip
-            yield a
+        return control.hold(steps, grip)
 
     def _servo(
         self,
@@ -134,13 +116,7 @@ class ScriptedExpert:
     ) -> Iterator[Action]:
         """Move: rise to the travel height, cross over, descend to ``pose`` (x, y, z, yaw)."""
         grip = self._grip_now() if grip is None else grip
-        pose = np.asarray(pose, float)
-        here = self.env.tcp_pose()
-        up = max(travel_z, here[2], pose[2])
-        if np.linalg.norm(pose[:2] - here[:2]) > 0.01:
-            yield from self._reach(np.array([*here[:2], up, here[3]]), grip, max_steps=20)
-            yield from self._reach(np.array([*pose[:2], up, pose[3]]), grip, max_steps=40)
-        yield from self._reach(pose, grip, max_steps=30)
+        return control.move_to(self.env, pose, grip, travel_z, self.config.gain, self.config.tol_m)
 
     def init(self) -> Iterator[Action]:
         """Open the gripper and return to the home pose."""
@@ -250,14 +226,3 @@ class ScriptedExpert:
             yield from self.move_to(self.insert_hover(shaft), grip=CLOSE)
             yield from self.insert(gear, shaft)
         yield from self.init()
-
-
-def run(env: GearAssemblyEnv, actions: Iterator[Action], max_steps: int = 1000) -> list[dict]:
-    """Step ``env`` through a skill's actions; returns one dict per step (obs, action, info)."""
-    steps = []
-    for i, action in enumerate(actions):
-        if i >= max_steps:
-            break
-        obs, _, _, _, info = env.step(action)
-        steps.append({"action": action, "obs": obs, "info": info})
-    return steps

@@ -3,12 +3,10 @@
 Table, base plate with three shafts, spur gears with bores, an optional distractor, a floating
 parallel-jaw gripper with a wrist force/torque sensor, and the cameras.
 
-Contact modelling (see REFERENCE.md): the gear bore is a ring of boxes around a capsule shaft, whose
-rounded tip is the lead-in chamfer. Contacts are stiffer than MuJoCo's default (solref 0.004 s, twice
-the 2 ms timestep) so a resting gear sinks ~0.05 mm rather than ~0.3 mm, the size of the clearance;
-`implicitfast` integration and elliptic cones with impratio 10 keep grasps from slipping. Friction is
-set per surface with geom priority: finger pads grip (1.5), the shaft is smooth (0.15) so a gear
-guided by the chamfer slides down instead of wedging.
+Contact modelling (MuJoCo's documentation on contacts and solver parameters; docs/ARCHITECTURE.md):
+the gear bore is a ring of boxes around a capsule shaft, whose rounded tip is the lead-in chamfer.
+Every physics parameter (timestep, contact stiffness, friction per surface, actuator gains and force
+limits, the bore clearance) is in the block below, once, with its unit and why it has its value.
 """
 
 from __future__ import annotations
@@ -22,8 +20,46 @@ import numpy as np
 from skillpoint.sim import constants as C
 from skillpoint.sim.gears import gear_visual_mesh, ring_of_boxes, tube_mesh
 
+# --- physics: every contact and actuator parameter, with its unit and the reason for its value ----
+
 TIMESTEP_S = 0.002
+"""Physics step, s: 500 Hz, 50 substeps per 10 Hz control step; stable for 1-2 cm parts at these gains."""
 CONTACT_SOLREF = (0.004, 1.0)
+"""(time constant s, damping ratio) of every contact: stiffer than MuJoCo's default 0.02 s, so a resting
+gear sinks ~0.05 mm instead of ~0.3 mm (the size of the clearance); at least 2x the timestep."""
+IMPRATIO = 10.0
+"""Elliptic friction-cone impedance ratio (with `implicitfast`): closed grasps do not slip."""
+CLEARANCE_M = 0.0005
+"""Radial clearance between gear bore and shaft, m (IndustReal's 10 mm bore on a 9 mm shaft)."""
+FRICTION = {
+    "table": 0.7,  # parts lying on the table stay where they are put
+    "plate": 0.6,
+    "shaft": 0.15,  # smooth: a bore guided by the rounded tip slides down instead of wedging
+    "gear": 0.8,  # bore ring and disc
+    "palm": 0.8,
+    "finger_v": 0.3,  # V-jaw faces: below tan(35 deg) = 0.7, so a hub closed on off-centre slides into
+    # the V instead of sticking; four contacts at this friction still hold a gear many times its weight
+    "finger_plate": 1.0,  # the finger's flat back plate
+    "distractor": 0.8,
+}
+"""Sliding friction per surface (MuJoCo's first friction coefficient; torsional 0.005, rolling 1e-4)."""
+PRIORITY = {"table": 1, "plate": 1, "shaft": 2, "finger": 3}
+"""Geom priority: a contact takes the friction of the higher-priority geom (the finger's, the shaft's)."""
+ARM_KP = {"x": 1500.0, "y": 1500.0, "z": 1500.0, "yaw": 8.0}
+"""Position gains of the floating gripper, N/m (and N m/rad for yaw), critically damped: a 2 cm step
+settles within one 0.1 s control step."""
+ARM_FORCE_N = 40.0
+"""Force limit of the x/y/z actuators, N: enough to carry and push a gear, small enough that a
+collision with the plate does not blow up the contact."""
+ARM_TORQUE_NM = 2.0
+"""Torque limit of the yaw actuator, N m."""
+FINGER_KP = 1000.0
+"""Position gain of each finger, N/m."""
+FINGER_FORCE_N = 12.0
+"""Grip force limit per finger, N: holds the heaviest gear (36 g) with margin, without crushing
+through the hub's contact."""
+FINGER_DAMPING = 2.0
+"""Finger joint damping, N s/m: the jaws close in ~4 control steps without bouncing off the hub."""
 
 
 @dataclass(frozen=True)
@@ -39,7 +75,7 @@ class SceneConfig:
     """
 
     gears: tuple[str, ...] = ("small", "medium", "large")
-    clearance_m: float = C.DEFAULT_CLEARANCE
+    clearance_m: float = CLEARANCE_M
     distractor: bool = False
     scene_size: tuple[int, int] = (512, 512)
     policy_size: tuple[int, int] = (96, 96)
@@ -142,7 +178,7 @@ def _add_fixture(spec: mujoco.MjSpec) -> None:
 
     tx, ty, tz = C.TABLE_HALF
     table = world.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[tx, ty, tz], pos=[0, 0, -tz])
-    _contact(table, friction=0.7, priority=1)
+    _contact(table, friction=FRICTION["table"], priority=PRIORITY["table"])
     table_vis = world.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[tx, ty, tz], pos=[0, 0, -tz])
     _visual(table_vis, C.GROUP_FIXTURE, material="table")
     for sx in (-1, 1):
@@ -157,7 +193,7 @@ def _add_fixture(spec: mujoco.MjSpec) -> None:
     px, py = C.PLATE_CENTER_XY
     hx, hy, hz = C.PLATE_HALF
     plate = world.add_geom(name="plate", type=mujoco.mjtGeom.mjGEOM_BOX, size=[hx, hy, hz], pos=[px, py, hz])
-    _contact(plate, friction=0.6, priority=1)
+    _contact(plate, friction=FRICTION["plate"], priority=PRIORITY["plate"])
     plate_vis = world.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[hx, hy, hz], pos=[px, py, hz])
     _visual(plate_vis, C.GROUP_FIXTURE, material="plate")
     for sx in (-1, 1):  # bolt heads in the plate's corners, for looks
@@ -175,7 +211,7 @@ def _add_fixture(spec: mujoco.MjSpec) -> None:
         shaft = world.add_geom(
             name=f"shaft_{key}", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[r, 0, 0], fromto=fromto
         )
-        _contact(shaft, friction=0.15, priority=2)
+        _contact(shaft, friction=FRICTION["shaft"], priority=PRIORITY["shaft"])
         shaft_vis = world.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[r, 0, 0], fromto=fromto)
         _visual(shaft_vis, C.GROUP_FIXTURE, material="steel")
         collar = world.add_geom(
@@ -212,7 +248,7 @@ def _add_gear(spec: mujoco.MjSpec, gear: C.GearSpec, bore_radius: float, index: 
     for i, piece in enumerate(ring_of_boxes(bore_radius, C.HUB_RADIUS, 16, 0.0005, C.GEAR_HEIGHT)):
         g = body.add_geom(name=f"{body.name}_bore{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(piece.half))
         g.pos, g.quat = list(piece.pos), list(piece.quat)
-        _contact(g, friction=0.8)
+        _contact(g, friction=FRICTION["gear"])
     n_disc = 10 if gear.root_radius > 0.02 else 8
     for i, piece in enumerate(
         ring_of_boxes(
@@ -221,7 +257,7 @@ def _add_gear(spec: mujoco.MjSpec, gear: C.GearSpec, bore_radius: float, index: 
     ):
         g = body.add_geom(name=f"{body.name}_disc{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(piece.half))
         g.pos, g.quat = list(piece.pos), list(piece.quat)
-        _contact(g, friction=0.8)
+        _contact(g, friction=FRICTION["gear"])
 
     verts, faces = gear_visual_mesh(
         gear.tip_radius, gear.root_radius, gear.teeth, bore_radius, C.GEAR_THICKNESS
@@ -251,7 +287,7 @@ def _add_distractor(spec: mujoco.MjSpec) -> None:
     g = body.add_geom(
         name="distractor_box", type=mujoco.mjtGeom.mjGEOM_BOX, size=[hx, hy, hz], pos=[0, 0, hz], mass=0.02
     )
-    _contact(g, friction=0.8)
+    _contact(g, friction=FRICTION["distractor"])
     vis = body.add_geom(
         type=mujoco.mjtGeom.mjGEOM_BOX, size=[hx, hy, hz], pos=[0, 0, hz], rgba=[0.95, 0.75, 0.1, 1]
     )
@@ -290,7 +326,7 @@ def _add_gripper(spec: mujoco.MjSpec) -> None:
     palm = ft.add_geom(
         name="palm", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.014, 0.034, 0.011], pos=[0, 0, -0.015], mass=0.15
     )
-    _contact(palm, friction=0.8)
+    _contact(palm, friction=FRICTION["palm"])
     palm_vis = ft.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.014, 0.034, 0.011], pos=[0, 0, -0.015])
     _visual(palm_vis, C.GROUP_GRIPPER, material="gripper_dark")
     # Camera bracket from the palm back to the wrist camera.
@@ -325,7 +361,7 @@ def _add_gripper(spec: mujoco.MjSpec) -> None:
             axis=[0, sign, 0],
             range=[0.0, C.FINGER_MAX],
             armature=0.01,
-            damping=2.0,
+            damping=FINGER_DAMPING,
         )
         # V-jaw finger: two grip faces forming a V that opens toward the other finger, each at
         # FINGER_V_ANGLE to the finger's x axis, hanging from the palm (34 mm above the TCP) to 7 mm
@@ -349,14 +385,14 @@ def _add_gripper(spec: mujoco.MjSpec) -> None:
                 quat=quat,
                 mass=0.01,
             )
-            _contact(face, friction=C.FINGER_V_FRICTION, priority=3, condim=4)
+            _contact(face, friction=FRICTION["finger_v"], priority=PRIORITY["finger"], condim=4)
             face_vis = finger.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=size, pos=pos, quat=quat)
             _visual(face_vis, C.GROUP_GRIPPER, material="steel")
         plate_pos = [0, sign * (w * math.tan(a) + t + fy), -fz]
         plate = finger.add_geom(
             name=f"plate_{side}", type=mujoco.mjtGeom.mjGEOM_BOX, size=[fx, fy, fz], pos=plate_pos, mass=0.03
         )
-        _contact(plate, friction=1.0, priority=3)
+        _contact(plate, friction=FRICTION["finger_plate"], priority=PRIORITY["finger"])
         plate_vis = finger.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[fx, fy, fz], pos=plate_pos)
         _visual(plate_vis, C.GROUP_GRIPPER, material="gripper_light")
 
@@ -364,24 +400,20 @@ def _add_gripper(spec: mujoco.MjSpec) -> None:
 
 
 def _add_actuators(spec: mujoco.MjSpec) -> None:
-    for act, joint, kp in (
-        ("act_x", "gripper_x", 1500.0),
-        ("act_y", "gripper_y", 1500.0),
-        ("act_z", "gripper_z", 1500.0),
-        ("act_yaw", "gripper_yaw", 8.0),
-    ):
-        a = spec.add_actuator(name=act, target=joint, trntype=mujoco.mjtTrn.mjTRN_JOINT)
-        a.set_to_position(kp=kp, dampratio=1.0)
-        a.forcerange = [-40.0, 40.0] if act != "act_yaw" else [-2.0, 2.0]
+    for axis in ("x", "y", "z", "yaw"):
+        a = spec.add_actuator(name=f"act_{axis}", target=f"gripper_{axis}", trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        a.set_to_position(kp=ARM_KP[axis], dampratio=1.0)
+        limit = ARM_TORQUE_NM if axis == "yaw" else ARM_FORCE_N
+        a.forcerange = [-limit, limit]
         a.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
     for side in ("left", "right"):
         a = spec.add_actuator(
             name=f"act_finger_{side}", target=f"finger_{side}", trntype=mujoco.mjtTrn.mjTRN_JOINT
         )
-        a.set_to_position(kp=1000.0, dampratio=1.0)
+        a.set_to_position(kp=FINGER_KP, dampratio=1.0)
         a.ctrlrange = [0.0, C.FINGER_MAX]
         a.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
-        a.forcerange = [-12.0, 12.0]
+        a.forcerange = [-FINGER_FORCE_N, FINGER_FORCE_N]
         a.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
 
 
@@ -443,7 +475,7 @@ def build_spec(config: SceneConfig) -> mujoco.MjSpec:
     spec.option.timestep = TIMESTEP_S
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
-    spec.option.impratio = 10.0
+    spec.option.impratio = IMPRATIO
     spec.option.noslip_iterations = 0
     _assets(spec)
     _add_fixture(spec)

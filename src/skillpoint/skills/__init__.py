@@ -7,6 +7,7 @@ number of control steps the skill runs for. Demonstrations, learned skills and t
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 from skillpoint.errors import ConfigError
@@ -15,7 +16,36 @@ from skillpoint.skills.spec import SKILL_SPECS, SkillSpec
 if TYPE_CHECKING:
     from skillpoint.skills.base import Skill
 
-SKILL_KINDS = ("scripted", "learned")
+
+def parse_skills_spec(spec: str) -> tuple[str, Path | None]:
+    """``scripted`` -> ("scripted", None); ``learned:DIR`` -> ("learned", DIR).
+
+    Raises:
+        ConfigError: anything else.
+    """
+    kind, _, root = spec.partition(":")
+    if kind == "scripted" and not root:
+        return "scripted", None
+    if kind == "learned" and root:
+        return "learned", Path(root)
+    raise ConfigError(
+        f"skills must be 'scripted' or 'learned:DIR' (checkpoints in DIR/<skill>), got {spec!r}"
+    )
+
+
+def skills_image_size(spec: str) -> int:
+    """The policy-camera size the skills need: a learned checkpoint fixes it; scripted skills use 96.
+
+    Raises:
+        ConfigError: a bad spec.
+        CheckpointError: the ``pick`` checkpoint is missing or unreadable.
+    """
+    _, root = parse_skills_spec(spec)
+    if root is None:
+        return 96
+    from skillpoint.policy.view import checkpoint_image_size
+
+    return checkpoint_image_size(root / "pick")
 
 
 def load_skills(spec: str) -> dict[str, Skill]:
@@ -30,21 +60,15 @@ def load_skills(spec: str) -> dict[str, Skill]:
         ConfigError: an unknown spec.
         CheckpointError: a learned checkpoint is missing.
     """
-    kind, _, root = spec.partition(":")
-    if kind == "scripted" and not root:
+    _, root = parse_skills_spec(spec)
+    if root is None:
         from skillpoint.skills.scripted import ScriptedSkill
 
         return {name: ScriptedSkill(name) for name in SKILL_SPECS}
-    if kind == "learned" and root:
-        from pathlib import Path
+    from skillpoint.skills.learned import learned_skills
 
-        from skillpoint.skills.learned import learned_skills
-
-        names = ("pick", "insert") + (("place",) if (Path(root) / "place" / "config.json").is_file() else ())
-        return dict(learned_skills(root, names=names))
-    raise ConfigError(
-        f"skills must be 'scripted' or 'learned:DIR' (checkpoints in DIR/<skill>), got {spec!r}"
-    )
+    names = ("pick", "insert") + (("place",) if (root / "place" / "config.json").is_file() else ())
+    return dict(learned_skills(root, names=names))
 
 
-__all__ = ["SKILL_KINDS", "SKILL_SPECS", "SkillSpec", "load_skills"]
+__all__ = ["SKILL_SPECS", "SkillSpec", "load_skills", "parse_skills_spec", "skills_image_size"]

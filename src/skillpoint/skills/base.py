@@ -2,41 +2,65 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Any, Literal, Protocol
+from typing import Protocol
 
 import numpy as np
 
-from skillpoint.sim.env import GearAssemblyEnv
-
-StepCallback = Callable[[dict[str, Any]], None]
-"""Called after every control step with ``{"obs", "action", "info"}`` (for traces and videos)."""
+from skillpoint.control import StepCallback, drive
+from skillpoint.types import Robot
 
 
 @dataclass(frozen=True, eq=False)
-class SkillResult:
-    """What running one skill did.
+class SkillRun:
+    """What running one skill did (whether it worked is the outcome check's call).
 
     Attributes:
-        success: the skill's post-condition held (see `skillpoint.skills.outcome`).
         steps: control steps executed.
         trajectory: (steps, 4) tool-centre-point poses after each step.
-        note: a sentence for the history shown to the reasoner.
+    """
+
+    steps: int
+    trajectory: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+
+
+@dataclass(frozen=True)
+class SkillOutcome:
+    """Whether a skill achieved its post-condition, and what the gripper holds afterwards.
+
+    Attributes:
+        success: the post-condition held (pick: the intended part is in the gripper; insert: it is
+            seated and released; place: it is down and released).
+        note: one sentence for the history shown to the reasoner (names what really happened, e.g.
+            which gear a wrong grasp took).
+        holding: the label of the part in the gripper afterwards, or None: the one truth the agent
+            and its reasoners use for "holding".
     """
 
     success: bool
-    steps: int
-    trajectory: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
-    note: str = ""
+    note: str
+    holding: str | None = None
 
 
 class Skill(Protocol):
     """One executable primitive (after the robot has been moved near its target)."""
 
     name: str
-    kind: Literal["scripted", "learned"]
 
-    def run(self, env: GearAssemblyEnv, on_step: StepCallback | None = None) -> SkillResult:
+    def run(self, robot: Robot, on_step: StepCallback | None = None) -> SkillRun:
         """Run the primitive for its fixed number of steps from wherever Move left the gripper."""
         ...
+
+
+def execute(robot: Robot, actions: Iterable[np.ndarray], on_step: StepCallback | None = None) -> SkillRun:
+    """Drive ``robot`` through ``actions`` and record the tool-centre-point trajectory."""
+    poses: list[np.ndarray] = []
+
+    def record(step: dict) -> None:
+        poses.append(robot.tcp_pose())
+        if on_step is not None:
+            on_step(step)
+
+    n = drive(robot, actions, record)
+    return SkillRun(n, np.asarray(poses).reshape(-1, 4))

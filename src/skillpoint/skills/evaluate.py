@@ -9,9 +9,12 @@ from typing import Any
 import numpy as np
 import torch
 
+from skillpoint.sim import constants as C
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
+from skillpoint.sim.oracle import SimTruth
 from skillpoint.skills.base import Skill
 from skillpoint.skills.handover import HandoverError, HandoverNoise, start_skill
+from skillpoint.skills.outcome import skill_outcome
 
 HELD_OUT_SEED = 100_000
 """Evaluation seeds start here; demonstrations use small seeds, so evaluation scenes are unseen."""
@@ -71,12 +74,14 @@ def evaluate_skill(
             for label, skill in skills.items():
                 env.reset(seed=seed)
                 try:
-                    start_skill(env, skill_name, np.random.default_rng([7, seed]), noise)
+                    start = start_skill(env, skill_name, np.random.default_rng([7, seed]), noise)
                 except HandoverError:
                     results[label].skipped.append(seed)
                     continue
                 torch.manual_seed(seed)
-                result = skill.run(env)
+                skill.run(env)
+                part = C.GEARS[start.gear].label
+                result = skill_outcome(SimTruth(env), skill_name, intended=part, held_before=part)
                 trials = results[label]
                 trials.seeds.append(seed)
                 trials.success.append(result.success)

@@ -13,11 +13,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from skillpoint.control import drive
 from skillpoint.sim import constants as C
 from skillpoint.sim.env import GearAssemblyEnv
 from skillpoint.sim.expert import CLOSE, OPEN, ScriptedExpert
+from skillpoint.sim.oracle import SimTruth
 from skillpoint.skills.move import approach_pose, move
-from skillpoint.skills.outcome import gripper_holds_something
 
 
 @dataclass(frozen=True)
@@ -74,14 +75,10 @@ class HandoverError(RuntimeError):
 def _assemble(env: GearAssemblyEnv, expert: ScriptedExpert, gear: str) -> None:
     assert env.layout is not None
     shaft = env.layout.assignment[gear]
-    for part in (
-        expert.move_to(expert.pick_hover(gear), grip=OPEN),
-        expert.pick(gear),
-        expert.move_to(expert.insert_hover(shaft), grip=CLOSE),
-        expert.insert(gear, shaft),
-    ):
-        for a in part:
-            env.step(a)
+    drive(env, expert.move_to(expert.pick_hover(gear), grip=OPEN))
+    drive(env, expert.pick(gear))
+    drive(env, expert.move_to(expert.insert_hover(shaft), grip=CLOSE))
+    drive(env, expert.insert(gear, shaft))
     if not env.task_info()["gears"][gear]["seated"]:
         raise HandoverError(f"expert failed to pre-assemble the {gear} gear")
 
@@ -123,8 +120,7 @@ def start_skill(
         pre = tuple(order[1 : 1 + n_pre])
         for other in pre:
             _assemble(env, expert, other)
-        for a in expert.init():
-            env.step(a)
+        drive(env, expert.init())
         yaw = env.tcp_pose()[3]
         if skill == "pick":
             st = env.gear_states()[gear]
@@ -133,10 +129,9 @@ def start_skill(
             # Grasp a little high or low on the hub, as a learned pick does, so that place and insert
             # demonstrations show how to handle the gear wherever it sits in the fingers.
             grasp_dz = float(rng.uniform(-GRASP_JITTER_M[0], GRASP_JITTER_M[1]))
-            for part in (expert.move_to(expert.pick_hover(gear), grip=OPEN), expert.pick(gear, grasp_dz)):
-                for a in part:
-                    env.step(a)
-            if not gripper_holds_something(env):
+            drive(env, expert.move_to(expert.pick_hover(gear), grip=OPEN))
+            drive(env, expert.pick(gear, grasp_dz))
+            if SimTruth(env).held_part() is None:
                 raise HandoverError(f"expert failed to pick the {gear} gear")
             if skill == "insert":
                 target = env.shaft_tip(env.layout.assignment[gear])
@@ -145,7 +140,7 @@ def start_skill(
             else:
                 raise ValueError(f"no handover for skill {skill!r}; valid: pick, place, insert")
         pose = approach_pose(skill, target, yaw) + noise.sample(rng)
-        move(env, pose)
+        move(env, pose, grip=CLOSE if env.held_gear() is not None else OPEN)
         return SkillStart(skill, gear, np.asarray(target, float), pose, pre)
     finally:
         env.render_policy_cameras = rendering

@@ -2,34 +2,31 @@
 
 from __future__ import annotations
 
-import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
+from skillpoint.control import StepCallback
 from skillpoint.errors import CheckpointError
-from skillpoint.sim.env import GearAssemblyEnv
-from skillpoint.skills.base import SkillResult, StepCallback
-from skillpoint.skills.outcome import skill_outcome
+from skillpoint.policy.view import policy_frame
+from skillpoint.skills.base import SkillRun, execute
 from skillpoint.skills.spec import get_skill_spec
-
-
-def with_relative_pose(obs: dict[str, np.ndarray], start_pose: np.ndarray) -> dict[str, np.ndarray]:
-    """Add ``ee_pose_rel`` (pose minus the skill's first pose, yaw wrapped), as recorded in the demos."""
-    rel = obs["ee_pose"].astype(np.float64) - start_pose
-    rel[3] = (rel[3] + math.pi) % (2 * math.pi) - math.pi
-    return {**obs, "ee_pose_rel": rel.astype(np.float32)}
+from skillpoint.types import Robot
 
 
 @dataclass
 class LearnedSkill:
-    """A primitive executed by a trained policy (`skillpoint.policy.load_policy`)."""
+    """A primitive executed by a trained policy (`skillpoint.policy.load_policy`).
+
+    It sees only what `skillpoint.types.Robot` gives: the policy cameras, the pose, the finger opening
+    and the wrench (`skillpoint.policy.view.policy_frame`).
+    """
 
     name: str
     checkpoint: Path
-    kind: Literal["scripted", "learned"] = "learned"
     _policy: Any = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
@@ -45,24 +42,29 @@ class LearnedSkill:
             self._policy = load_policy(self.checkpoint)
         return self._policy
 
-    def run(self, env: GearAssemblyEnv, on_step: StepCallback | None = None) -> SkillResult:
-        """Run the policy from the current state for the skill's step count and check the outcome."""
+    def run(self, robot: Robot, on_step: StepCallback | None = None) -> SkillRun:
+        """Run the policy from the current state for the skill's step count.
+
+        Each action is chosen from the observation the previous step returned (rendered once).
+        """
         spec = get_skill_spec(self.name)
         policy = self.policy
         policy.reset()
-        gear_before = env.held_gear()
-        obs = env.policy_observation()
-        start = obs["ee_pose"].astype(np.float64)
-        poses = []
-        for _ in range(spec.steps):
-            action = np.asarray(policy.select_action(with_relative_pose(obs, start)), dtype=np.float32)
-            obs, _, _, _, info = env.step(np.clip(action, -1.0, 1.0))
-            poses.append(env.tcp_pose())
+        latest = robot.policy_observation()
+        start = latest["ee_pose"].astype(np.float64)
+
+        def actions() -> Iterator[np.ndarray]:
+            for _ in range(spec.steps):
+                action = np.asarray(policy.select_action(policy_frame(latest, start)), dtype=np.float32)
+                yield np.clip(action, -1.0, 1.0)
+
+        def observed(step: dict[str, Any]) -> None:
+            nonlocal latest
+            latest = step["obs"]
             if on_step is not None:
-                on_step({"obs": obs, "action": action, "info": info})
-        gear = gear_before if self.name != "pick" else env.held_gear()
-        ok, note = skill_outcome(env, self.name, gear)
-        return SkillResult(ok, len(poses), np.asarray(poses).reshape(-1, 4), note)
+                on_step(step)
+
+        return execute(robot, actions(), observed)
 
 
 def learned_skills(

@@ -7,12 +7,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from skillpoint import control
+from skillpoint.control import StepCallback
 from skillpoint.errors import WorkspaceError
 from skillpoint.sim import constants as C
-from skillpoint.sim.env import GearAssemblyEnv
-from skillpoint.sim.expert import ScriptedExpert
-from skillpoint.skills.base import StepCallback
 from skillpoint.skills.spec import get_skill_spec
+from skillpoint.types import Robot
 
 
 def check_workspace(pose: np.ndarray) -> None:
@@ -34,13 +34,17 @@ def approach_pose(skill: str, point: np.ndarray, yaw: float) -> np.ndarray:
     return pose
 
 
-def move(env: GearAssemblyEnv, pose: np.ndarray, on_step: StepCallback | None = None) -> int:
-    """Execute Move to ``pose`` (x, y, z, yaw) through the env's actions; returns the steps taken."""
+def move(robot: Robot, pose: np.ndarray, grip: float, on_step: StepCallback | None = None) -> int:
+    """Execute Move to ``pose`` (x, y, z, yaw) through the robot's actions; returns the steps taken.
+
+    Args:
+        robot: the robot.
+        pose: the target tool-centre-point pose.
+        grip: the gripper command to keep (`skillpoint.control.CLOSE` while holding a part).
+        on_step: called after every control step.
+
+    Raises:
+        WorkspaceError: ``pose`` is outside the workspace (nothing moves).
+    """
     check_workspace(pose)
-    n = 0
-    for action in ScriptedExpert(env).move_to(np.asarray(pose, float)):
-        obs, _, _, _, info = env.step(action)
-        n += 1
-        if on_step is not None:
-            on_step({"obs": obs, "action": action, "info": info})
-    return n
+    return control.drive(robot, control.move_to(robot, np.asarray(pose, float), grip), on_step)

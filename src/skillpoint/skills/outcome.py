@@ -1,19 +1,19 @@
-"""Post-conditions that decide whether a skill worked (what the loop reports to the reasoner)."""
+"""Did a skill work? The simulator's post-condition checks (`skill_outcome`).
+
+In simulation the checks read the true part poses through `skillpoint.sim.oracle.SimTruth`: they are
+the simulated cell's success detector, privileged like the benches, and on a real robot a detector of
+its own (a VLM asked "is the gear seated?", or the wrist force at the end of the insertion) takes
+their place. What is held afterwards comes from `SimTruth.held_part`, the one definition of holding,
+and is what the agent records: a pick that grasped another gear than the one asked for is a failed
+pick whose note names the gear it took, and the agent then knows it holds that gear.
+"""
 
 from __future__ import annotations
 
 from skillpoint.sim import constants as C
 from skillpoint.sim import predicates as P
-from skillpoint.sim.env import GearAssemblyEnv
-
-HOLDING_MIN_OPENING_M = 0.002
-"""Fingers commanded closed but held apart by at least this much: something is in the gripper (a
-hub held in the V-jaws leaves 3.8 mm; closed on nothing, the jaws meet)."""
-
-
-def gripper_holds_something(env: GearAssemblyEnv) -> bool:
-    """Robot-side check (no simulator privilege): closed fingers stopped on an object."""
-    return env.gripper_opening() > HOLDING_MIN_OPENING_M and env.held_gear() is not None
+from skillpoint.sim.oracle import SimTruth, gear_key
+from skillpoint.skills.base import SkillOutcome
 
 
 def nearest_shaft(xy: tuple[float, float]) -> str:
@@ -21,35 +21,85 @@ def nearest_shaft(xy: tuple[float, float]) -> str:
     return min(C.SHAFT_KEYS, key=lambda k: float(((P.shaft_xy(k) - xy) ** 2).sum()))
 
 
-def skill_outcome(env: GearAssemblyEnv, skill: str, gear: str | None) -> tuple[bool, str]:
-    """Whether ``skill`` achieved its post-condition, and a sentence saying what happened.
+def _label(key: str | None) -> str | None:
+    return None if key is None else C.GEARS[key].label
+
+
+def skill_outcome(
+    truth: SimTruth, skill: str, intended: str | None = None, held_before: str | None = None
+) -> SkillOutcome:
+    """Whether ``skill`` achieved its post-condition, a sentence saying what happened, and what is held.
 
     Args:
-        env: the env after the skill ran.
+        truth: the simulator after the skill ran.
         skill: ``pick``, ``place`` or ``insert``.
-        gear: the gear the skill acted on (the one held before place/insert), if known.
+        intended: the label of the part a pick was meant to grasp (None: any part counts).
+        held_before: the label of the part held when a place or insert started.
     """
-    states = env.gear_states()
-    held = env.held_gear()
+    held = truth.held_part()
+    holding = _label(held)
     if skill == "pick":
-        if held is not None and gripper_holds_something(env):
-            return True, f"holding the {C.GEARS[held].label}"
-        return False, "the gripper closed on nothing: no part is held"
+        if held is None:
+            return SkillOutcome(False, "the gripper closed on nothing: no part is held", None)
+        if intended is not None and held != gear_key(intended):
+            return SkillOutcome(
+                False, f"grasped the {holding} instead of the {intended}: the {holding} is held", holding
+            )
+        return SkillOutcome(True, f"holding the {holding}", holding)
+    gear = gear_key(held_before) if held_before is not None else None
     if gear is None:
-        return False, f"{skill} started with nothing in the gripper"
+        return SkillOutcome(False, f"{skill} started with nothing in the gripper", holding)
     label = C.GEARS[gear].label
-    st = states[gear]
+    st = truth.gear_states()[gear]
     if skill == "insert":
         shaft = nearest_shaft(st.pos[:2])
         if P.is_seated(st, shaft) and held != gear:
-            return True, f"the {label} is seated on the {C.shaft_label(shaft)}"
+            return SkillOutcome(True, f"the {label} is seated on the {C.shaft_label(shaft)}", holding)
         if held == gear:
-            return False, f"the {label} is still in the gripper"
+            return SkillOutcome(False, f"the {label} is still in the gripper", holding)
         if P.rests_on_top(st, shaft):
-            return False, f"the {label} rests on the {C.shaft_label(shaft)} but is not seated"
-        return False, f"the {label} is not on a shaft"
+            return SkillOutcome(
+                False, f"the {label} rests on the {C.shaft_label(shaft)} but is not seated", holding
+            )
+        return SkillOutcome(False, f"the {label} is not on a shaft", holding)
     if skill == "place":
         if held != gear and P.tilt_rad(st) < 0.2:
-            return True, f"the {label} was put down"
-        return False, f"the {label} was not released upright"
+            return SkillOutcome(True, f"the {label} was put down", holding)
+        return SkillOutcome(False, f"the {label} was not released upright", holding)
     raise ValueError(f"no outcome check for skill {skill!r}")
+
+
+class SimJudge:
+    """The simulator as the loop's judge: skill outcomes and task status from `SimTruth`.
+
+    Args:
+        truth: the simulator's privileged view.
+    """
+
+    def __init__(self, truth: SimTruth) -> None:
+        self.truth = truth
+
+    def skill_outcome(self, skill: str, intended: str | None, held_before: str | None) -> SkillOutcome:
+        """`skill_outcome` on the simulator now."""
+        return skill_outcome(self.truth, skill, intended, held_before)
+
+    def task_status(self) -> tuple[bool, dict[str, bool]]:
+        """(task success, part label -> seated on its goal)."""
+        return self.truth.task_status()
+
+
+def sim_judge(robot: object) -> SimJudge:
+    """The simulator's judge for ``robot``.
+
+    Raises:
+        ConfigError: ``robot`` is not the simulator (a real robot needs a judge of its own).
+    """
+    from skillpoint.errors import ConfigError
+    from skillpoint.sim.env import GearAssemblyEnv
+
+    if not isinstance(robot, GearAssemblyEnv):
+        raise ConfigError(
+            "no judge given: skill outcomes come from the simulator's checks, and this robot is not the "
+            "simulator; pass judge= (an object with skill_outcome() and task_status())"
+        )
+    return SimJudge(SimTruth(robot))

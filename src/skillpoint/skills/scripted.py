@@ -11,17 +11,19 @@ from __future__ import annotations
 from collections.abc import Iterator
 from dataclasses import dataclass
 from itertools import chain, repeat
-from typing import Literal
 
 import numpy as np
 
+from skillpoint.control import StepCallback
+from skillpoint.errors import ConfigError
 from skillpoint.sim import constants as C
 from skillpoint.sim import predicates as P
 from skillpoint.sim.env import GearAssemblyEnv
 from skillpoint.sim.expert import CLOSE, OPEN, ScriptedExpert
-from skillpoint.skills.base import SkillResult, StepCallback
-from skillpoint.skills.outcome import nearest_shaft, skill_outcome
+from skillpoint.skills.base import SkillRun, execute
+from skillpoint.skills.outcome import nearest_shaft
 from skillpoint.skills.spec import get_skill_spec
+from skillpoint.types import Robot
 
 REACH_M = 0.035
 """How far from the gripper a scripted skill will look for its gear or shaft (a few cm of Move error)."""
@@ -70,21 +72,20 @@ def padded(actions: Iterator[np.ndarray], steps: int, env: GearAssemblyEnv) -> I
 
 @dataclass
 class ScriptedSkill:
-    """A primitive executed by the scripted expert for the primitive's fixed number of steps."""
+    """A primitive executed by the scripted expert for the primitive's fixed number of steps.
+
+    It needs the simulator itself (it reads true part poses): a baseline, never a learned skill.
+    """
 
     name: str
-    kind: Literal["scripted", "learned"] = "scripted"
 
-    def run(self, env: GearAssemblyEnv, on_step: StepCallback | None = None) -> SkillResult:
-        """Run the expert locally, padded to the skill's step count, and check the outcome."""
+    def run(self, robot: Robot, on_step: StepCallback | None = None) -> SkillRun:
+        """Run the expert locally, padded to the skill's step count.
+
+        Raises:
+            ConfigError: ``robot`` is not the simulator.
+        """
+        if not isinstance(robot, GearAssemblyEnv):
+            raise ConfigError("scripted skills read the simulator's true state: they run in simulation only")
         spec = get_skill_spec(self.name)
-        gear_before = env.held_gear()
-        poses = []
-        for action in padded(expert_actions(env, self.name), spec.steps, env):
-            obs, _, _, _, info = env.step(action)
-            poses.append(env.tcp_pose())
-            if on_step is not None:
-                on_step({"obs": obs, "action": action, "info": info})
-        gear = gear_before if self.name != "pick" else env.held_gear()
-        ok, note = skill_outcome(env, self.name, gear)
-        return SkillResult(ok, len(poses), np.asarray(poses).reshape(-1, 4), note)
+        return execute(robot, padded(expert_actions(robot, self.name), spec.steps, robot), on_step)

@@ -1,8 +1,8 @@
+from skillpoint.bench.packs import export_scene_packs
 from skillpoint.perception.markers import mark
 from skillpoint.perception.oracle import OraclePointer
 from skillpoint.reasoning.rule import RuleReasoner
 from skillpoint.scenepack import load_scene_pack, score_decision
-from skillpoint.sim.export import export_scene_packs
 
 
 def test_exported_packs_load_and_the_rule_baseline_scores_them(tmp_path):

@@ -1,0 +1,101 @@
+"""The three Stage-1 images of the simulated cell and their ground-truth points.
+
+``current`` is the scene camera now. ``goal`` is the same camera with every gear seated on its goal
+shaft; ``object`` shows the parts alone in a row on a neutral backdrop (same intrinsics). Both are
+rendered from scratch copies of the state, never by moving the real one, and cached per episode.
+`ground_truth_points` projects where every part and shaft really is, for the ``oracle`` pointer and
+scene packs.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import mujoco
+import numpy as np
+
+from skillpoint.sim import constants as C
+from skillpoint.sim import predicates as P
+from skillpoint.types import ImageName, SceneImages
+
+if TYPE_CHECKING:
+    from skillpoint.sim.env import GearAssemblyEnv
+
+
+def goal_state(env: GearAssemblyEnv) -> mujoco.MjData:
+    """Scratch data with every gear seated on its goal shaft and the gripper at home."""
+    assert env.layout is not None, "call reset() first"
+    g = env._goal_data
+    g.qpos[:] = env.data.qpos
+    for key, shaft in env.layout.assignment.items():
+        x, y = P.shaft_xy(shaft)
+        env._set_free(g, env._ids.gear_qpos[key], (x, y, C.PLATE_TOP_Z), env.layout.gear_poses[key][2])
+    env._set_gripper(g, np.asarray(C.HOME_POSE), opening=2 * C.FINGER_MAX)
+    mujoco.mj_kinematics(env.model, g)
+    mujoco.mj_camlight(env.model, g)
+    return g
+
+
+def object_positions(env: GearAssemblyEnv) -> dict[str, np.ndarray]:
+    """Where each gear lies in the object image (a row across the camera's view)."""
+    assert env.layout is not None, "call reset() first"
+    order = env.layout.object_order
+    xs = np.linspace(-0.07, 0.07, len(order)) * (len(order) > 1)
+    return {k: np.array([x * 1.4, -0.02, 0.0]) for k, x in zip(order, xs, strict=True)}
+
+
+def object_state(env: GearAssemblyEnv) -> mujoco.MjData:
+    """Scratch data with the gears laid out in a row on the neutral backdrop."""
+    o = env._object_data
+    o.qpos[:] = env.data.qpos
+    for key, pos in object_positions(env).items():
+        env._set_free(o, env._ids.gear_qpos[key], tuple(pos), 0.0)
+    mujoco.mj_kinematics(env.model, o)
+    mujoco.mj_camlight(env.model, o)
+    return o
+
+
+def scene_images(env: GearAssemblyEnv) -> SceneImages:
+    """The Stage-1 images: parts (object), now (current), goal; with the current depth and camera.
+
+    Goal and object are rendered once per episode; current and its depth once per state.
+    """
+    cache, size = env._vlm_cache, env.config.scene_size
+    if "goal" not in cache:
+        cache["goal"] = env.render_camera(C.SCENE_CAMERA, size, goal_state(env))
+        cache["object"] = env.render_camera(
+            C.SCENE_CAMERA, size, object_state(env), groups=(C.GROUP_PARTS, C.GROUP_BACKDROP)
+        )
+    if "current" not in cache:
+        cache["current"] = env.render_camera(C.SCENE_CAMERA, size)
+        cache["depth"] = env.render_camera(C.SCENE_CAMERA, size, depth=True)
+    images: dict[ImageName, np.ndarray] = {n: cache[n] for n in ("object", "current", "goal")}
+    return SceneImages(images=images, depth=cache["depth"], camera=env.camera_model(C.SCENE_CAMERA))
+
+
+def ground_truth_points(env: GearAssemblyEnv) -> dict[ImageName, dict[str, tuple[float, float]]]:
+    """Pixel of every named part and shaft in each Stage-1 image (gear: hub top; shaft: tip).
+
+    Projections of the true 3-D positions; occlusion is not checked.
+    """
+    assert env.layout is not None, "call reset() first"
+    cam = env.camera_model(C.SCENE_CAMERA)
+    lift = np.array([0.0, 0.0, C.GEAR_HEIGHT])
+    states = env.gear_states()
+
+    def project(points: dict[str, np.ndarray]) -> dict[str, tuple[float, float]]:
+        uv, _ = cam.world_to_pixel(np.stack(list(points.values())))
+        return {k: (float(u), float(v)) for k, (u, v) in zip(points, uv, strict=True)}
+
+    shafts = {C.shaft_label(s): env.shaft_tip(s) for s in C.SHAFT_KEYS}
+    current = {C.GEARS[k].label: st.pos + st.axis * C.GEAR_HEIGHT for k, st in states.items()}
+    goal = {
+        C.GEARS[k].label: np.array([*P.shaft_xy(s), C.PLATE_TOP_Z]) + lift
+        for k, s in env.layout.assignment.items()
+    }
+    objects = {C.GEARS[k].label: p + lift for k, p in object_positions(env).items()}
+    return {
+        "object": project(objects),
+        "current": {**project(current), **project(shafts)},
+        "goal": {**project(goal), **project(shafts)},
+    }

@@ -1,0 +1,365 @@
+"""One way to build the loop's stages: Stage 1 (pointer), Stage 2 (reasoner) and locate.
+
+`StageOptions` holds every choice a command takes (names, models, servers, sampling, cache); the CLI
+declares its options from these fields. `build_stages(options, truth)` turns them into a `Stages`
+through two registries that map a name to a builder function:
+
+- `POINTERS`: ``oracle`` (ground-truth pixels from ``truth``), ``molmo`` (local Molmo), ``openai`` (any
+  OpenAI-compatible VLM asked for points);
+- `REASONERS`: ``rule`` (geometric baseline), ``oracle`` (the ground-truth answer from ``truth``),
+  ``openai`` (any OpenAI-compatible VLM).
+
+``truth`` is what the oracles read: the simulator (`skillpoint.sim.oracle.SimTruth`) or a scene pack's
+``points`` and ``accept`` (`skillpoint.scenepack.PackTruth`). Model clients and a loaded Molmo are
+shared through a `ModelPool`, so a bench that builds stages per pack and trial connects and loads once.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Protocol, cast
+
+import numpy as np
+
+from skillpoint.errors import ConfigError
+from skillpoint.perception.locate import LocateFn, depth_locate
+from skillpoint.perception.molmo import MolmoConfig, MolmoPointer
+from skillpoint.perception.openai_pointer import OpenAIPointer, OpenAIPointerConfig
+from skillpoint.perception.oracle import OraclePointer, PointTable
+from skillpoint.perception.parsers import PARSERS, PointFormat
+from skillpoint.perception.pointing import Pointer
+from skillpoint.reasoning import Reasoner
+from skillpoint.reasoning.openai_reasoner import OpenAIReasoner, OpenAIReasonerConfig
+from skillpoint.reasoning.oracle import LabelAnswer, OracleReasoner
+from skillpoint.reasoning.rule import RuleReasoner
+from skillpoint.types import DecisionContext, Marker, SceneImages
+from skillpoint.vlm import CACHE_MODES, CacheMode, VLMClient, VLMConfig, VLMReply
+from skillpoint.vlm.profiles import REASONING_EFFORTS, ReasoningEffort
+
+LocateMode = Literal["auto", "true", "depth"]
+"""How a marker becomes a 3-D point: ``true`` (the simulator's true position of the label; oracle
+pointer only), ``depth`` (the marker pixel back-projected through the depth image), ``auto`` (``true``
+for the oracle pointer, ``depth`` for model pointers)."""
+LOCATE_MODES: tuple[LocateMode, ...] = ("auto", "true", "depth")
+
+
+class GroundTruth(Protocol):
+    """What the ``oracle`` pointer and reasoner (and the ``true`` locate) read."""
+
+    def ground_truth_points(self) -> PointTable:
+        """``{image: {label: (u, v)}}`` for the current state."""
+        ...
+
+    def answer(self, context: DecisionContext) -> LabelAnswer:
+        """The right next decision, in labels."""
+        ...
+
+    def true_point(self, label: str) -> np.ndarray:
+        """(3,) where the thing called ``label`` really is."""
+        ...
+
+
+@dataclass(frozen=True)
+class StageOptions:
+    """The Stage-1 and Stage-2 choices and the model settings of a command.
+
+    Attributes:
+        pointer: Stage 1: oracle | molmo | openai.
+        reasoner: Stage 2: openai | rule | oracle.
+        model: reasoning model (openai reasoner), and the openai pointer's unless pointer_model is set.
+        base_url: OpenAI-compatible server, e.g. http://localhost:8000/v1 (vLLM); None: OpenAI.
+        api_key_env: environment variable holding the API key (never written anywhere).
+        pointer_model: pointing model: HF id or directory (molmo), served model (openai).
+        pointer_base_url: server of the pointing model (None: base_url).
+        point_format: openai pointer format: json-1000 | json-pixel | qwen2.5 | qwen3 | molmo | molmo2.
+        votes: self-consistency samples of the openai reasoner (majority vote).
+        max_reasks: re-asks after an invalid answer (openai reasoner).
+        reasoning_effort: minimal | low | medium | high (reasoning models only); None: the model's.
+        timeout_s: per-request timeout, seconds.
+        cache_dir: response cache directory; None: no cache.
+        cache_mode: off | read | write | readwrite.
+        locate: how a marker becomes a 3-D point: auto | true | depth (true: oracle pointer only).
+    """
+
+    pointer: str = "oracle"
+    reasoner: str = "rule"
+    model: str = "gpt-5-mini"
+    base_url: str | None = None
+    api_key_env: str = "OPENAI_API_KEY"
+    pointer_model: str | None = None
+    pointer_base_url: str | None = None
+    point_format: PointFormat = "json-1000"
+    votes: int = 1
+    max_reasks: int = 2
+    reasoning_effort: ReasoningEffort | None = None
+    timeout_s: float = 120.0
+    cache_dir: Path | None = None
+    cache_mode: CacheMode = "readwrite"
+    locate: LocateMode = "auto"
+
+    def __post_init__(self) -> None:
+        if self.pointer not in POINTERS:
+            raise ConfigError(f"unknown pointer {self.pointer!r}; valid: {', '.join(POINTERS)}")
+        if self.reasoner not in REASONERS:
+            raise ConfigError(f"unknown reasoner {self.reasoner!r}; valid: {', '.join(REASONERS)}")
+        if self.point_format not in PARSERS:
+            raise ConfigError(f"unknown point format {self.point_format!r}; valid: {', '.join(PARSERS)}")
+        if self.votes < 1:
+            raise ConfigError(f"votes must be >= 1, got {self.votes}")
+        if self.max_reasks < 0:
+            raise ConfigError(f"max_reasks must be >= 0, got {self.max_reasks}")
+        if self.reasoning_effort is not None and self.reasoning_effort not in REASONING_EFFORTS:
+            raise ConfigError(
+                f"reasoning_effort must be one of {REASONING_EFFORTS}, got {self.reasoning_effort!r}"
+            )
+        if self.cache_mode not in CACHE_MODES:
+            raise ConfigError(f"cache_mode must be one of {CACHE_MODES}, got {self.cache_mode!r}")
+        if self.locate not in LOCATE_MODES:
+            raise ConfigError(f"locate must be one of {', '.join(LOCATE_MODES)}, got {self.locate!r}")
+        if self.locate == "true" and self.pointer != "oracle":
+            raise ConfigError(
+                "locate 'true' reads the simulator's true positions: oracle pointer only "
+                f"(got {self.pointer!r}); use --locate depth"
+            )
+        if self.cache_dir is not None:
+            object.__setattr__(self, "cache_dir", Path(self.cache_dir))
+        # Build the model configs now, so a bad combination (e.g. an effort for a chat model) is
+        # refused before anything runs.
+        self.pointer_vlm()
+        self.reasoner_vlm()
+
+    @property
+    def uses_model(self) -> bool:
+        """Whether Stage 2 asks a model (``rule`` and ``oracle`` are baselines without one)."""
+        return self.reasoner == "openai"
+
+    @property
+    def locate_mode(self) -> Literal["true", "depth"]:
+        """The locate mode ``auto`` resolves to."""
+        if self.locate == "auto":
+            return "true" if self.pointer == "oracle" else "depth"
+        return self.locate
+
+    def _vlm(self, model: str, base_url: str | None) -> VLMConfig:
+        effort = self.reasoning_effort if self.uses_model and model == self.model else None
+        return VLMConfig(
+            model=model,
+            base_url=base_url,
+            api_key_env=self.api_key_env,
+            timeout_s=self.timeout_s,
+            reasoning_effort=effort,
+            cache_dir=self.cache_dir,
+            cache_mode=self.cache_mode,
+        )
+
+    def pointer_vlm(self) -> VLMConfig | None:
+        """The pointing model's config (``openai`` pointer only)."""
+        if self.pointer != "openai":
+            return None
+        return self._vlm(self.pointer_model or self.model, self.pointer_base_url or self.base_url)
+
+    def reasoner_vlm(self) -> VLMConfig | None:
+        """The reasoning model's config (``openai`` reasoner only)."""
+        return self._vlm(self.model, self.base_url) if self.uses_model else None
+
+    def settings(self) -> dict[str, Any]:
+        """What decides the answers (JSON-ready): names, models, servers, sampling; no key, no cache."""
+        pointer_model, pointer_url = None, None
+        if self.pointer == "openai":
+            pointer_url = self.pointer_base_url or self.base_url
+            pointer_model = self.pointer_model or self.model
+        elif self.pointer == "molmo":
+            pointer_model = self.pointer_model
+        return {
+            "pointer": self.pointer,
+            "pointer_model": pointer_model,
+            "pointer_base_url": pointer_url,
+            "point_format": self.point_format if self.pointer == "openai" else None,
+            "reasoner": self.reasoner,
+            "model": self.model if self.uses_model else None,
+            "base_url": self.base_url if self.uses_model else None,
+            "votes": self.votes if self.uses_model else None,
+            "max_reasks": self.max_reasks if self.uses_model else None,
+            "reasoning_effort": self.reasoning_effort if self.uses_model else None,
+        }
+
+
+@dataclass(frozen=True)
+class Stages:
+    """The built stages of one episode or one pack decision.
+
+    Attributes:
+        pointer: Stage 1.
+        reasoner: Stage 2.
+        locate: marker -> 3-D point.
+    """
+
+    pointer: Pointer
+    reasoner: Reasoner
+    locate: LocateFn
+
+
+class _SampleClient:
+    """A shared `VLMClient` seen with its cache ``sample`` index shifted (one cache entry per trial)."""
+
+    def __init__(self, client: VLMClient, offset: int) -> None:
+        self._client = client
+        self._offset = offset
+
+    def complete(self, turns: Sequence[Any], *, sample: int = 0, **kwargs: Any) -> VLMReply:
+        """`VLMClient.complete` with ``sample`` shifted by this view's offset."""
+        return self._client.complete(turns, sample=self._offset + sample, **kwargs)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._client, name)
+
+
+@dataclass
+class ModelPool:
+    """Model clients (one per model and server) and local pointing models, shared and thread-safe."""
+
+    _clients: dict[VLMConfig, VLMClient] = field(default_factory=dict)
+    _molmo: dict[str | None, Pointer] = field(default_factory=dict)
+    _lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def client(self, config: VLMConfig, sample: int = 0) -> VLMClient:
+        """The shared client of ``config``; ``sample`` shifts its response-cache sample index."""
+        with self._lock:
+            client = self._clients.get(config)
+            if client is None:
+                client = self._clients[config] = VLMClient(config, backend="openai")
+        return client if sample == 0 else cast(VLMClient, _SampleClient(client, sample))
+
+    def molmo(self, model_id: str | None) -> Pointer:
+        """The Molmo pointer of ``model_id`` (weights load once, on its first use)."""
+        with self._lock:
+            if model_id not in self._molmo:
+                config = MolmoConfig(model_id=model_id) if model_id else MolmoConfig()
+                self._molmo[model_id] = MolmoPointer(config)
+            return self._molmo[model_id]
+
+
+PointerBuilder = Callable[[StageOptions, "GroundTruth | None", ModelPool, int], Pointer]
+ReasonerBuilder = Callable[[StageOptions, "GroundTruth | None", ModelPool, int], Reasoner]
+
+
+def _need_truth(truth: GroundTruth | None, what: str) -> GroundTruth:
+    if truth is None:
+        raise ConfigError(f"the oracle {what} needs ground truth (the simulator, or a scene pack's)")
+    return truth
+
+
+def _oracle_pointer(
+    options: StageOptions, truth: GroundTruth | None, pool: ModelPool, sample: int
+) -> Pointer:
+    source = _need_truth(truth, "pointer")
+    if not source.ground_truth_points():
+        raise ConfigError("the oracle pointer needs ground-truth points (this scene has none)")
+    return OraclePointer(source.ground_truth_points)
+
+
+def _molmo_pointer(options: StageOptions, truth: GroundTruth | None, pool: ModelPool, sample: int) -> Pointer:
+    return pool.molmo(options.pointer_model)
+
+
+def _openai_pointer(
+    options: StageOptions, truth: GroundTruth | None, pool: ModelPool, sample: int
+) -> Pointer:
+    vlm = options.pointer_vlm()
+    assert vlm is not None
+    return OpenAIPointer(
+        OpenAIPointerConfig(vlm=vlm, format=options.point_format), client=pool.client(vlm, sample)
+    )
+
+
+def _rule_reasoner(
+    options: StageOptions, truth: GroundTruth | None, pool: ModelPool, sample: int
+) -> Reasoner:
+    return RuleReasoner()
+
+
+def _oracle_reasoner(
+    options: StageOptions, truth: GroundTruth | None, pool: ModelPool, sample: int
+) -> Reasoner:
+    source = _need_truth(truth, "reasoner")
+    source.answer(DecisionContext("", (), ()))  # a pack without an accepted skill is refused now
+    return OracleReasoner(source.answer)
+
+
+def _openai_reasoner(
+    options: StageOptions, truth: GroundTruth | None, pool: ModelPool, sample: int
+) -> Reasoner:
+    vlm = options.reasoner_vlm()
+    assert vlm is not None
+    config = OpenAIReasonerConfig(vlm=vlm, votes=options.votes, max_reasks=options.max_reasks)
+    # trial t's votes are cache samples t * votes ... t * votes + votes - 1
+    return OpenAIReasoner(config, client=pool.client(vlm, sample * options.votes))
+
+
+POINTERS: dict[str, PointerBuilder] = {
+    "oracle": _oracle_pointer,
+    "molmo": _molmo_pointer,
+    "openai": _openai_pointer,
+}
+"""Stage-1 builders by name: (options, ground truth, model pool, sample index) -> a `Pointer`."""
+
+REASONERS: dict[str, ReasonerBuilder] = {
+    "openai": _openai_reasoner,
+    "rule": _rule_reasoner,
+    "oracle": _oracle_reasoner,
+}
+"""Stage-2 builders by name: (options, ground truth, model pool, sample index) -> a `Reasoner`."""
+
+
+def _true_locate(truth: GroundTruth) -> LocateFn:
+    def locate(marker: Marker, images: SceneImages) -> np.ndarray:
+        return truth.true_point(marker.label)
+
+    return locate
+
+
+def build_stages(
+    options: StageOptions | None = None,
+    truth: GroundTruth | None = None,
+    *,
+    sample: int = 0,
+    pool: ModelPool | None = None,
+    depth_window_px: int = 6,
+) -> Stages:
+    """Build Stage 1, Stage 2 and locate.
+
+    Args:
+        options: the choices (default: ``oracle`` pointer, ``rule`` reasoner).
+        truth: what the oracles read (required by ``oracle`` names and the ``true`` locate).
+        sample: the trial index: repeated trials of one request are distinct response-cache entries.
+        pool: shared model clients and local models (None: a fresh pool).
+        depth_window_px: half-size of the window the ``depth`` locate reads the surface depth in.
+
+    Raises:
+        ConfigError: an oracle without ground truth.
+    """
+    options = options or StageOptions()
+    pool = pool or ModelPool()
+    pointer = POINTERS[options.pointer](options, truth, pool, sample)
+    reasoner = REASONERS[options.reasoner](options, truth, pool, sample)
+    if options.locate_mode == "true":
+        locate = _true_locate(_need_truth(truth, "locate ('true')"))
+    else:
+        locate = depth_locate(depth_window_px)
+    return Stages(pointer, reasoner, locate)
+
+
+__all__ = [
+    "LOCATE_MODES",
+    "POINTERS",
+    "REASONERS",
+    "GroundTruth",
+    "LocateMode",
+    "ModelPool",
+    "StageOptions",
+    "Stages",
+    "build_stages",
+]

@@ -1,0 +1,75 @@
+"""`build_stages`: one way to build Stage 1, Stage 2 and locate from `StageOptions`."""
+
+import numpy as np
+import pytest
+
+from skillpoint.errors import ConfigError
+from skillpoint.perception import MolmoPointer, OpenAIPointer, OraclePointer
+from skillpoint.reasoning import OpenAIReasoner, OracleReasoner, RuleReasoner
+from skillpoint.scenepack import Accept, PackTruth, ScenePackSpec
+from skillpoint.stages import POINTERS, REASONERS, ModelPool, StageOptions, build_stages
+from skillpoint.types import Marker
+
+SPEC = dict(environment="sim", objects=["small gear"], locations=["left shaft"], question="pick")
+
+
+def test_registries_map_each_name_to_a_builder_and_options_name_the_valid_ones():
+    assert set(POINTERS) == {"oracle", "molmo", "openai"}
+    assert set(REASONERS) == {"rule", "oracle", "openai"}
+    with pytest.raises(ConfigError, match="unknown pointer 'sam'; valid: oracle, molmo, openai"):
+        StageOptions(pointer="sam")
+    with pytest.raises(ConfigError, match="unknown reasoner 'llama'; valid: openai, rule, oracle"):
+        StageOptions(reasoner="llama")
+
+
+def test_each_name_builds_its_class():
+    truth = PackTruth(
+        ScenePackSpec(**SPEC, points={"current": {"small gear": (1.0, 2.0)}}, accept=Accept(skill=["pick"]))
+    )
+    for pointer, cls in (("oracle", OraclePointer), ("molmo", MolmoPointer), ("openai", OpenAIPointer)):
+        assert isinstance(build_stages(StageOptions(pointer=pointer, locate="depth"), truth).pointer, cls)
+    for reasoner, cls in (("rule", RuleReasoner), ("oracle", OracleReasoner), ("openai", OpenAIReasoner)):
+        assert isinstance(build_stages(StageOptions(reasoner=reasoner, locate="depth"), truth).reasoner, cls)
+
+
+def test_oracles_without_ground_truth_are_refused_with_the_reason():
+    bare = PackTruth(ScenePackSpec(**SPEC))
+    with pytest.raises(ConfigError, match="needs ground-truth points"):
+        build_stages(StageOptions(pointer="oracle", locate="depth"), bare)
+    with pytest.raises(ConfigError, match=r"needs accept\.skill"):
+        build_stages(StageOptions(pointer="molmo", reasoner="oracle", locate="depth"), bare)
+    with pytest.raises(ConfigError, match="needs ground truth"):
+        build_stages(StageOptions(pointer="oracle"), None)
+
+
+def test_locate_modes():
+    assert StageOptions().locate_mode == "true"  # auto: the oracle pointer reads true positions
+    assert StageOptions(pointer="molmo").locate_mode == "depth"
+    with pytest.raises(ConfigError, match="oracle pointer only"):
+        StageOptions(pointer="openai", locate="true")
+
+    class Truth:
+        def ground_truth_points(self):
+            return {"current": {"small gear": (1.0, 2.0)}}
+
+        def answer(self, context):
+            return ("done", None, None)
+
+        def true_point(self, label):
+            return np.array([0.1, 0.2, 0.3])
+
+    stages = build_stages(StageOptions(locate="true"), Truth())
+    marker = Marker(1, "current", "small gear", 1.0, 2.0, "object")
+    np.testing.assert_array_equal(stages.locate(marker, None), [0.1, 0.2, 0.3])
+    assert isinstance(stages.reasoner, RuleReasoner)
+
+
+def test_the_model_pool_shares_one_client_per_server_and_shifts_the_cache_sample():
+    pool = ModelPool()
+    options = StageOptions(pointer="openai", reasoner="openai", model="m", base_url="http://localhost:9/v1")
+    vlm = options.reasoner_vlm()
+    assert pool.client(vlm) is pool.client(vlm)
+    a = build_stages(options, None, pool=pool, sample=0)
+    b = build_stages(options, None, pool=pool, sample=3)
+    assert a.reasoner.client is pool.client(vlm)
+    assert b.reasoner.client._offset == 3 and b.reasoner.client._client is pool.client(vlm)
