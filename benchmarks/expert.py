@@ -15,9 +15,12 @@ from rich.console import Console
 from rich.table import Table
 
 from skillpoint.control import drive
+from skillpoint.sim import constants as C
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.expert import ScriptedExpert
+from skillpoint.sim.oracle import SimTruth
 from skillpoint.skills.handover import HandoverError, HandoverNoise, start_skill
+from skillpoint.skills.outcome import skill_outcome
 from skillpoint.skills.scripted import ScriptedSkill
 from skillpoint.stats import format_rate, median
 
@@ -32,13 +35,15 @@ def skill_trials(
             env.reset(seed=seed)
             rng = np.random.default_rng(10_000 + seed)
             try:
-                start_skill(env, skill, rng, noise)
+                start = start_skill(env, skill, rng, noise)
             except HandoverError as exc:
                 failures.append(f"seed {seed}: set-up failed: {exc}")
                 continue
             t = time.perf_counter()
-            result = ScriptedSkill(skill).run(env)
+            ScriptedSkill(skill).run(env)
             times.append(time.perf_counter() - t)
+            part = C.GEARS[start.gear].label
+            result = skill_outcome(SimTruth(env), skill, intended=part, held_before=part)
             ok += result.success
             if not result.success:
                 failures.append(f"seed {seed}: {result.note}")

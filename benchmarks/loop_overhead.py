@@ -17,7 +17,7 @@ import time
 from rich.console import Console
 from rich.table import Table
 
-from skillpoint.agent import depth_locate
+from skillpoint.perception.locate import depth_locate
 from skillpoint.perception import OraclePointer, mark
 from skillpoint.reasoning import render_prompt
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv

@@ -75,9 +75,12 @@ class HandoverError(RuntimeError):
 def _assemble(env: GearAssemblyEnv, expert: ScriptedExpert, gear: str) -> None:
     assert env.layout is not None
     shaft = env.layout.assignment[gear]
-    drive(env, expert.move_to(expert.pick_hover(gear), grip=OPEN))
+    # The insert hover is taken before the pick, at the nominal grasp height (as the recorded
+    # demonstrations were set up; the expert's descent corrects the few millimetres).
+    pick_hover, insert_hover = expert.pick_hover(gear), expert.insert_hover(shaft)
+    drive(env, expert.move_to(pick_hover, grip=OPEN))
     drive(env, expert.pick(gear))
-    drive(env, expert.move_to(expert.insert_hover(shaft), grip=CLOSE))
+    drive(env, expert.move_to(insert_hover, grip=CLOSE))
     drive(env, expert.insert(gear, shaft))
     if not env.task_info()["gears"][gear]["seated"]:
         raise HandoverError(f"expert failed to pre-assemble the {gear} gear")
