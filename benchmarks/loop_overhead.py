@@ -17,8 +17,8 @@ import time
 from rich.console import Console
 from rich.table import Table
 
-from skillpoint.perception.locate import depth_locate
 from skillpoint.perception import OraclePointer, mark
+from skillpoint.perception.locate import depth_locate
 from skillpoint.reasoning import render_prompt
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.stats import median
