@@ -1,8 +1,9 @@
 import json
 
+import pytest
 from typer.testing import CliRunner
 
-from skillpoint.cli import app
+from skillpoint.cli import app, main
 from skillpoint.sim.tasks import TASKS
 
 runner = CliRunner()
@@ -27,7 +28,12 @@ def test_scenes_render_writes_images_and_points(tmp_path):
     assert "left shaft" in meta["points"]["current"]
 
 
-def test_scenes_render_rejects_unknown_task(tmp_path):
-    result = runner.invoke(app, ["scenes", "render", "--task", "nope", "--out", str(tmp_path)])
-    assert result.exit_code != 0
-    assert "gear-3" in result.output
+def test_scenes_render_rejects_unknown_task(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["scenes", "render", "--task", "nope", "--out", str(tmp_path)])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(
+        "error: Invalid value for '--task': unknown task 'nope'; valid:"
+    )
+    assert "gear-3-shuffled" in err[0] and not any(tmp_path.iterdir())

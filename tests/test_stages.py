@@ -71,5 +71,6 @@ def test_the_model_pool_shares_one_client_per_server_and_shifts_the_cache_sample
     assert pool.client(vlm) is pool.client(vlm)
     a = build_stages(options, None, pool=pool, sample=0)
     b = build_stages(options, None, pool=pool, sample=3)
-    assert a.reasoner.client is pool.client(vlm)
-    assert b.reasoner.client._offset == 3 and b.reasoner.client._client is pool.client(vlm)
+    assert a.reasoner.client is pool.client(vlm) and b.reasoner.client is pool.client(vlm)
+    assert (a.reasoner.sample, b.reasoner.sample) == (0, 3)
+    assert (a.pointer.sample, b.pointer.sample) == (0, 3) and b.pointer.client is a.pointer.client

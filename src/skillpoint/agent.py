@@ -250,6 +250,7 @@ class AssemblyAgent:
                 ended = self._iteration(step)
             except BackendUnavailableError as exc:
                 # The model server is gone: stop, keeping everything recorded so far.
+                step.trace.failed_calls = tuple(exc.calls)
                 self._finish(step, "invalid", f"model server unavailable: {exc}")
                 ended = "error"
             except SkillpointError as exc:
@@ -323,7 +324,7 @@ class AssemblyAgent:
                 decision = self.reasoner.decide(scene, context)
         except DecisionError as exc:
             trace.attempts, trace.failed_calls = exc.attempts, tuple(exc.calls)
-            trace.prompt = render_prompt(scene, context)
+            trace.prompt = exc.calls[0].prompt if exc.calls else render_prompt(scene, context)
             return self._invalid(step, str(exc))
         trace.decision = decision
         trace.prompt = decision.calls[0].prompt if decision.calls else render_prompt(scene, context)

@@ -40,8 +40,10 @@ app.add_typer(data_app, name="data")
 
 
 def _fail(message: str, code: int) -> None:
-    """Print one ``error:`` line on stderr and exit with ``code``."""
-    typer.secho(f"error: {message}", fg=typer.colors.RED, err=True)
+    """Print one ``error:`` line on stderr (credentials scrubbed) and exit with ``code``."""
+    from skillpoint.vlm.secrets import scrub_env
+
+    typer.secho(f"error: {scrub_env(message)}", fg=typer.colors.RED, err=True)
     sys.exit(code)
 
 
@@ -72,6 +74,8 @@ def main(argv: list[str] | None = None) -> None:
     except (KeyboardInterrupt, typer.Abort):
         typer.echo("interrupted", err=True)
         sys.exit(130)
+    if code == 130:  # typer turns Ctrl-C into Exit(130) itself
+        typer.echo("interrupted", err=True)
     sys.exit(code if isinstance(code, int) else 0)
 
 

@@ -38,7 +38,16 @@ class DecisionError(SkillpointError):
 
 
 class BackendUnavailableError(SkillpointError):
-    """A model server could not be reached or kept failing after bounded retries."""
+    """A model server could not be reached or kept failing after bounded retries.
+
+    Attributes:
+        calls: the model calls of the same decision that had been answered before the server failed
+            (e.g. the invalid replies before a re-ask that found the server gone).
+    """
+
+    def __init__(self, message: str, calls: tuple = ()) -> None:
+        super().__init__(message)
+        self.calls = calls
 
 
 class MissingExtraError(SkillpointError, ImportError):

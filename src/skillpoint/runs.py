@@ -91,8 +91,8 @@ def run_episode(
     The trace is written iteration by iteration; if the run stops with an error, the report is still
     built from what was recorded, and the error is raised.
     """
+    skills = load_skills(config.skills)  # a missing checkpoint is named with the commands that make it
     image_size = skills_image_size(config.skills)
-    skills = load_skills(config.skills)
     env = GearAssemblyEnv(
         EnvConfig(
             task=config.task,

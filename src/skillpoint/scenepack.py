@@ -61,6 +61,7 @@ from skillpoint.types import (
     ModelCall,
     SceneImages,
 )
+from skillpoint.vlm.secrets import scrub_env
 
 SCENE_FILE = "scene.json"
 DEPTH_FILE = "depth.npy"
@@ -372,6 +373,8 @@ def _call_row(stage: str, call: ModelCall) -> dict[str, Any]:
         "usage": dict(call.usage),
         "cached": call.cached,
         "error": call.error,
+        "finish_reason": call.finish_reason,
+        "refusal": call.refusal,
     }
 
 
@@ -403,9 +406,9 @@ def write_decision_record(
     for name in IMAGE_NAMES:
         Image.fromarray(scene.images[name]).save(out / f"marked_{name}.png")
     (out / "markers.json").write_text(json.dumps(scene.table(), indent=2) + "\n", encoding="utf-8")
-    (out / "prompt.txt").write_text(prompt, encoding="utf-8")
+    (out / "prompt.txt").write_text(scrub_env(prompt), encoding="utf-8")
     rows = [_call_row(stage, c) for stage, cs in calls.items() for c in cs]
-    (out / "responses.json").write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
+    (out / "responses.json").write_text(scrub_env(json.dumps(rows, indent=2)) + "\n", encoding="utf-8")
     body: dict[str, Any] = {"decision": None}
     if decision is not None:
         labels = {m.id: m.label for m in scene.markers}
@@ -420,5 +423,5 @@ def write_decision_record(
         }
     body.update(summary)
     path = out / "decision.json"
-    path.write_text(json.dumps(body, indent=2, default=str) + "\n", encoding="utf-8")
+    path.write_text(scrub_env(json.dumps(body, indent=2, default=str)) + "\n", encoding="utf-8")
     return path

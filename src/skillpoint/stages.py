@@ -17,10 +17,10 @@ shared through a `ModelPool`, so a bench that builds stages per pack and trial c
 from __future__ import annotations
 
 import threading
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Protocol, cast
+from typing import Any, Literal, Protocol
 
 import numpy as np
 
@@ -36,7 +36,7 @@ from skillpoint.reasoning.openai_reasoner import OpenAIReasoner, OpenAIReasonerC
 from skillpoint.reasoning.oracle import LabelAnswer, OracleReasoner
 from skillpoint.reasoning.rule import RuleReasoner
 from skillpoint.types import DecisionContext, Marker, SceneImages
-from skillpoint.vlm import CACHE_MODES, CacheMode, VLMClient, VLMConfig, VLMReply
+from skillpoint.vlm import CACHE_MODES, CacheMode, VLMClient, VLMConfig
 from skillpoint.vlm.profiles import REASONING_EFFORTS, ReasoningEffort
 
 LocateMode = Literal["auto", "true", "depth"]
@@ -79,6 +79,8 @@ class StageOptions:
         max_reasks: re-asks after an invalid answer (openai reasoner).
         reasoning_effort: minimal | low | medium | high (reasoning models only); None: the model's.
         timeout_s: per-request timeout, seconds.
+        max_output_tokens: the models' output budget; None: the model profile's (raise it when an
+            answer is cut off at the token limit).
         cache_dir: response cache directory; None: no cache.
         cache_mode: off | read | write | readwrite.
         locate: how a marker becomes a 3-D point: auto | true | depth (true: oracle pointer only).
@@ -96,6 +98,7 @@ class StageOptions:
     max_reasks: int = 2
     reasoning_effort: ReasoningEffort | None = None
     timeout_s: float = 120.0
+    max_output_tokens: int | None = None
     cache_dir: Path | None = None
     cache_mode: CacheMode = "readwrite"
     locate: LocateMode = "auto"
@@ -111,6 +114,8 @@ class StageOptions:
             raise ConfigError(f"votes must be >= 1, got {self.votes}")
         if self.max_reasks < 0:
             raise ConfigError(f"max_reasks must be >= 0, got {self.max_reasks}")
+        if self.max_output_tokens is not None and self.max_output_tokens < 1:
+            raise ConfigError(f"max_output_tokens must be >= 1, got {self.max_output_tokens}")
         if self.reasoning_effort is not None and self.reasoning_effort not in REASONING_EFFORTS:
             raise ConfigError(
                 f"reasoning_effort must be one of {REASONING_EFFORTS}, got {self.reasoning_effort!r}"
@@ -150,6 +155,7 @@ class StageOptions:
             base_url=base_url,
             api_key_env=self.api_key_env,
             timeout_s=self.timeout_s,
+            max_output_tokens=self.max_output_tokens,
             reasoning_effort=effort,
             cache_dir=self.cache_dir,
             cache_mode=self.cache_mode,
@@ -184,6 +190,7 @@ class StageOptions:
             "votes": self.votes if self.uses_model else None,
             "max_reasks": self.max_reasks if self.uses_model else None,
             "reasoning_effort": self.reasoning_effort if self.uses_model else None,
+            "max_output_tokens": self.max_output_tokens,
         }
 
 
@@ -202,21 +209,6 @@ class Stages:
     locate: LocateFn
 
 
-class _SampleClient:
-    """A shared `VLMClient` seen with its cache ``sample`` index shifted (one cache entry per trial)."""
-
-    def __init__(self, client: VLMClient, offset: int) -> None:
-        self._client = client
-        self._offset = offset
-
-    def complete(self, turns: Sequence[Any], *, sample: int = 0, **kwargs: Any) -> VLMReply:
-        """`VLMClient.complete` with ``sample`` shifted by this view's offset."""
-        return self._client.complete(turns, sample=self._offset + sample, **kwargs)
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._client, name)
-
-
 @dataclass
 class ModelPool:
     """Model clients (one per model and server) and local pointing models, shared and thread-safe."""
@@ -225,13 +217,13 @@ class ModelPool:
     _molmo: dict[str | None, Pointer] = field(default_factory=dict)
     _lock: threading.Lock = field(default_factory=threading.Lock)
 
-    def client(self, config: VLMConfig, sample: int = 0) -> VLMClient:
-        """The shared client of ``config``; ``sample`` shifts its response-cache sample index."""
+    def client(self, config: VLMConfig) -> VLMClient:
+        """The shared client of ``config``."""
         with self._lock:
             client = self._clients.get(config)
             if client is None:
                 client = self._clients[config] = VLMClient(config, backend="openai")
-        return client if sample == 0 else cast(VLMClient, _SampleClient(client, sample))
+        return client
 
     def molmo(self, model_id: str | None) -> Pointer:
         """The Molmo pointer of ``model_id`` (weights load once, on its first use)."""
@@ -270,9 +262,8 @@ def _openai_pointer(
 ) -> Pointer:
     vlm = options.pointer_vlm()
     assert vlm is not None
-    return OpenAIPointer(
-        OpenAIPointerConfig(vlm=vlm, format=options.point_format), client=pool.client(vlm, sample)
-    )
+    config = OpenAIPointerConfig(vlm=vlm, format=options.point_format)
+    return OpenAIPointer(config, client=pool.client(vlm), sample=sample)
 
 
 def _rule_reasoner(
@@ -296,7 +287,7 @@ def _openai_reasoner(
     assert vlm is not None
     config = OpenAIReasonerConfig(vlm=vlm, votes=options.votes, max_reasks=options.max_reasks)
     # trial t's votes are cache samples t * votes ... t * votes + votes - 1
-    return OpenAIReasoner(config, client=pool.client(vlm, sample * options.votes))
+    return OpenAIReasoner(config, client=pool.client(vlm), sample=sample * options.votes)
 
 
 POINTERS: dict[str, PointerBuilder] = {

@@ -19,7 +19,7 @@ from skillpoint.bench.select import (
     render_table,
     run_select,
 )
-from skillpoint.cli import app
+from skillpoint.cli import app, main
 from skillpoint.errors import ConfigError
 from skillpoint.perception import OraclePointer, mark
 from skillpoint.reasoning import RuleReasoner
@@ -244,7 +244,7 @@ def test_changed_pack_is_refused(packs, tmp_path):
     assert run_select(config, tmp_path / "out2").complete
 
 
-def test_openai_reasoner_against_a_scripted_server(packs, tmp_path, monkeypatch):
+def test_openai_reasoner_against_a_scripted_server(packs, tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("SKILLPOINT_TEST_KEY", "sk-leak-check-bench-0099")
     spec, images = load_scene_pack(packs / "p-pick")
     scene = mark(images, OraclePointer(spec.points).point(images, OBJECTS, LOCATIONS), OBJECTS, LOCATIONS)
@@ -300,11 +300,11 @@ def test_openai_reasoner_against_a_scripted_server(packs, tmp_path, monkeypatch)
     assert replay["table"] == data["table"]
 
     # Other settings under the same column name are refused.
-    refused = CliRunner().invoke(
-        app, [*base, *opts, "--base-url", "http://x/v1", "--out", str(out), "--votes", "2"]
-    )
-    assert isinstance(refused.exception, ConfigError)  # main() prints it as one line and exits 2
-    assert "votes: 1 there, 2 now" in str(refused.exception)
+    with pytest.raises(SystemExit) as refused:
+        main([*base, *opts, "--base-url", "http://x/v1", "--out", str(out), "--votes", "2"])
+    assert refused.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "votes: 1 there, 2 now" in err[0]
 
     for f in [*out.rglob("*.json"), *out.rglob("*.jsonl"), *out.rglob("*.txt"), *cache.rglob("*.json")]:
         assert "sk-leak-check-bench-0099" not in f.read_text()

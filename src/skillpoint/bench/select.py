@@ -32,7 +32,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import os
 import re
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
@@ -40,7 +39,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from skillpoint.bench.trials import TrialLog
+from skillpoint.bench.trials import TrialLog, write_json
 from skillpoint.decide import PackDecision, PackStages, decide_pack, write_pack_decision
 from skillpoint.errors import BackendUnavailableError, ConfigError, MissingExtraError
 from skillpoint.primitives import PRIMITIVES
@@ -49,6 +48,7 @@ from skillpoint.stages import POINTERS, REASONERS, StageOptions
 from skillpoint.stats import format_rate, median, wilson_interval
 from skillpoint.types import IMAGE_NAMES
 from skillpoint.vlm.profiles import is_reasoning_model
+from skillpoint.vlm.secrets import scrub_env
 
 log = logging.getLogger(__name__)
 
@@ -321,13 +321,6 @@ def _key(record: Mapping[str, Any]) -> TrialKey:
     return (str(record["column"]), str(record["pack"]), int(record["trial"]))
 
 
-def _write_json(path: Path, data: Any) -> None:
-    """Write JSON atomically (a crash leaves the old file or the new one, never half of one)."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data, indent=2, default=str) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
-
-
 def _open_output(out: Path, columns: Sequence[Column], packs: Sequence[PackRef]) -> TrialLog[TrialKey]:
     """Create ``bench.json`` or check the request against it; add new columns and packs.
 
@@ -377,7 +370,7 @@ def _open_output(out: Path, columns: Sequence[Column], packs: Sequence[PackRef])
             f"{out} already holds trials that this run would not reproduce: {'; '.join(problems)}. "
             "Use a new --out, or rerun with the stored settings (see bench.json)"
         )
-    _write_json(path, state)
+    write_json(path, state)
     return trial_log
 
 
@@ -691,8 +684,8 @@ def run_select(config: SelectConfig, out: str | Path, on_trial: OnTrial | None =
                 pool.shutdown(wait=False, cancel_futures=True)
     finally:
         results = _results(config, columns, packs, trial_log, unavailable)
-        _write_json(out / RESULTS_FILE, results.to_json())
-        (out / TABLE_FILE).write_text(markdown_table(results), encoding="utf-8")
+        write_json(out / RESULTS_FILE, results.to_json())
+        (out / TABLE_FILE).write_text(scrub_env(markdown_table(results)), encoding="utf-8")
     return results
 
 

@@ -24,6 +24,8 @@ from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any, Generic, TypeVar
 
+from skillpoint.vlm.secrets import scrub_env
+
 log = logging.getLogger(__name__)
 
 K = TypeVar("K", bound=tuple)
@@ -81,7 +83,7 @@ class TrialLog(Generic[K]):
         """
         key = self.key(record)
         with self.path.open("a", encoding="utf-8") as f:
-            f.write(json.dumps(record, default=str) + "\n")
+            f.write(scrub_env(json.dumps(record, default=str)) + "\n")
             f.flush()
             os.fsync(f.fileno())
         self.records[key] = record
@@ -90,5 +92,5 @@ class TrialLog(Generic[K]):
 def write_json(path: Path, data: Any) -> None:
     """Write JSON atomically: a crash or Ctrl-C leaves the old file or the new one, never half of one."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data, indent=2, default=str) + "\n", encoding="utf-8")
+    tmp.write_text(scrub_env(json.dumps(data, indent=2, default=str)) + "\n", encoding="utf-8")
     os.replace(tmp, path)

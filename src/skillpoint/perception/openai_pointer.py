@@ -139,13 +139,17 @@ class OpenAIPointer:
     Args:
         config: server, model and format.
         client: an existing client to share (its config wins over ``config.vlm``).
+        sample: the response-cache sample index of its requests (a bench's trial index).
     """
 
     name = "openai"
 
-    def __init__(self, config: OpenAIPointerConfig | None = None, client: VLMClient | None = None) -> None:
+    def __init__(
+        self, config: OpenAIPointerConfig | None = None, client: VLMClient | None = None, sample: int = 0
+    ) -> None:
         self.config = config or OpenAIPointerConfig()
         self.client = client or VLMClient(self.config.vlm, backend="openai")
+        self.sample = sample
 
     def point(self, images: SceneImages, objects: Sequence[str], locations: Sequence[str]) -> PointingResult:
         """Ask the model, one image per thread (see `skillpoint.perception.Pointer`)."""
@@ -164,7 +168,7 @@ class OpenAIPointer:
         found: dict[str, list[tuple[float, float]]] = {}
 
         def ask(prompt: str, schema: JsonSchema | None, asked: Sequence[str]) -> None:
-            reply = self.client.complete([Turn.user(picture, prompt)], schema=schema)
+            reply = self.client.complete([Turn.user(picture, prompt)], schema=schema, sample=self.sample)
             calls.append(reply.call)
             try:
                 parsed = self._parse(reply.text, width, height)

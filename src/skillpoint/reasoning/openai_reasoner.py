@@ -20,7 +20,7 @@ from collections import Counter
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
-from skillpoint.errors import ConfigError, DecisionError, ModelOutputError
+from skillpoint.errors import BackendUnavailableError, ConfigError, DecisionError, ModelOutputError
 from skillpoint.reasoning.prompt import PromptConfig, decision_schema, render_prompt, render_reask
 from skillpoint.reasoning.validation import parse_decision
 from skillpoint.types import Decision, DecisionContext, MarkedScene, ModelCall
@@ -75,13 +75,18 @@ class OpenAIReasoner:
     Args:
         config: model, votes, re-asks and prompt settings.
         client: an existing client to share (its config wins over ``config.vlm``).
+        sample: the response-cache sample index of the first vote (vote ``i`` is ``sample + i``), so
+            repeated trials of one request are distinct cache entries (a bench passes trial x votes).
     """
 
     name = "openai"
 
-    def __init__(self, config: OpenAIReasonerConfig | None = None, client: VLMClient | None = None) -> None:
+    def __init__(
+        self, config: OpenAIReasonerConfig | None = None, client: VLMClient | None = None, sample: int = 0
+    ) -> None:
         self.config = config or OpenAIReasonerConfig()
         self.client = client or VLMClient(self.config.vlm, backend="openai")
+        self.sample = sample
 
     def first_turn(self, scene: MarkedScene, context: DecisionContext) -> Turn:
         """The question: the three marked images, captioned, then the prompt."""
@@ -100,7 +105,13 @@ class OpenAIReasoner:
         turns = [first]
         schema = decision_schema()
         for _ in range(self.config.max_reasks + 1):
-            reply = self.client.complete(turns, schema=schema, temperature=temperature, sample=index)
+            try:
+                reply = self.client.complete(
+                    turns, schema=schema, temperature=temperature, sample=self.sample + index
+                )
+            except BackendUnavailableError as exc:
+                exc.calls = (*exc.calls, *out.calls)  # the replies this sample already had
+                raise
             out.calls.append(reply.call)
             out.raws.append(reply.text)
             if reply.refusal is not None or reply.finish_reason == "content_filter":

@@ -17,6 +17,7 @@ from typing import Any
 from PIL import Image
 
 from skillpoint.types import IMAGE_NAMES
+from skillpoint.vlm.secrets import scrub_env
 
 _CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,sans-serif;margin:24px;color:#1b1f24;background:#f6f7f9}
@@ -146,5 +147,5 @@ def render_report(run_dir: str | Path) -> Path:
         f"{steps or '<p>No iteration was recorded.</p>'}</body></html>"
     )
     path = run_dir / "report.html"
-    path.write_text(page, encoding="utf-8")
+    path.write_text(scrub_env(page), encoding="utf-8")
     return path

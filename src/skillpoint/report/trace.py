@@ -31,6 +31,7 @@ from PIL import Image
 from skillpoint.agent import IterationTrace
 from skillpoint.scenepack import write_decision_record
 from skillpoint.types import IMAGE_NAMES, EpisodeResult, Robot, StepRecord
+from skillpoint.vlm.secrets import scrub_env
 
 
 def _json_default(value: Any) -> Any:
@@ -74,7 +75,9 @@ class TraceWriter:
     ) -> None:
         self.out = Path(out)
         (self.out / "steps").mkdir(parents=True, exist_ok=True)
-        (self.out / "run.json").write_text(json.dumps(meta, indent=2, default=_json_default) + "\n")
+        (self.out / "run.json").write_text(
+            scrub_env(json.dumps(meta, indent=2, default=_json_default)) + "\n"
+        )
         self.video_size = video_size
         self._video: Any = None
         self._frames = 0
@@ -96,7 +99,7 @@ class TraceWriter:
             write_decision_record(step_dir, trace.scene, trace.prompt, trace.decision, summary, trace.calls())
         else:
             (step_dir / "decision.json").write_text(
-                json.dumps(summary, indent=2, default=_json_default) + "\n"
+                scrub_env(json.dumps(summary, indent=2, default=_json_default)) + "\n"
             )
         traj = np.asarray(trace.trajectory).reshape(-1, 4)
         (step_dir / "trajectory.json").write_text(json.dumps(np.round(traj, 5).tolist()) + "\n")
@@ -129,7 +132,9 @@ class TraceWriter:
             "video_frames": self._frames,
             "steps": [step_summary(s) for s in result.steps],
         }
-        (self.out / "episode.json").write_text(json.dumps(body, indent=2, default=_json_default) + "\n")
+        (self.out / "episode.json").write_text(
+            scrub_env(json.dumps(body, indent=2, default=_json_default)) + "\n"
+        )
         self.close()
 
     def close(self) -> Path:

@@ -43,3 +43,25 @@ def scrub(text: str, secrets: Iterable[str] = ()) -> str:
     text = _BEARER.sub(lambda m: f"{m.group(1)} {REDACTED}", text)
     text = _OPENAI_KEY.sub(REDACTED, text)
     return _KEY_PARAM.sub(lambda m: f"{m.group(1)}{REDACTED}", text)
+
+
+_SECRET_NAME = re.compile(r"(?i)(KEY|TOKEN|SECRET|PASSWORD)")
+
+
+def env_secrets() -> tuple[str, ...]:
+    """The values of environment variables whose names say they hold a credential.
+
+    Names containing ``KEY``, ``TOKEN``, ``SECRET`` or ``PASSWORD``: what `scrub_env` removes besides
+    the key shapes.
+    """
+    import os
+
+    return tuple(v for k, v in os.environ.items() if _SECRET_NAME.search(k) and len(v) >= MIN_SECRET_CHARS)
+
+
+def scrub_env(text: str) -> str:
+    """`scrub` with every credential-named environment variable's value.
+
+    For text about to be written to a trace, a results file or the terminal, wherever it was built.
+    """
+    return scrub(text, env_secrets())
