@@ -28,7 +28,7 @@ import numpy as np
 from skillpoint.control import CLOSE, OPEN, StepCallback, drive, hold, move_to
 from skillpoint.errors import BackendUnavailableError, DecisionError, SkillpointError, WorkspaceError
 from skillpoint.perception import mark
-from skillpoint.perception.locate import LocateFn, depth_locate
+from skillpoint.perception.locate import LocateFn, depth_locate, segment_locate
 from skillpoint.perception.pointing import Pointer
 from skillpoint.reasoning import Reasoner, render_prompt
 from skillpoint.sim import constants as C
@@ -178,8 +178,9 @@ class AssemblyAgent:
         reasoner: Stage 2.
         skills: primitive name -> skill (``pick``, ``place``, ``insert``).
         config: loop settings.
-        locate: marker -> world point; defaults to depth back-projection
-            (`skillpoint.perception.locate.depth_locate`).
+        locate: marker -> world point of the part or shaft a pick or insert acts on; defaults to the
+            object the marker lands on in the depth image (`skillpoint.perception.locate.segment_locate`).
+            A place target (a free surface point) is located by its depth alone.
         recorder: receives every artefact as it is produced.
         judge: skill outcomes and task status; None: the simulator's checks (the robot must be the
             simulator then).
@@ -203,7 +204,8 @@ class AssemblyAgent:
         self.reasoner = reasoner
         self.skills = skills
         self.config = config or AgentConfig()
-        self.locate = locate or depth_locate(self.config.depth_window_px)
+        self.locate = locate or segment_locate(window_px=self.config.depth_window_px)
+        self._surface = depth_locate(self.config.depth_window_px)
         self.recorder = recorder
         self.judge = judge or sim_judge(robot)
         self.history: list[HistoryEntry] = []
@@ -279,7 +281,12 @@ class AssemblyAgent:
         )
 
     def _finish(
-        self, step: _Iteration, outcome: Outcome, note: str = "", point: np.ndarray | None = None
+        self,
+        step: _Iteration,
+        outcome: Outcome,
+        note: str = "",
+        point: np.ndarray | None = None,
+        location: str | None = None,
     ) -> None:
         """Write the iteration's history entry and step record, and hand its trace to the recorder."""
         trace = step.trace
@@ -287,7 +294,9 @@ class AssemblyAgent:
             self._invalid_streak = ("", 0)
         error = None if outcome in ("success", "skipped") else (note or None)
         self.history.append(
-            HistoryEntry(trace.iteration, step.skill, step.object_label, step.target_label, outcome, note)
+            HistoryEntry(
+                trace.iteration, step.skill, step.object_label, step.target_label, outcome, note, location
+            )
         )
         calls = trace.calls()
         record = StepRecord(
@@ -349,10 +358,12 @@ class AssemblyAgent:
             )
 
         marker_id = decision.object_id if decision.skill == "pick" else decision.target_id
+        # pick and insert act on an object (a part, a shaft); place on a free surface point
+        locate = self.locate if decision.skill != "place" else self._surface
         try:
             with _timed(timings, "locate"):
                 assert marker_id is not None  # validated: pick needs object_id, place/insert target_id
-                point = self.locate(scene.marker(marker_id), images)
+                point = locate(scene.marker(marker_id), images)
                 pose = approach_pose(decision.skill, point, yaw=self.robot.tcp_pose()[3])
         except WorkspaceError as exc:
             self._finish(step, "refused", str(exc))
@@ -362,9 +373,13 @@ class AssemblyAgent:
         with _timed(timings, "skill"):
             skill.run(self.robot, on_step=self._on_step(trace))
         intended = step.object_label if decision.skill == "pick" else self.holding
+        moved = self.holding
         outcome = self.judge.skill_outcome(decision.skill, intended, self.holding)
         self.holding = outcome.holding
-        self._finish(step, "success" if outcome.success else "failed", outcome.note, point)
+        if decision.skill != "pick":
+            step.object_label = moved  # the part a place or insert moved is the one that was held
+        result = "success" if outcome.success else "failed"
+        self._finish(step, result, outcome.note, point, outcome.location)
         return None
 
     def _invalid(self, step: _Iteration, note: str) -> Literal["stuck"] | None:

@@ -129,7 +129,7 @@ def decide(
     from skillpoint.scenepack import load_scene_pack
 
     spec, images = load_scene_pack(scene)
-    built = PackStages(stages).build(spec)
+    built = PackStages(stages).build(spec, directory=scene)
     result = decide_pack(spec, images, built.pointer, built.reasoner)
     record = write_pack_decision(out or scene / "decision", result, scene=str(scene), **stages.settings())
     marked, points, decision = result.scene, result.points, result.decision
@@ -463,8 +463,19 @@ def run(
     typer.echo(f"{verdict} (ended by {result.ended_by}); report: {out / 'report.html'}")
 
 
+WorkersOpt = Annotated[
+    int, typer.Option(help="Episodes run at once in local worker processes (1 torch thread each).")
+]
+RayOpt = Annotated[
+    str | None,
+    typer.Option(
+        help="Run the episodes on a Ray cluster: ADDRESS, or auto (also $RAY_ADDRESS); extra 'ray'."
+    ),
+]
+
+
 @bench_app.command("execute")
-@stage_options
+@options_from("stages", StageOptions, names=STAGE_NAMES, exclude=("point_noise",))
 @loop_options
 def bench_execute(
     out: OutDir,
@@ -474,14 +485,27 @@ def bench_execute(
     episodes: Annotated[int, typer.Option(help="Held-out episodes per row (seeds from 100000).")] = 50,
     skills: Annotated[str | None, typer.Option(help="learned:DIR for the proposed system's row.")] = None,
     monolithic: Annotated[
-        str | None, typer.Option(help="Whole-task policy checkpoint (baseline row).")
+        list[str] | None,
+        typer.Option(
+            help="Whole-task policy checkpoint, CKPT or NAME=CKPT (a baseline row each); repeatable."
+        ),
     ] = None,
     scripted: Annotated[bool, typer.Option(help="Include the scripted-skills upper bound.")] = True,
+    point_noise: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="Pointing-error condition, one set of rows each; repeatable: perfect | STD_PX | mask, "
+            "optionally +miss=R +confusion=R (e.g. --point-noise perfect --point-noise 8 "
+            "--point-noise mask+miss=0.1)."
+        ),
+    ] = None,
     scene_size: SceneSizeOpt = 512,
+    workers: WorkersOpt = 1,
+    ray: RayOpt = None,
 ) -> None:
     """Experiment 2: full-task and per-gear success of reasoner + learned skills vs a monolithic policy."""
     from rich.console import Console
-    from rich.progress import Progress
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
     from rich.table import Table
 
     from skillpoint.bench.execute import ExecuteConfig, format_table, run_execute
@@ -490,16 +514,19 @@ def bench_execute(
         task=task,
         episodes=episodes,
         stages=stages,
+        noises=tuple(point_noise or ("perfect",)),
         skills=skills,
-        monolithic=monolithic,
+        monolithic=tuple(monolithic or ()),
         scripted=scripted,
         agent=loop,
         scene_size=scene_size,
     )
-    with Progress() as progress:
-        bar = progress.add_task("episodes", total=episodes * len(config.rows()))
-        rows = run_execute(config, out, on_episode=lambda *_: progress.advance(bar))
-        progress.update(bar, completed=episodes * len(config.rows()))
+    total = episodes * len(config.rows())
+    columns = (TextColumn("bench execute"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with Progress(*columns) as progress:
+        bar = progress.add_task("episodes", total=total)
+        rows = run_execute(config, out, on_episode=lambda *_: progress.advance(bar), workers=workers, ray=ray)
+        progress.update(bar, completed=sum(r.n for r in rows))
     cells = format_table(rows)
     table = Table(
         *cells[0],

@@ -49,20 +49,25 @@ class PackStages:
         self.options = options
         self.pool = ModelPool()
 
-    def build(self, spec: ScenePackSpec, sample: int = 0) -> BuiltStages:
+    def build(
+        self, spec: ScenePackSpec, sample: int = 0, seed: int = 0, directory: str | Path | None = None
+    ) -> BuiltStages:
         """The stages of one decision on ``spec``.
 
         Args:
             spec: the pack (its ``points`` for the ``oracle`` pointer, its ``accept`` for the ``oracle``
                 reasoner).
             sample: the trial index (each trial is its own response-cache entry).
+            seed: the seed of the pointing-error model's draws.
+            directory: the pack's directory (its masks, for the ``mask`` point noise).
 
         Raises:
-            ConfigError: an oracle the pack has no ground truth for.
+            ConfigError: an oracle the pack has no ground truth for, or a point noise it cannot model.
         """
-        locate = "depth" if self.options.locate == "auto" else self.options.locate
-        options = replace(self.options, locate=locate)
-        return build_stages(options, PackTruth(spec), sample=sample, pool=self.pool)
+        # a decision on a pack moves nothing: no 3-D truth is needed to locate
+        options = replace(self.options, locate="depth") if self.options.locate == "true" else self.options
+        truth = PackTruth(spec, directory)
+        return build_stages(options, truth, sample=sample, pool=self.pool, seed=seed)
 
 
 @dataclass(frozen=True, eq=False)

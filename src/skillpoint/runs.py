@@ -107,7 +107,9 @@ def run_episode(
     try:
         env.reset(seed=config.seed)
         torch.manual_seed(config.seed)  # learned skills' sampling noise: same seed, same episode
-        stages = build_stages(config.stages, SimTruth(env), depth_window_px=config.agent.depth_window_px)
+        stages = build_stages(
+            config.stages, SimTruth(env), depth_window_px=config.agent.depth_window_px, seed=config.seed
+        )
         agent = AssemblyAgent(
             env,
             stages.pointer,

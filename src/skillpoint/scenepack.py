@@ -10,6 +10,8 @@ Layout of a pack directory::
     current.png     the cell now
     goal.png        the cell as it should end up (same camera as current.png)
     depth.npy       optional: (H, W) float32 metric planar depth of current.png
+    masks.npz       optional: one uint8 label image per image (0: none, k: the k-th name of
+                    objects + locations), the parts' visible masks (for the ``mask`` point noise)
     decision/       written by ``skillpoint decide`` (marked images, prompt, replies, decision.json)
 
 ``scene.json`` (version 1)::
@@ -27,6 +29,7 @@ Layout of a pack directory::
       "points": {"current": {"large gear": [312.0, 240.0]}, "goal": {}, "object": {}},
       "camera": null,                        # optional CameraModel.to_dict() of the current image
       "depth": null,                         # optional file name of the depth image ("depth.npy")
+      "masks": null,                         # optional file name of the part masks ("masks.npz")
       "metadata": {}                         # free-form (seed, episode, step, ...)
     }
 
@@ -65,6 +68,7 @@ from skillpoint.vlm.secrets import scrub_env
 
 SCENE_FILE = "scene.json"
 DEPTH_FILE = "depth.npy"
+MASKS_FILE = "masks.npz"
 DEFAULT_INSTRUCTION = "Assemble the parts as shown in the goal image."
 
 
@@ -124,6 +128,7 @@ class ScenePackSpec(_Strict):
     points: dict[ImageName, dict[str, tuple[float, float]]] = Field(default_factory=dict)
     camera: dict[str, Any] | None = None
     depth: str | None = None
+    masks: str | None = None
     metadata: dict[str, Any] = Field(default_factory=dict)
 
     @model_validator(mode="after")
@@ -151,8 +156,9 @@ class ScenePackSpec(_Strict):
                 CameraModel.from_dict(self.camera)
             except (KeyError, TypeError, ValueError) as exc:
                 raise ValueError(f"camera is not a CameraModel.to_dict(): {exc}") from None
-        if self.depth is not None:
-            _inside_pack(self.depth)
+        for name in (self.depth, self.masks):
+            if name is not None:
+                _inside_pack(name)
         return self
 
     def context(self, history: Sequence[HistoryEntry] = ()) -> DecisionContext:
@@ -171,14 +177,42 @@ class ScenePackSpec(_Strict):
 
 
 class PackTruth:
-    """A scene pack's ground truth for the oracles: its ``points`` and its first accepted answer.
+    """A scene pack's ground truth for the oracles: its points, masks and first accepted answer.
 
     Args:
         spec: the pack.
+        directory: the pack's directory (where its ``masks`` file is), if it has one.
     """
 
-    def __init__(self, spec: ScenePackSpec) -> None:
+    def __init__(self, spec: ScenePackSpec, directory: str | Path | None = None) -> None:
         self.spec = spec
+        self.directory = None if directory is None else Path(directory)
+        self._masks: dict[str, np.ndarray] | None = None
+
+    def part_masks(self, image: str, labels: Sequence[str] = ()) -> dict[str, np.ndarray]:
+        """Label -> (H, W) bool visible mask on ``image``.
+
+        Raises:
+            ConfigError: the pack has no masks file.
+            ScenePackError: its masks file is unreadable.
+        """
+        if self.spec.masks is None or self.directory is None:
+            raise ConfigError(
+                "this scene pack has no masks (masks.npz); the 'mask' point noise needs them "
+                "(skillpoint scenes export writes them); use a Gaussian std, e.g. --point-noise 8"
+            )
+        if self._masks is None:
+            path = self.directory / self.spec.masks
+            try:
+                with np.load(path, allow_pickle=False) as data:
+                    self._masks = {k: data[k] for k in data.files}
+            except (OSError, ValueError) as exc:
+                raise ScenePackError(f"{path}: masks are missing or unreadable ({exc})") from None
+        canvas = self._masks.get(image)
+        if canvas is None:
+            return {}
+        names = [*self.spec.objects, *self.spec.locations]
+        return {n: canvas == i + 1 for i, n in enumerate(names) if not labels or n in labels}
 
     def ground_truth_points(self) -> dict[ImageName, dict[str, tuple[float, float]]]:
         """The pack's ``points`` (may be empty)."""
@@ -287,15 +321,18 @@ def write_scene_pack(
     images: SceneImages,
     depth: np.ndarray | None = None,
     camera: CameraModel | None = None,
+    masks: Mapping[str, Mapping[str, np.ndarray]] | None = None,
 ) -> Path:
     """Write a scene pack (the simulator's ``scenes export`` calls this).
 
     Args:
         directory: the pack directory (created).
-        spec: the scene description; its ``depth`` and ``camera`` are filled in from the arguments.
+        spec: the scene description; its ``depth``, ``camera`` and ``masks`` are filled in from the
+            arguments.
         images: the three images (their ``depth`` and ``camera`` are used when the arguments are None).
         depth: (H, W) metric depth of the current image, saved as ``depth.npy``.
         camera: the current image's camera.
+        masks: image name -> label -> (H, W) bool visible mask, saved as ``masks.npz``.
 
     Returns:
         The path of the written ``scene.json``.
@@ -312,6 +349,16 @@ def write_scene_pack(
         update["depth"] = DEPTH_FILE
     if camera is not None:
         update["camera"] = camera.to_dict()
+    if masks is not None:
+        names = [*spec.objects, *spec.locations]
+        label_images = {}
+        for image, by_label in masks.items():
+            canvas = np.zeros(images.images[image].shape[:2], np.uint8)  # type: ignore[index]
+            for label, mask in by_label.items():
+                canvas[np.asarray(mask, bool)] = names.index(label) + 1
+            label_images[image] = canvas
+        np.savez_compressed(root / MASKS_FILE, **label_images)
+        update["masks"] = MASKS_FILE
     spec = ScenePackSpec.model_validate({**spec.model_dump(mode="json"), **update})
     for name in IMAGE_NAMES:
         path = root / getattr(spec.images, name)

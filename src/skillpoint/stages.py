@@ -17,7 +17,7 @@ shared through a `ModelPool`, so a bench that builds stages per pack and trial c
 from __future__ import annotations
 
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Protocol
@@ -25,8 +25,9 @@ from typing import Any, Literal, Protocol
 import numpy as np
 
 from skillpoint.errors import ConfigError
-from skillpoint.perception.locate import LocateFn, depth_locate
+from skillpoint.perception.locate import LocateFn, depth_locate, segment_locate
 from skillpoint.perception.molmo import MolmoConfig, MolmoPointer
+from skillpoint.perception.noise import NoisyPointer, PointNoise
 from skillpoint.perception.openai_pointer import OpenAIPointer, OpenAIPointerConfig
 from skillpoint.perception.oracle import OraclePointer, PointTable
 from skillpoint.perception.parsers import PARSERS, PointFormat
@@ -39,11 +40,14 @@ from skillpoint.types import DecisionContext, Marker, SceneImages
 from skillpoint.vlm import CACHE_MODES, CacheMode, VLMClient, VLMConfig
 from skillpoint.vlm.profiles import REASONING_EFFORTS, ReasoningEffort
 
-LocateMode = Literal["auto", "true", "depth"]
-"""How a marker becomes a 3-D point: ``true`` (the simulator's true position of the label; oracle
-pointer only), ``depth`` (the marker pixel back-projected through the depth image), ``auto`` (``true``
-for the oracle pointer, ``depth`` for model pointers)."""
-LOCATE_MODES: tuple[LocateMode, ...] = ("auto", "true", "depth")
+LocateMode = Literal["segment", "depth", "true"]
+"""How a marker becomes a 3-D point: ``segment`` (the centre and top of the object the marker lands
+on, found in the depth image; the default, robust to where on the part a pointer points), ``depth``
+(the marker pixel back-projected through the depth image), ``true`` (the simulator's true position
+of what the marker labels; oracle pointer only, a baseline no real pointer has)."""
+LOCATE_MODES: tuple[LocateMode, ...] = ("segment", "depth", "true")
+LOCATE_LABELS = {"segment": "segment locate", "depth": "depth locate", "true": "true position"}
+"""How tables and traces name each locate mode."""
 
 
 class GroundTruth(Protocol):
@@ -51,6 +55,10 @@ class GroundTruth(Protocol):
 
     def ground_truth_points(self) -> PointTable:
         """``{image: {label: (u, v)}}`` for the current state."""
+        ...
+
+    def part_masks(self, image: str, labels: Sequence[str] = ()) -> Mapping[str, np.ndarray]:
+        """Label -> (H, W) bool visible mask in a Stage-1 image (for the ``mask`` point noise)."""
         ...
 
     def answer(self, context: DecisionContext) -> LabelAnswer:
@@ -83,7 +91,10 @@ class StageOptions:
             answer is cut off at the token limit).
         cache_dir: response cache directory; None: no cache.
         cache_mode: off | read | write | readwrite.
-        locate: how a marker becomes a 3-D point: auto | true | depth (true: oracle pointer only).
+        point_noise: the pointing-error model on top of the pointer: perfect | <std px> (Gaussian, on a
+            512-px image) | mask (uniform inside the part's visible mask), then optionally +miss=R
+            +confusion=R, e.g. mask+miss=0.1 (`skillpoint.perception.noise`).
+        locate: how a marker becomes a 3-D point: segment | depth | true (true: oracle pointer only).
     """
 
     pointer: str = "oracle"
@@ -101,7 +112,8 @@ class StageOptions:
     max_output_tokens: int | None = None
     cache_dir: Path | None = None
     cache_mode: CacheMode = "readwrite"
-    locate: LocateMode = "auto"
+    point_noise: str = "perfect"
+    locate: LocateMode = "segment"
 
     def __post_init__(self) -> None:
         if self.pointer not in POINTERS:
@@ -131,6 +143,7 @@ class StageOptions:
             )
         if self.cache_dir is not None:
             object.__setattr__(self, "cache_dir", Path(self.cache_dir))
+        object.__setattr__(self, "point_noise", self.noise.spec())  # validated, in its canonical form
         # Build the model configs now, so a bad combination (e.g. an effort for a chat model) is
         # refused before anything runs.
         self.pointer_vlm()
@@ -142,11 +155,20 @@ class StageOptions:
         return self.reasoner == "openai"
 
     @property
-    def locate_mode(self) -> Literal["true", "depth"]:
-        """The locate mode ``auto`` resolves to."""
-        if self.locate == "auto":
-            return "true" if self.pointer == "oracle" else "depth"
-        return self.locate
+    def noise(self) -> PointNoise:
+        """The pointing-error model (`point_noise` parsed)."""
+        return PointNoise.parse(self.point_noise)
+
+    @property
+    def baseline(self) -> bool:
+        """Whether a baseline (no model) produced the decisions: an oracle or rule stage, true points."""
+        return self.pointer == "oracle" or self.reasoner in ("rule", "oracle")
+
+    def label(self) -> str:
+        """The stages as tables name them, e.g. ``oracle pointer (gauss 8 px, segment locate) + rule``."""
+        pointer = self.pointer if self.pointer != "openai" else f"openai:{self.pointer_model or self.model}"
+        reasoner = self.reasoner if not self.uses_model else f"openai:{self.model}"
+        return f"{pointer} pointer ({self.noise.label()}, {LOCATE_LABELS[self.locate]}) + {reasoner} reasoner"
 
     def _vlm(self, model: str, base_url: str | None) -> VLMConfig:
         effort = self.reasoning_effort if self.uses_model and model == self.model else None
@@ -191,6 +213,10 @@ class StageOptions:
             "max_reasks": self.max_reasks if self.uses_model else None,
             "reasoning_effort": self.reasoning_effort if self.uses_model else None,
             "max_output_tokens": self.max_output_tokens,
+            "point_noise": self.point_noise,
+            "point_noise_label": self.noise.label(),
+            "locate": self.locate,
+            "baseline": self.baseline,
         }
 
 
@@ -319,6 +345,7 @@ def build_stages(
     sample: int = 0,
     pool: ModelPool | None = None,
     depth_window_px: int = 6,
+    seed: int = 0,
 ) -> Stages:
     """Build Stage 1, Stage 2 and locate.
 
@@ -328,6 +355,7 @@ def build_stages(
         sample: the trial index: repeated trials of one request are distinct response-cache entries.
         pool: shared model clients and local models (None: a fresh pool).
         depth_window_px: half-size of the window the ``depth`` locate reads the surface depth in.
+        seed: the episode seed of the pointing-error model's draws.
 
     Raises:
         ConfigError: an oracle without ground truth.
@@ -335,11 +363,20 @@ def build_stages(
     options = options or StageOptions()
     pool = pool or ModelPool()
     pointer = POINTERS[options.pointer](options, truth, pool, sample)
+    noise = options.noise
+    if noise.active:
+        masks = None
+        if noise.mode == "mask":
+            masks = _need_truth(truth, "point noise 'mask'").part_masks
+            masks("current")  # refuse now a truth without masks (a scene pack without masks.npz)
+        pointer = NoisyPointer(pointer, noise, seed=seed, masks=masks)
     reasoner = REASONERS[options.reasoner](options, truth, pool, sample)
-    if options.locate_mode == "true":
+    if options.locate == "true":
         locate = _true_locate(_need_truth(truth, "locate ('true')"))
-    else:
+    elif options.locate == "depth":
         locate = depth_locate(depth_window_px)
+    else:
+        locate = segment_locate(window_px=depth_window_px)
     return Stages(pointer, reasoner, locate)
 
 

@@ -202,6 +202,27 @@ class ModelCall:
 
 
 @dataclass(frozen=True)
+class Perturbation:
+    """What the error model did to one asked name (written to the trace).
+
+    Attributes:
+        image: the image.
+        label: the name asked for.
+        what: ``moved``, ``missed``, ``confused`` (landed on ``source``), ``off image`` or ``no mask``.
+        source: the part the point was drawn around (``label``, or another one when confused).
+        true_uv: the wrapped pointer's point for ``label``.
+        uv: the point returned, or None when dropped.
+    """
+
+    image: str
+    label: str
+    what: str
+    source: str
+    true_uv: tuple[float, float]
+    uv: tuple[float, float] | None
+
+
+@dataclass(frozen=True)
 class PointingResult:
     """What Stage 1 returned for the three images.
 
@@ -209,11 +230,13 @@ class PointingResult:
         points: every point found, in the order asked (image order, then name order).
         missing: (image, label) pairs the pointer could not find; recorded, not an error.
         calls: the model calls made.
+        perturbed: what a pointing-error model did to each name (`skillpoint.perception.noise`).
     """
 
     points: tuple[Point, ...]
     missing: tuple[tuple[ImageName, str], ...] = ()
     calls: tuple[ModelCall, ...] = ()
+    perturbed: tuple[Perturbation, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -275,6 +298,16 @@ class HistoryEntry:
     """One earlier decision and its outcome, as shown to the reasoner.
 
     Labels (not marker ids) are recorded, because ids are re-assigned every iteration.
+
+    Attributes:
+        iteration: the iteration it happened in.
+        skill: the decided skill.
+        object_label: the label of the object marker it named.
+        target_label: the label of the target marker it named.
+        outcome: what happened.
+        note: what the outcome check said.
+        location: where the part it moved ended up, as the outcome check saw it (the shaft a gear
+            went onto, even when the marker it was sent to was mislabelled), or None.
     """
 
     iteration: int
@@ -283,6 +316,7 @@ class HistoryEntry:
     target_label: str | None
     outcome: Outcome
     note: str = ""
+    location: str | None = None
 
 
 @dataclass(frozen=True)

@@ -2,6 +2,8 @@ import json
 
 import pytest
 
+SCRIPTED = "rule reasoner + scripted skills (upper bound) [oracle pointer, perfect points, segment locate]"
+
 from skillpoint.agent import AgentConfig
 from skillpoint.bench.execute import ExecuteConfig, format_table, run_execute
 from skillpoint.data.collect import CollectConfig, collect
@@ -11,7 +13,7 @@ from skillpoint.errors import ConfigError
 def test_scripted_row_on_held_out_seeds_and_resume(tmp_path):
     config = ExecuteConfig(task="gear-1", episodes=1, scene_size=128)
     rows = run_execute(config, tmp_path)
-    assert [r.label for r in rows] == ["rule reasoner + scripted skills (upper bound)"]
+    assert [r.label for r in rows] == [SCRIPTED]
     assert rows[0].k == rows[0].n == 1
     lines = (tmp_path / "episodes.jsonl").read_text().splitlines()
     assert len(lines) == 1 and json.loads(lines[0])["seed"] == 100_000
@@ -41,7 +43,7 @@ def test_monolithic_row_runs_a_whole_task_checkpoint(tmp_path, train_tiny):
         scene_size=128,
     )
     rows = run_execute(config, tmp_path / "bench")
-    assert [r.label for r in rows] == ["monolithic policy (no VLM)"]
+    assert [r.label for r in rows] == ["monolithic policy, no VLM"]
     rec = rows[0].episodes[0]
     assert rec["steps"] == 12 and rec["success"] is False  # two training steps do not assemble anything
     assert set(rec["parts"]) == {"medium gear"}
@@ -69,8 +71,7 @@ def test_cli_passes_the_scene_size_and_prints_the_table(tmp_path):
 # Resume: the episode log, with the simulator faked out (each "episode" is instant and its outcome is
 # fixed by its seed), so each test says exactly which (row, seed) pairs ran.
 
-SCRIPTED = "rule reasoner + scripted skills (upper bound)"
-MONOLITHIC = "monolithic policy (no VLM)"
+MONOLITHIC = "monolithic policy, no VLM"
 FIRST = 100_000
 
 

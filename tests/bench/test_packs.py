@@ -1,3 +1,5 @@
+import pytest
+
 from skillpoint.bench.packs import export_scene_packs
 from skillpoint.perception.markers import mark
 from skillpoint.perception.oracle import OraclePointer
@@ -20,3 +22,25 @@ def test_exported_packs_load_and_the_rule_baseline_scores_them(tmp_path):
         scene = mark(images, result, spec.objects, spec.locations)
         decision = RuleReasoner().decide(scene, spec.context())
         assert score_decision(decision, scene, spec), (pack.name, decision)
+
+
+@pytest.mark.parametrize("noise", ["8", "mask"])
+def test_the_rule_baseline_stays_right_on_packs_whose_points_carry_pointing_error(tmp_path, noise):
+    """Exported packs (the 512-px scene camera) with 8 px Gaussian error on every point, or points
+    drawn anywhere inside the part's mask: every pick and insert decision is still accepted."""
+    from skillpoint.perception.noise import NoisyPointer, PointNoise
+    from skillpoint.scenepack import PackTruth
+
+    packs = export_scene_packs("gear-3-shuffled", 6, tmp_path, first_seed=11, image_size=512)
+    results = []
+    for pack in packs:
+        spec, images = load_scene_pack(pack)
+        masks = PackTruth(spec, pack).part_masks
+        for draw in range(5):
+            pointer = NoisyPointer(OraclePointer(spec.points), PointNoise.parse(noise), draw, masks)
+            result = pointer.point(images, spec.objects, spec.locations)
+            assert result.perturbed and {p.what for p in result.perturbed} <= {"moved", "no mask"}
+            scene = mark(images, result, spec.objects, spec.locations)
+            decision = RuleReasoner().decide(scene, spec.context())
+            results.append(score_decision(decision, scene, spec))
+    assert len(results) == 30 and all(results), results

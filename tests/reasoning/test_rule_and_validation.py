@@ -87,12 +87,42 @@ def test_rule_moves_a_gear_off_the_wrong_shaft_first():
     assert "large gear" in d.rationale
 
 
-def test_rule_gear_resting_unseated_on_its_shaft_is_not_done():
-    # about the shift of a gear resting on the shaft tip in the default camera (15 px)
-    parts = {o: SHAFTS[s] for o, s in GOAL.items()} | {"large gear": (332.0, 125.0)}
+def test_rule_trusts_where_its_own_insert_put_a_gear_over_the_marker_label():
+    from skillpoint.types import HistoryEntry
+
+    # The 'left shaft' marker was on the middle shaft when the small gear was inserted: the outcome
+    # check saw it seated on the middle shaft, so it is not finished, however its markers look now.
+    parts = {o: SHAFTS[s] for o, s in GOAL.items()}
     sc = scene(parts)
-    d = RuleReasoner().decide(sc, ctx())
-    assert (d.skill, d.object_id) == ("pick", marker_id(sc, "current", "large gear"))
+    wrong = HistoryEntry(1, "insert", "small gear", "left shaft", "success", "seated", "middle shaft")
+    context = DecisionContext("Assemble the gears.", OBJECTS, LOCATIONS, history=(wrong,))
+    d = RuleReasoner().decide(sc, context)
+    assert (d.skill, d.object_id) == ("pick", marker_id(sc, "current", "small gear"))
+    assert "went onto the middle shaft; its goal is the left shaft" in d.rationale
+    right = HistoryEntry(3, "insert", "small gear", "left shaft", "success", "seated", "left shaft")
+    context = DecisionContext("Assemble the gears.", OBJECTS, LOCATIONS, history=(wrong, right))
+    assert RuleReasoner().decide(sc, context).skill == "done"
+
+
+def test_rule_sees_a_seated_gear_knocked_off_its_shaft():
+    from skillpoint.types import HistoryEntry
+
+    parts = {o: SHAFTS[s] for o, s in GOAL.items()} | {"medium gear": (250.0, 420.0)}  # on the table
+    sc = scene(parts)
+    seated = HistoryEntry(1, "insert", "medium gear", "middle shaft", "success", "seated", "middle shaft")
+    d = RuleReasoner().decide(sc, DecisionContext("Assemble.", OBJECTS, LOCATIONS, history=(seated,)))
+    assert (d.skill, d.object_id) == ("pick", marker_id(sc, "current", "medium gear"))
+    assert "knocked off" in d.rationale
+
+
+def test_rule_matching_survives_pixel_noise_that_a_pixel_tolerance_does_not():
+    """Markers 20 px off (more than the old 7 px tolerance) still say which shaft each gear is at."""
+    parts = {
+        "small gear": (SHAFTS["left shaft"][0] + 20, SHAFTS["left shaft"][1] - 15),
+        "medium gear": (SHAFTS["middle shaft"][0] - 18, SHAFTS["middle shaft"][1] + 16),
+        "large gear": (SHAFTS["right shaft"][0] + 12, SHAFTS["right shaft"][1] + 20),
+    }
+    assert RuleReasoner().decide(scene(parts), ctx()).skill == "done"
 
 
 def test_rule_trusts_a_failed_insert_over_markers_that_look_seated():
@@ -114,7 +144,13 @@ def test_rule_trusts_a_failed_insert_over_markers_that_look_seated():
 def test_rule_cannot_decide_without_the_markers_it_needs():
     parts = dict(ON_TABLE)
     del parts["medium gear"]
-    with pytest.raises(DecisionError, match="medium gear"):
+    # a missing part is skipped while another unfinished one is visible
+    assert RuleReasoner().decide(scene(parts), ctx()).object_id == marker_id(
+        scene(parts), "current", "small gear"
+    )
+    # the only unfinished part is not visible: no decision (the loop looks again)
+    parts = {"small gear": SHAFTS["left shaft"], "large gear": SHAFTS["right shaft"]}
+    with pytest.raises(DecisionError, match="medium gear marked on the goal image but not on the current"):
         RuleReasoner().decide(scene(parts), ctx())
     with pytest.raises(DecisionError, match="no marker on the goal image"):
         RuleReasoner().decide(scene(ON_TABLE, goal={"small gear": "left shaft"}), ctx(holding="large gear"))

@@ -2,10 +2,16 @@
 
 Rows, all on the same held-out seeds: (a) the proposed system, a reasoner choosing primitives that
 learned skills execute; (b) the monolithic baseline, one policy of the same architecture trained on
-whole-task demonstrations with the same budget; (c) the same reasoner with scripted skills (the upper
-bound of execution). Each episode's outcome is appended to ``episodes.jsonl`` as soon as it ends
-(`skillpoint.bench.trials.TrialLog`, keyed by (row, seed)), so an interrupted bench continues where it
-stopped; ``results.json`` holds the summary table of the requested seeds.
+whole-task demonstrations (several checkpoints may be compared: the paper's budget, more steps, more
+demonstrations); (c) the same reasoner with scripted skills (the upper bound of execution). Rows (a)
+and (c) are repeated for every pointing-error condition (`skillpoint.perception.noise`): perfect
+points, Gaussian pixel error, points anywhere in the part's mask, misses and confusions. Every row's
+label and its ``results.json`` entry say what produced it: the pointer, the error condition, the
+locate mode, the reasoner, and whether a baseline did. Episodes run in this process, in local worker
+processes (``workers``) or on Ray, with the same results for the same seeds. Each episode's outcome
+is appended to ``episodes.jsonl`` as soon as it ends (`skillpoint.bench.trials.TrialLog`, keyed by
+(row, seed)), so an interrupted bench continues where it stopped; ``results.json`` holds the summary
+table of the requested seeds.
 """
 
 from __future__ import annotations
@@ -13,23 +19,64 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import torch
 
 from skillpoint.agent import AgentConfig, AssemblyAgent
 from skillpoint.bench.monolithic import MONOLITHIC_MAX_STEPS, MonolithicPolicy
+from skillpoint.bench.parallel import Job, run_jobs
 from skillpoint.bench.trials import TrialLog, write_json
-from skillpoint.errors import ConfigError
+from skillpoint.errors import ConfigError, SkillpointError
 from skillpoint.policy.view import checkpoint_image_size
+from skillpoint.sim import constants as C
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.oracle import SimTruth
+from skillpoint.sim.tasks import get_task
 from skillpoint.skills import load_skills, skills_image_size
 from skillpoint.skills.evaluate import HELD_OUT_SEED
-from skillpoint.stages import StageOptions, build_stages
-from skillpoint.stats import format_rate, wilson_interval
+from skillpoint.stages import LOCATE_LABELS, StageOptions, build_stages
+from skillpoint.stats import format_rate, median, wilson_interval
+
+System = Literal["learned", "monolithic", "scripted"]
+
+
+@dataclass(frozen=True)
+class RowSpec:
+    """One row of the table: a system, and for the loop's rows the pointing-error condition.
+
+    Attributes:
+        system: ``learned`` (the proposed system), ``monolithic`` (the baseline) or ``scripted``.
+        label: the row's name in the table and the log.
+        stages: the loop's Stage 1 / Stage 2 (None for the monolithic policy: no VLM).
+        checkpoint: the monolithic policy's checkpoint.
+    """
+
+    system: System
+    label: str
+    stages: StageOptions | None = None
+    checkpoint: str | None = None
+
+    def meta(self, skills: str | None) -> dict[str, Any]:
+        """What produced the row (JSON-ready): system, pointer, noise, locate, reasoner, baseline."""
+        if self.stages is None:
+            return {"system": self.system, "checkpoint": self.checkpoint, "baseline": True}
+        o = self.stages
+        return {
+            "system": self.system,
+            "skills": skills if self.system == "learned" else "scripted",
+            "pointer": o.pointer,
+            "point_noise": o.point_noise,
+            "point_noise_label": o.noise.label(),
+            "locate": o.locate,
+            "locate_label": LOCATE_LABELS[o.locate],
+            "reasoner": o.reasoner,
+            "model": o.model if o.uses_model else None,
+            # a baseline produced the row: a non-model stage, or the scripted skills
+            "baseline": o.baseline or self.system == "scripted",
+        }
 
 
 @dataclass(frozen=True)
@@ -40,9 +87,11 @@ class ExecuteConfig:
         task: simulated task variant.
         episodes: held-out episodes per row.
         first_seed: seed of the first episode (the same seeds for every row).
-        stages: the proposed system's Stage 1 / Stage 2.
+        stages: the proposed system's Stage 1 / Stage 2 (its ``point_noise`` is set per row).
+        noises: pointing-error conditions (`skillpoint.perception.noise.PointNoise.parse` specs); the
+            loop's rows are repeated for each, on the same seeds.
         skills: ``learned:DIR`` for row (a), or None to leave it out.
-        monolithic: checkpoint of the whole-task policy for row (b), or None.
+        monolithic: whole-task policy checkpoints for row (b), each ``CKPT`` or ``NAME=CKPT``.
         scripted: include row (c).
         agent: the loop's settings (iteration budget, ...).
         monolithic_max_steps: control-step budget of the monolithic policy.
@@ -53,8 +102,9 @@ class ExecuteConfig:
     episodes: int = 50
     first_seed: int = HELD_OUT_SEED
     stages: StageOptions = field(default_factory=StageOptions)
+    noises: tuple[str, ...] = ("perfect",)
     skills: str | None = None
-    monolithic: str | None = None
+    monolithic: tuple[str, ...] = ()
     scripted: bool = True
     agent: AgentConfig = field(default_factory=AgentConfig)
     monolithic_max_steps: int = MONOLITHIC_MAX_STEPS
@@ -65,29 +115,53 @@ class ExecuteConfig:
             raise ConfigError(f"episodes must be >= 1, got {self.episodes}")
         if self.skills is not None and not self.skills.startswith("learned:"):
             raise ConfigError(f"skills must be learned:DIR for the proposed row, got {self.skills!r}")
-        if self.skills is None and self.monolithic is None and not self.scripted:
+        if self.monolithic is None:
+            object.__setattr__(self, "monolithic", ())
+        elif isinstance(self.monolithic, str):
+            object.__setattr__(self, "monolithic", (self.monolithic,))
+        if not self.skills and not self.monolithic and not self.scripted:
             raise ConfigError(
                 "nothing to run: give --skills learned:DIR, --monolithic CKPT or keep --scripted"
             )
+        if not self.noises:
+            raise ConfigError("give at least one pointing-error condition (e.g. --point-noise perfect)")
+        specs = tuple(replace(self.stages, point_noise=n).point_noise for n in self.noises)  # validated
+        if len(set(specs)) != len(specs):
+            raise ConfigError(f"pointing-error conditions repeat: {list(self.noises)}")
+        object.__setattr__(self, "noises", specs)
+
+    def row_specs(self) -> list[RowSpec]:
+        """The rows, in table order: the learned rows (one per condition), monolithic, scripted."""
+        o = self.stages
+        reasoner = f"{o.reasoner} reasoner" + (f" ({o.model})" if o.uses_model else "")
+
+        def loop_rows(system: System, what: str) -> list[RowSpec]:
+            rows = []
+            for noise in self.noises:
+                stages = replace(o, point_noise=noise)
+                where = f"{o.pointer} pointer, {stages.noise.label()}, {LOCATE_LABELS[o.locate]}"
+                rows.append(RowSpec(system, f"{reasoner} + {what} [{where}]", stages))
+            return rows
+
+        rows = loop_rows("learned", "learned skills") if self.skills else []
+        for entry in self.monolithic:
+            name, sep, ckpt = entry.partition("=")
+            label = f"monolithic policy, no VLM ({name})" if sep else "monolithic policy, no VLM"
+            rows.append(RowSpec("monolithic", label, None, ckpt if sep else name))
+        if self.scripted:
+            rows += loop_rows("scripted", "scripted skills (upper bound)")
+        return rows
 
     def rows(self) -> list[str]:
         """Row labels, in table order."""
-        reasoner = f"{self.stages.reasoner} reasoner" + (
-            f" ({self.stages.model})" if self.stages.uses_model else ""
-        )
-        rows = []
-        if self.skills:
-            rows.append(f"{reasoner} + learned skills")
-        if self.monolithic:
-            rows.append("monolithic policy (no VLM)")
-        if self.scripted:
-            rows.append(f"{reasoner} + scripted skills (upper bound)")
-        return rows
+        return [r.label for r in self.row_specs()]
 
     def to_json(self) -> dict[str, Any]:
         """JSON form (the resume check compares it)."""
         data = asdict(self)
-        data["stages"] = self.stages.settings()
+        data["stages"] = {k: v for k, v in self.stages.settings().items() if not k.startswith("point_noise")}
+        data["noises"] = list(self.noises)
+        data["monolithic"] = list(self.monolithic)
         data.update(data.pop("agent"))  # the loop's settings at the top level, as the CLI names them
         data.pop("episodes")
         return data
@@ -99,6 +173,7 @@ class Row:
 
     label: str
     episodes: list[dict[str, Any]] = field(default_factory=list)
+    meta: dict[str, Any] = field(default_factory=dict)
 
     @property
     def k(self) -> int:
@@ -124,6 +199,7 @@ class Row:
         lo, hi = wilson_interval(self.k, self.n) if self.n else (0.0, 1.0)
         return {
             "row": self.label,
+            **self.meta,
             "k": self.k,
             "n": self.n,
             "rate": self.k / self.n if self.n else None,
@@ -132,7 +208,14 @@ class Row:
                 p: {"k": k, "n": n, "wilson95": list(wilson_interval(k, n))}
                 for p, (k, n) in self.parts().items()
             },
+            "errors": sum(1 for e in self.episodes if e.get("error")),
+            "median_wall_s": _median([e["wall_s"] for e in self.episodes if "wall_s" in e]),
+            "median_iterations": _median([e["iterations"] for e in self.episodes if "iterations" in e]),
         }
+
+
+def _median(values: list[float]) -> float | None:
+    return median(values) if values else None
 
 
 class _EpisodeRunner:
@@ -140,9 +223,10 @@ class _EpisodeRunner:
 
     def __init__(self, config: ExecuteConfig) -> None:
         self.config = config
+        self.rows = {r.label: r for r in config.row_specs()}
         self.envs: dict[int, GearAssemblyEnv] = {}
         self.skills: dict[str, dict[str, Any]] = {}
-        self.monolithic: MonolithicPolicy | None = None
+        self.monolithic: dict[str, MonolithicPolicy] = {}
 
     def _env(self, size: int) -> GearAssemblyEnv:
         if size not in self.envs:
@@ -157,38 +241,72 @@ class _EpisodeRunner:
         for env in self.envs.values():
             env.close()
 
-    def run(self, row: str, seed: int) -> dict[str, Any]:
-        """One episode of ``row`` on ``seed``: success, per-part status and what it took."""
-        cfg = self.config
+    def run(self, label: str, seed: int) -> dict[str, Any]:
+        """One episode of row ``label`` on ``seed``: success, per-part status and what it took.
+
+        An episode that fails with a project error (the simulator went unstable, a policy gave NaN, a
+        checkpoint does not fit the cameras) is a failed episode with its ``error``, not a crash.
+        """
+        cfg, row = self.config, self.rows[label]
         t = time.perf_counter()
-        if row.startswith("monolithic"):
-            assert cfg.monolithic is not None
-            if self.monolithic is None:
-                self.monolithic = MonolithicPolicy(Path(cfg.monolithic), max_steps=cfg.monolithic_max_steps)
-            env = self._env(checkpoint_image_size(cfg.monolithic))
+        parts = {C.GEARS[g].label: False for g in get_task(cfg.task).gears}
+        try:
+            if row.system == "monolithic":
+                assert row.checkpoint is not None
+                if row.checkpoint not in self.monolithic:
+                    self.monolithic[row.checkpoint] = MonolithicPolicy(
+                        Path(row.checkpoint), max_steps=cfg.monolithic_max_steps
+                    )
+                env = self._env(checkpoint_image_size(row.checkpoint))
+                env.reset(seed=seed)
+                torch.manual_seed(seed)  # the policy's sampling noise, as in `skillpoint run`
+                success, parts, steps = self.monolithic[row.checkpoint].run(env)
+                return {"success": success, "parts": parts, "steps": steps, "wall_s": time.perf_counter() - t}
+            spec = cfg.skills if row.system == "learned" and cfg.skills else "scripted"
+            if spec not in self.skills:
+                self.skills[spec] = load_skills(spec)
+            env = self._env(skills_image_size(spec))
             env.reset(seed=seed)
-            torch.manual_seed(seed)  # the policy's sampling noise, as in `skillpoint run`
-            success, parts, steps = self.monolithic.run(env)
-            return {"success": success, "parts": parts, "steps": steps, "wall_s": time.perf_counter() - t}
-        spec = cfg.skills if row.endswith("learned skills") and cfg.skills else "scripted"
-        if spec not in self.skills:
-            self.skills[spec] = load_skills(spec)
-        env = self._env(skills_image_size(spec))
-        env.reset(seed=seed)
-        torch.manual_seed(seed)
-        stages = build_stages(cfg.stages, SimTruth(env), depth_window_px=cfg.agent.depth_window_px)
-        agent = AssemblyAgent(
-            env, stages.pointer, stages.reasoner, self.skills[spec], cfg.agent, locate=stages.locate
-        )
-        result = agent.run()
-        return {
+            torch.manual_seed(seed)
+            assert row.stages is not None
+            stages = build_stages(
+                row.stages, SimTruth(env), depth_window_px=cfg.agent.depth_window_px, seed=seed
+            )
+            agent = AssemblyAgent(
+                env, stages.pointer, stages.reasoner, self.skills[spec], cfg.agent, locate=stages.locate
+            )
+            result = agent.run()
+        except SkillpointError as exc:
+            return {
+                "success": False,
+                "parts": parts,
+                "error": f"{type(exc).__name__}: {exc}",
+                "wall_s": time.perf_counter() - t,
+            }
+        record = {
             "success": result.success,
             "parts": dict(result.part_status),
             "iterations": len(result.steps),
             "ended_by": result.ended_by,
             "failed_skills": sum(s.outcome == "failed" for s in result.steps),
+            "invalid": sum(s.outcome == "invalid" for s in result.steps),
             "wall_s": time.perf_counter() - t,
         }
+        if result.ended_by == "error" and result.steps:
+            record["error"] = result.steps[-1].error
+        return record
+
+
+_RUNNERS: dict[str, _EpisodeRunner] = {}
+"""One runner per bench configuration in each process (a worker keeps its envs and policies)."""
+
+
+def run_episode_job(config: ExecuteConfig, row: str, seed: int) -> dict[str, Any]:
+    """One episode, in whichever process runs it (`skillpoint.bench.parallel.Job` target)."""
+    key = json.dumps(config.to_json(), sort_keys=True, default=str)
+    if key not in _RUNNERS:
+        _RUNNERS[key] = _EpisodeRunner(config)
+    return _RUNNERS[key].run(row, seed)
 
 
 CONFIG_FILE = "config.json"
@@ -239,6 +357,8 @@ def run_execute(
     config: ExecuteConfig,
     out: str | Path,
     on_episode: Callable[[str, int, dict[str, Any]], None] | None = None,
+    workers: int = 1,
+    ray: str | None = None,
 ) -> list[Row]:
     """Run (or continue) experiment 2 into ``out``; returns the rows.
 
@@ -253,6 +373,8 @@ def run_execute(
         config: what to run.
         out: the output directory.
         on_episode: called with (row, seed, record) after each episode is logged.
+        workers: episodes run at once in local worker processes (1: in this process).
+        ray: a Ray cluster address (``auto``: a local one, or ``$RAY_ADDRESS``) to run them on.
 
     Raises:
         ConfigError: ``out`` holds a bench run with other settings.
@@ -260,21 +382,34 @@ def run_execute(
     out = Path(out)
     episode_log = _open_output(out, config)
     seeds = range(config.first_seed, config.first_seed + config.episodes)
-    labels = config.rows()
-    runner = _EpisodeRunner(config)
+    specs = config.row_specs()
+    labels = [r.label for r in specs]
+    parts = [C.GEARS[g].label for g in get_task(config.task).gears]
+    jobs = [
+        Job(
+            "skillpoint.bench.execute:run_episode_job",
+            {"config": config, "row": label, "seed": seed},
+            (label, seed),
+        )
+        for seed in seeds
+        for label in labels
+        if (label, seed) not in episode_log
+    ]
     try:
-        for seed in seeds:
-            for label in labels:
-                if (label, seed) in episode_log:
-                    continue
-                rec = {"row": label, "seed": seed, **runner.run(label, seed)}
-                episode_log.append(rec)
-                if on_episode is not None:
-                    on_episode(label, seed, rec)
+        for job, result in run_jobs(jobs, workers=workers, ray=ray):
+            label, seed = job.key
+            if "success" not in result:  # the job itself failed (a worker that died twice)
+                result = {"success": False, "parts": dict.fromkeys(parts, False), **result}
+            rec = {"row": label, "seed": seed, **result}
+            episode_log.append(rec)
+            if on_episode is not None:
+                on_episode(label, seed, rec)
     finally:
-        runner.close()
+        for runner in _RUNNERS.values():
+            runner.close()
+        _RUNNERS.clear()
         # Only the requested seeds count, once each, in seed order (not the order they ran in).
-        rows = {label: Row(label) for label in labels}
+        rows = {r.label: Row(r.label, meta=r.meta(config.skills)) for r in specs}
         for seed in seeds:
             for label in labels:
                 if (label, seed) in episode_log:

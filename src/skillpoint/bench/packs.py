@@ -97,7 +97,9 @@ def export_scene_packs(
                     metadata={"task": task, "seed": seed, "step": step, "assignment": env.layout.assignment},
                 )
                 directory = out / f"{task}-s{seed:04d}-{step:02d}-{question}"
-                write_scene_pack(directory, spec, env.scene_images())
+                truth = SimTruth(env)
+                masks = {image: truth.part_masks(image) for image in ("object", "current", "goal")}
+                write_scene_pack(directory, spec, env.scene_images(), masks=masks)
                 packs.append(directory)
                 if len(packs) == count:
                     break

@@ -33,6 +33,7 @@ import hashlib
 import json
 import logging
 import re
+import zlib
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field, replace
@@ -620,7 +621,7 @@ def run_select(config: SelectConfig, out: str | Path, on_trial: OnTrial | None =
     for column in columns:  # refuse a pack a column cannot run on before any trial runs
         for pack in packs:
             try:
-                stages[column.id].build(pack.spec)
+                stages[column.id].build(pack.spec, directory=pack.path)
             except ConfigError as exc:
                 raise ConfigError(f"column {column.id} cannot run on pack {pack.path}: {exc}") from None
     trial_log = _open_output(out, columns, packs)
@@ -641,7 +642,7 @@ def run_select(config: SelectConfig, out: str | Path, on_trial: OnTrial | None =
         spec, images = load_scene_pack(pack.path)
         stage = stages[column.id]
         try:
-            built = stage.build(spec, t)
+            built = stage.build(spec, t, seed=zlib.crc32(f"{pack.id}/{t}".encode()), directory=pack.path)
             result = decide_pack(spec, images, built.pointer, built.reasoner)
         except _UNAVAILABLE as exc:
             if column.id not in unavailable:

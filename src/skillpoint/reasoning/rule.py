@@ -1,32 +1,47 @@
 """The ``rule`` reasoner: a geometric baseline with no VLM, deciding from the marker table alone.
 
-The current and goal images come from the same camera, so their pixel coordinates compare directly.
-For each part with a marker on both images, it is finished when its current marker lies within a
-tolerance (a fraction of the image diagonal) of its goal marker. Then:
+It is built to stay right when Stage 1 points like a real VLM: several pixels off, anywhere on a part,
+or not at all. So it never compares two noisy pixels against a pixel tolerance. It asks which shaft
+each part is at, and which shaft its goal is, by matching markers to location markers *jointly*
+(one part per shaft, a minimum-cost assignment), which a few pixels of error cannot flip; and for
+whether a part is finished it trusts the history of its own inserts over the 2-D picture:
 
-1. Holding a part: insert (or place) it at the current-image location marker nearest the part's goal
-   position.
-2. Gripper empty, every part finished: ``done``. A part whose latest insert (or place) failed, as the
-   history says, is not finished whatever the markers show: a gear resting on a shaft tip or jammed
-   half-way lies close to its goal pixel, so the failure report is trusted over the 2-D positions.
-3. Otherwise pick an unfinished part: first one that sits on another part's goal position (it blocks
-   that part, e.g. a gear on the wrong shaft), else the first unfinished part in the task's order.
+- goal: the goal image's part markers are matched to its location markers (the shafts);
+- where: the current image's part markers are matched to its location markers, each part also free
+  to be "on the table" at a cost of `RuleConfig.table_frac` of the shaft spacing;
+- finished: a part our own insert seated is where that insert's outcome check says it went (the shaft
+  it is on, even when the marker it was sent to was mislabelled); it is finished when that is its
+  goal shaft, unless its marker is now clearly far from there (knocked off). A part whose latest
+  insert failed is not finished, however seated it looks in 2-D (a gear resting on a shaft tip). A
+  part with no insert in the history is finished when it is matched to its goal shaft.
 
-It cannot judge what it cannot see: a part marked on the goal image but not on the current one, or no
-location marker to put a held part on, is a `DecisionError`. Every rationale starts with
-``[rule baseline]``.
+Then:
+
+1. Holding a part: insert (or place) it at its goal shaft's location marker on the current image.
+2. Gripper empty, every part finished: ``done``.
+3. Otherwise pick an unfinished part that has a marker on the current image: first one that sits on
+   another part's goal shaft (it blocks that part), else the first in the task's order.
+
+It cannot judge what it cannot see: no goal for a held part, no unfinished part it can see while
+some part's state is unknown, are `DecisionError`s (the loop looks again). Every rationale starts
+with ``[rule baseline]``.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
+import numpy as np
+
 from skillpoint.errors import ConfigError, DecisionError
-from skillpoint.types import Decision, DecisionContext, MarkedScene, Marker
+from skillpoint.types import Decision, DecisionContext, HistoryEntry, MarkedScene, Marker
 
 TAG = "[rule baseline]"
+TABLE = "the table"
 
 
 @dataclass(frozen=True)
@@ -34,33 +49,30 @@ class RuleConfig:
     """Settings of the rule baseline.
 
     Attributes:
-        tolerance_frac: a part is at its goal when its current and goal markers are closer than this
-            fraction of the image diagonal: 0.01 is 7 px on a 512x512 image, about half the shift of a
-            gear resting on a shaft tip instead of seated, as the default simulated scene camera sees it.
+        table_frac: a part is matched to "the table" instead of a shaft when that is cheaper than this
+            fraction of the spacing between shaft markers (0.75: a gear seated on a shaft is at most a
+            gear radius plus the pointing error from it; a gear on the table is more than a spacing
+            away).
+        knocked_frac: a part whose latest insert succeeded counts as knocked off when its current
+            marker is farther than this fraction of the spacing from that shaft.
         held_skill: what to do with a held part (``insert`` for parts that go onto shafts).
     """
 
-    tolerance_frac: float = 0.01
+    table_frac: float = 0.75
+    knocked_frac: float = 1.2
     held_skill: Literal["insert", "place"] = "insert"
 
     def __post_init__(self) -> None:
-        if not 0.0 < self.tolerance_frac < 1.0:
-            raise ConfigError(f"tolerance_frac must be in (0, 1), got {self.tolerance_frac}")
+        if not 0.0 < self.table_frac < self.knocked_frac:
+            raise ConfigError(
+                f"need 0 < table_frac < knocked_frac, got {self.table_frac} and {self.knocked_frac}"
+            )
         if self.held_skill not in ("insert", "place"):
             raise ConfigError(f"held_skill must be insert|place, got {self.held_skill!r}")
 
 
 def _dist(a: Marker, b: Marker) -> float:
     return math.hypot(a.u - b.u, a.v - b.v)
-
-
-def _last_put_failed(context: DecisionContext) -> set[str]:
-    """Parts whose most recent insert or place in the history failed."""
-    last: dict[str, bool] = {}
-    for entry in context.history:
-        if entry.skill in ("insert", "place") and entry.object_label is not None:
-            last[entry.object_label] = entry.outcome == "failed"
-    return {part for part, failed in last.items() if failed}
 
 
 def _first_by_label(markers: tuple[Marker, ...], kind: str) -> dict[str, Marker]:
@@ -71,11 +83,59 @@ def _first_by_label(markers: tuple[Marker, ...], kind: str) -> dict[str, Marker]
     return table
 
 
+def _spacing(places: dict[str, Marker]) -> float:
+    """The median distance between neighbouring location markers (the shaft spacing, px)."""
+    points = sorted((m.u, m.v) for m in places.values())
+    gaps = [math.dist(a, b) for a, b in itertools.pairwise(points)]
+    return float(np.median(gaps)) if gaps else float("inf")
+
+
+def match(
+    parts: dict[str, Marker], places: dict[str, Marker], table_cost: float | None = None
+) -> dict[str, str]:
+    """Each part's location label by a joint minimum-cost assignment (one part per location).
+
+    Args:
+        parts: part label -> its marker.
+        places: location label -> its marker (same image).
+        table_cost: with a value, every part may instead be matched to `TABLE` at this cost.
+
+    Returns:
+        part label -> location label (or `TABLE`).
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    part_names, place_names = list(parts), list(places)
+    if not part_names:
+        return {}
+    cost = np.array([[_dist(parts[p], places[q]) for q in place_names] for p in part_names]).reshape(
+        len(part_names), len(place_names)
+    )  # (P, L)
+    columns = list(place_names)
+    if table_cost is not None:
+        cost = np.concatenate([cost, np.full((len(part_names), len(part_names)), table_cost)], axis=1)
+        columns += [TABLE] * len(part_names)
+    if cost.shape[1] < cost.shape[0]:  # more parts than places and no table: the nearest ones win
+        cost = np.concatenate([cost, np.full((len(part_names), cost.shape[0] - cost.shape[1]), 1e9)], axis=1)
+        columns += [TABLE] * (len(part_names) - len(columns))
+    rows, cols = linear_sum_assignment(cost)
+    return {part_names[r]: columns[c] for r, c in zip(rows, cols, strict=True)}
+
+
+def _last_put(history: Sequence[HistoryEntry]) -> dict[str, HistoryEntry]:
+    """Each part's most recent insert or place in the history."""
+    last: dict[str, HistoryEntry] = {}
+    for entry in history:
+        if entry.skill in ("insert", "place") and entry.object_label is not None:
+            last[entry.object_label] = entry
+    return last
+
+
 class RuleReasoner:
     """Stage 2 without a model (see the module docstring).
 
     Args:
-        config: tolerance and the skill for held parts.
+        config: matching settings and the skill for held parts.
     """
 
     name = "rule"
@@ -83,73 +143,97 @@ class RuleReasoner:
     def __init__(self, config: RuleConfig | None = None) -> None:
         self.config = config or RuleConfig()
 
-    def tolerance_px(self, scene: MarkedScene) -> float:
-        """The at-goal tolerance for this scene's current image, pixels."""
-        height, width = scene.images["current"].shape[:2]
-        return self.config.tolerance_frac * math.hypot(width, height)
-
     def decide(self, scene: MarkedScene, context: DecisionContext) -> Decision:
         """Choose the next skill from the marker table (see `skillpoint.reasoning.Reasoner`).
 
         Raises:
             DecisionError: the markers do not allow a decision (a needed marker is missing).
         """
+        cfg = self.config
         current = _first_by_label(scene.in_image("current"), "object")
         goal = _first_by_label(scene.in_image("goal"), "object")
-        places = [m for m in scene.in_image("current") if m.kind == "location"]
-        tol = self.tolerance_px(scene)
-
-        if context.holding is not None:
-            held = context.holding
-            target = goal.get(held)
-            if target is None:
-                raise DecisionError(f"{TAG} holding the {held}, but it has no marker on the goal image")
-            if not places:
-                raise DecisionError(f"{TAG} holding the {held}, but the current image has no location marker")
-            place = min(places, key=lambda m: (_dist(m, target), m.id))
-            part = current.get(held)
-            return Decision(
-                skill=self.config.held_skill,
-                object_id=part.id if part is not None else None,
-                target_id=place.id,
-                rationale=(
-                    f"{TAG} holding the {held}; its goal position ({target.u:.0f}, {target.v:.0f}) "
-                    f"is nearest to location [{place.id}] {place.label} ({_dist(place, target):.0f} px): "
-                    f"{self.config.held_skill} there."
-                ),
-            )
-
+        places = _first_by_label(scene.in_image("current"), "location")
+        goal_places = {**places, **_first_by_label(scene.in_image("goal"), "location")}
+        if not places:
+            raise DecisionError(f"{TAG} the current image has no location marker to act at")
         parts = [o for o in context.objects if o in goal]
         if not parts:
             raise DecisionError(f"{TAG} no part has a marker on the goal image; nothing to compare")
-        unseen = [o for o in parts if o not in current]
-        if unseen:
-            raise DecisionError(
-                f"{TAG} {', '.join(unseen)} marked on the goal image but not on the current image"
+        goal_of = match({o: goal[o] for o in parts}, goal_places)
+
+        if context.holding is not None:
+            held = context.holding
+            shaft = goal_of.get(held)
+            if shaft is None or shaft not in places:
+                raise DecisionError(
+                    f"{TAG} holding the {held}, but its goal "
+                    + ("has no marker on the goal image" if shaft is None else f"{shaft} has no marker now")
+                )
+            part = current.get(held)
+            return Decision(
+                skill=cfg.held_skill,
+                object_id=part.id if part is not None else None,
+                target_id=places[shaft].id,
+                rationale=(
+                    f"{TAG} holding the {held}; on the goal image it sits on the {shaft}: "
+                    f"{cfg.held_skill} it at [{places[shaft].id}]."
+                ),
             )
-        failed = _last_put_failed(context)
-        pending = [o for o in parts if _dist(current[o], goal[o]) > tol or o in failed]
+
+        spacing = _spacing(places)
+        seen = {o: current[o] for o in parts if o in current}
+        where = match(seen, places, table_cost=cfg.table_frac * spacing)
+        last = _last_put(context.history)
+        state: dict[str, str] = {}  # part -> "finished" | why it is not | "unknown"
+        for o in parts:
+            put = last.get(o)
+            if put is not None and put.outcome == "success" and put.location is not None:
+                # Where our own insert left it, as its outcome check saw it; the markers only say
+                # whether it has been knocked off since.
+                on = put.location
+                if o in seen and on in places and _dist(seen[o], places[on]) > cfg.knocked_frac * spacing:
+                    state[o] = f"its marker is far from the {on} it was seated on (knocked off?)"
+                elif on != goal_of.get(o):
+                    state[o] = f"it went onto the {on}; its goal is the {goal_of.get(o)}"
+                else:
+                    state[o] = "finished"
+            elif put is not None and put.outcome == "failed":
+                state[o] = (
+                    f"its last {put.skill} failed ({put.note or 'not seated'})" if o in seen else "unknown"
+                )
+            elif o not in seen:
+                state[o] = "unknown"
+            elif where[o] == goal_of.get(o):
+                state[o] = "finished"
+            elif where[o] == TABLE:
+                state[o] = "it is on the table"
+            else:
+                state[o] = f"it is at the {where[o]}, its goal is the {goal_of.get(o)}"
+        pending = [o for o in parts if state[o] not in ("finished", "unknown")]
         if not pending:
+            unknown = [o for o in parts if state[o] == "unknown"]
+            if unknown:
+                raise DecisionError(
+                    f"{TAG} {', '.join(unknown)} marked on the goal image but not on the current image"
+                )
             return Decision(
                 skill="done",
                 object_id=None,
                 target_id=None,
-                rationale=f"{TAG} every part is within {tol:.0f} px of its goal position: done.",
+                rationale=f"{TAG} every part is on its goal shaft (and no insert of it failed since): done.",
             )
-        # a part on another part's goal position blocks that part: move it first
-        occupies = {
-            o: next((p for p in parts if p != o and _dist(current[o], goal[p]) <= tol), None) for o in pending
+        blocking = {
+            o: next((p for p in parts if p != o and goal_of.get(p) == where.get(o)), None) for o in pending
         }
-        choice = next((o for o in pending if occupies[o] is not None), pending[0])
-        if occupies[choice] is not None:
-            why = f"it sits on the goal position of the {occupies[choice]}"
-        elif choice in failed:
-            why = "its last insert failed, so it is not seated, however close it looks"
-        else:
-            why = f"it is {_dist(current[choice], goal[choice]):.0f} px from its goal position"
+        choice = next((o for o in pending if blocking[o] is not None), pending[0])
+        why = (
+            f"it sits on the {where[choice]}, the goal of the {blocking[choice]}"
+            if blocking[choice] is not None
+            else state[choice]
+        )
         return Decision(
             skill="pick",
             object_id=current[choice].id,
             target_id=None,
-            rationale=f"{TAG} the {choice} [{current[choice].id}] is not at its goal ({why}): pick it.",
+            rationale=f"{TAG} the {choice} [{current[choice].id}] is not finished ({why}): pick it.",
         )

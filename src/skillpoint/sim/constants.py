@@ -111,6 +111,11 @@ def shaft_site(key: str) -> str:
     return f"shaft_{key}_tip"
 
 
+def shaft_visual(key: str) -> str:
+    """MJCF geom name of a shaft's visual capsule (its mask in the segmentation)."""
+    return f"shaft_{key}_visual"
+
+
 def shaft_label(key: str) -> str:
     """Pointer label of a shaft (left/middle/right as seen from the scene camera)."""
     return f"{key} shaft"

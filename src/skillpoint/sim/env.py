@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import atexit
 import math
 import weakref
 from dataclasses import dataclass, field, replace
@@ -217,9 +218,11 @@ class GearAssemblyEnv(gym.Env):
             r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = shadows
             self._renderers[key] = r
             if first:
-                # Free GL contexts before EGL is terminated at exit, also when close() is forgotten.
-                # Registered after the first context exists, so it runs before EGL's own atexit hook.
-                weakref.finalize(self, _close_renderers, self._renderers)
+                # Free GL contexts when the env is collected, and at exit before EGL is terminated:
+                # atexit runs last-registered first, and this runs after EGL registered its own hook
+                # (weakref.finalize's exit hook may have been registered earlier, e.g. in a worker).
+                weakref.finalize(self, _close_renderers, self._renderers).atexit = False
+                atexit.register(_close_renderers, self._renderers)
         return self._renderers[key]
 
     # ------------------------------------------------------------------ gym API
@@ -413,8 +416,12 @@ class GearAssemblyEnv(gym.Env):
         groups: tuple[int, ...] = (C.GROUP_PARTS, C.GROUP_FIXTURE, C.GROUP_GRIPPER, C.GROUP_CLUTTER),
         depth: bool = False,
         shadows: bool | None = None,
+        segmentation: bool = False,
     ) -> np.ndarray:
-        """Render one camera: (H, W, 3) uint8 RGB, or (H, W) float32 metric depth with ``depth=True``.
+        """Render one camera: RGB, or its metric depth, or its geom ids.
+
+        (H, W, 3) uint8 RGB; (H, W) float32 metric depth with ``depth=True``; (H, W) int32 geom ids
+        (-1: nothing) with ``segmentation=True``.
 
         Shadows are drawn for the scene camera only by default: the shadow map is re-rendered on every
         call, which on a CPU rasteriser costs more than the small policy images themselves.
@@ -426,12 +433,20 @@ class GearAssemblyEnv(gym.Env):
         opt.geomgroup[:] = [1 if g in groups else 0 for g in range(len(opt.geomgroup))]
         if depth:
             r.enable_depth_rendering()
+        if segmentation:
+            r.enable_segmentation_rendering()
         try:
             r.update_scene(data if data is not None else self.data, camera=camera, scene_option=opt)
             out = r.render()
         finally:
             if depth:
                 r.disable_depth_rendering()
+            if segmentation:
+                r.disable_segmentation_rendering()
+        if segmentation:
+            ids = out[..., 0].copy()
+            ids[out[..., 1] != int(mujoco.mjtObj.mjOBJ_GEOM)] = -1
+            return ids
         return out.astype(np.float32) if depth else out
 
     def camera_model(self, camera: str, size: tuple[int, int] | None = None) -> CameraModel:

@@ -212,7 +212,9 @@ def _add_fixture(spec: mujoco.MjSpec) -> None:
             name=f"shaft_{key}", type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[r, 0, 0], fromto=fromto
         )
         _contact(shaft, friction=FRICTION["shaft"], priority=PRIORITY["shaft"])
-        shaft_vis = world.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[r, 0, 0], fromto=fromto)
+        shaft_vis = world.add_geom(
+            name=C.shaft_visual(key), type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[r, 0, 0], fromto=fromto
+        )
         _visual(shaft_vis, C.GROUP_FIXTURE, material="steel")
         collar = world.add_geom(
             type=mujoco.mjtGeom.mjGEOM_CYLINDER,

@@ -99,3 +99,45 @@ def ground_truth_points(env: GearAssemblyEnv) -> dict[ImageName, dict[str, tuple
         "current": {**project(current), **project(shafts)},
         "goal": {**project(goal), **project(shafts)},
     }
+
+
+def _label_of_geom(env: GearAssemblyEnv) -> dict[int, str]:
+    """Visual geom id -> the label of the part or shaft it belongs to."""
+    m = env.model
+    out = {}
+    for key, body in env._ids.gear_body.items():
+        for g in range(m.ngeom):
+            if m.geom_bodyid[g] == body and m.geom_group[g] == C.GROUP_PARTS:
+                out[g] = C.GEARS[key].label
+    for shaft in C.SHAFT_KEYS:
+        out[m.geom(C.shaft_visual(shaft)).id] = C.shaft_label(shaft)
+    return out
+
+
+def part_masks(
+    env: GearAssemblyEnv, image: str, labels: tuple[str, ...] | None = None
+) -> dict[str, np.ndarray]:
+    """The visible mask of every part and shaft in one Stage-1 image (the simulator's segmentation).
+
+    Args:
+        env: the environment.
+        image: ``current``, ``goal`` or ``object``.
+        labels: only these labels (None: all).
+
+    Returns:
+        label -> (H, W) bool: the pixels where that part (or shaft) is what the camera sees.
+    """
+    size = env.config.scene_size
+    data = {"current": None, "goal": goal_state(env) if image == "goal" else None}.get(image)
+    groups = (C.GROUP_PARTS, C.GROUP_FIXTURE, C.GROUP_GRIPPER, C.GROUP_CLUTTER)
+    if image == "object":
+        data, groups = object_state(env), (C.GROUP_PARTS, C.GROUP_BACKDROP)
+    ids = env.render_camera(C.SCENE_CAMERA, size, data, groups=groups, segmentation=True)
+    names = _label_of_geom(env)
+    masks: dict[str, np.ndarray] = {}
+    for geom, label in names.items():
+        if labels is not None and label not in labels:
+            continue
+        hit = ids == geom
+        masks[label] = masks[label] | hit if label in masks else hit
+    return masks

@@ -36,11 +36,14 @@ class SkillOutcome:
             which gear a wrong grasp took).
         holding: the label of the part in the gripper afterwards, or None: the one truth the agent
             and its reasoners use for "holding".
+        location: where the part a place or insert moved ended up (the label of the shaft it is on),
+            or None when it is not on a shaft.
     """
 
     success: bool
     note: str
     holding: str | None = None
+    location: str | None = None
 
 
 class Skill(Protocol):

@@ -53,14 +53,13 @@ def skill_outcome(
     st = truth.gear_states()[gear]
     if skill == "insert":
         shaft = nearest_shaft(st.pos[:2])
+        where = C.shaft_label(shaft)
         if P.is_seated(st, shaft) and held != gear:
-            return SkillOutcome(True, f"the {label} is seated on the {C.shaft_label(shaft)}", holding)
+            return SkillOutcome(True, f"the {label} is seated on the {where}", holding, where)
         if held == gear:
             return SkillOutcome(False, f"the {label} is still in the gripper", holding)
         if P.rests_on_top(st, shaft):
-            return SkillOutcome(
-                False, f"the {label} rests on the {C.shaft_label(shaft)} but is not seated", holding
-            )
+            return SkillOutcome(False, f"the {label} rests on the {where} but is not seated", holding, where)
         return SkillOutcome(False, f"the {label} is not on a shaft", holding)
     if skill == "place":
         if held != gear and P.tilt_rad(st) < 0.2:

@@ -1,0 +1,174 @@
+"""Run independent, seeded jobs (episodes, trials) serially, in a local process pool, or on Ray.
+
+Every job is a picklable `Job` (a function name in this package and its JSON-ready arguments); its
+result depends only on its arguments (each episode seeds itself from its own seed), so the results
+are the same whichever worker ran it and in whatever order. `run_jobs` yields ``(job, result)`` as
+jobs finish:
+
+- ``workers=1`` and no Ray: in this process, one after another (no start-up cost).
+- ``workers=N``: a local process pool (spawned, each worker with 1 torch thread), at most N jobs in
+  flight. A worker that dies (killed, out of memory) breaks the pool; the jobs that were running
+  are run again, one at a time, each in a fresh single-worker pool, so only the job that kills its
+  worker again is recorded as failed (retried once), with the error.
+- ``ray="ADDRESS"`` (or ``"auto"``, or ``$RAY_ADDRESS``): Ray tasks on an existing cluster (the
+  optional extra ``skillpoint[ray]``); a task whose worker dies is retried once by Ray, then failed.
+
+A job that raises returns ``{"error": "..."}`` instead of a result, so one bad episode never stops
+a bench.
+"""
+
+from __future__ import annotations
+
+import importlib
+import multiprocessing
+import os
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from typing import Any
+
+from skillpoint.errors import ConfigError, import_optional
+
+
+@dataclass(frozen=True)
+class Job:
+    """One unit of work: ``module:function`` called with ``args`` (JSON-ready, so it pickles).
+
+    Attributes:
+        fn: ``"skillpoint.bench.execute:run_episode_job"`` style path of a top-level function.
+        args: its keyword arguments.
+        key: the job's identity in the caller's log (e.g. (row, seed)).
+    """
+
+    fn: str
+    args: dict[str, Any] = field(default_factory=dict)
+    key: tuple[Any, ...] = ()
+
+
+def _call(job: Job) -> dict[str, Any]:
+    """Run a job; an exception becomes ``{"error": ...}``."""
+    module, _, name = job.fn.partition(":")
+    try:
+        return dict(getattr(importlib.import_module(module), name)(**job.args))
+    except Exception as exc:  # one failed job must not stop the others
+        from skillpoint.vlm.secrets import scrub_env
+
+        return {"error": scrub_env(f"{type(exc).__name__}: {exc}")}
+
+
+def _init_worker() -> None:
+    """A worker shares the cores with its siblings: one torch thread each."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:  # pragma: no cover - torch is a dependency
+        pass
+
+
+def _pool(workers: int) -> ProcessPoolExecutor:
+    return ProcessPoolExecutor(
+        max_workers=workers, mp_context=multiprocessing.get_context("spawn"), initializer=_init_worker
+    )
+
+
+def _local(jobs: list[Job], workers: int) -> Iterator[tuple[Job, dict[str, Any]]]:
+    todo = list(reversed(jobs))
+    suspects: list[Job] = []
+    pool = _pool(workers)
+    running: dict[Future[dict[str, Any]], Job] = {}
+    try:
+        while todo or running:
+            while todo and len(running) < workers:
+                job = todo.pop()
+                running[pool.submit(_call, job)] = job
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            broken = False
+            for future in done:
+                job = running.pop(future)
+                try:
+                    yield job, future.result()
+                except BrokenProcessPool:
+                    suspects.append(job)
+                    broken = True
+            if broken:  # every job still in flight was on the broken pool
+                suspects += list(running.values())
+                running.clear()
+                pool.shutdown(wait=False, cancel_futures=True)
+                for job in suspects:
+                    yield job, _isolated(job)
+                suspects.clear()
+                pool = _pool(workers)
+    finally:
+        pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _isolated(job: Job) -> dict[str, Any]:
+    """Run a job that was in flight when a worker died, alone in a fresh worker."""
+    with _pool(1) as pool:
+        try:
+            return pool.submit(_call, job).result()
+        except BrokenProcessPool:
+            return {"error": "its worker process died twice (killed, or out of memory); recorded as failed"}
+
+
+def ray_address(address: str | None) -> str | None:
+    """The Ray cluster to use: ``address``, else ``$RAY_ADDRESS``, else None (no Ray)."""
+    return address or os.environ.get("RAY_ADDRESS") or None
+
+
+def _ray(jobs: list[Job], address: str) -> Iterator[tuple[Job, dict[str, Any]]]:
+    ray = import_optional("ray", "ray")
+    if not ray.is_initialized():
+        try:
+            ray.init(address=address, include_dashboard=False, log_to_driver=False)
+        except (ConnectionError, ValueError, RuntimeError) as exc:
+            raise ConfigError(f"cannot connect to the Ray cluster at {address!r} ({exc})") from None
+    remote = ray.remote(num_cpus=1, max_retries=1)(_ray_call)
+    pending = {remote.remote(job): job for job in jobs}
+    while pending:
+        done, _ = ray.wait(list(pending), num_returns=1)
+        for ref in done:
+            job = pending.pop(ref)
+            try:
+                yield job, ray.get(ref)
+            except Exception as exc:  # a worker that died twice: this job failed
+                yield job, {"error": f"Ray task failed after a retry: {type(exc).__name__}: {exc}"}
+
+
+def _ray_call(job: Job) -> dict[str, Any]:
+    _init_worker()
+    return _call(job)
+
+
+def run_jobs(
+    jobs: Iterable[Job], workers: int = 1, ray: str | None = None
+) -> Iterator[tuple[Job, dict[str, Any]]]:
+    """Run ``jobs``; yields ``(job, result)`` as each finishes (see the module docstring).
+
+    Args:
+        jobs: the jobs.
+        workers: local processes (1: in this process).
+        ray: a Ray cluster address (``auto`` for a local one); overrides ``workers``.
+
+    Raises:
+        ConfigError: ``workers`` < 1, or the Ray cluster cannot be reached.
+        MissingExtraError: Ray is asked for but not installed.
+    """
+    if workers < 1:
+        raise ConfigError(f"workers must be >= 1, got {workers}")
+    jobs = list(jobs)
+    address = ray_address(ray)
+    if address is not None:
+        yield from _ray(jobs, address)
+    elif workers == 1 or len(jobs) <= 1:
+        for job in jobs:
+            yield job, _call(job)
+    else:
+        yield from _local(jobs, min(workers, len(jobs)))
+
+
+Progress = Callable[[int, int], None]
+"""(jobs finished, jobs in all) after each job."""
