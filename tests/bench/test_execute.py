@@ -2,12 +2,12 @@ import json
 
 import pytest
 
-SCRIPTED = "rule reasoner + scripted skills (upper bound) [oracle pointer, perfect points, segment locate]"
-
 from skillpoint.agent import AgentConfig
 from skillpoint.bench.execute import ExecuteConfig, format_table, run_execute
 from skillpoint.data.collect import CollectConfig, collect
 from skillpoint.errors import ConfigError
+
+SCRIPTED = "rule reasoner + scripted skills (upper bound) [oracle pointer, perfect points, segment locate]"
 
 
 def test_scripted_row_on_held_out_seeds_and_resume(tmp_path):
