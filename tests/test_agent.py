@@ -99,7 +99,7 @@ def test_out_of_workspace_target_is_refused_and_not_driven_to(env):
     reasoner = ScriptedReasoner([("pick", "medium gear", None), ("done", None, None)])
     skill = FailingSkill()
     agent = AssemblyAgent(
-        env, pointer, reasoner, {"pick": skill}, locate=lambda marker, images: np.array([0.9, 0.0, 0.02])
+        env, pointer, reasoner, {"pick": skill}, locate=lambda marker, scene: np.array([0.9, 0.0, 0.02])
     )
     result = agent.run()
     assert result.steps[0].outcome == "refused"
@@ -166,7 +166,7 @@ def test_a_wrong_gear_grasp_is_a_failed_pick_that_names_the_gear_held():
         # Ask to pick the large gear, but Move goes to the small one (a pointer confusion).
         reasoner = ScriptedReasoner([("pick", "large gear", None), ("done", None, None)])
         agent = AssemblyAgent(
-            env, pointer, reasoner, load_skills("scripted"), locate=lambda marker, images: small
+            env, pointer, reasoner, load_skills("scripted"), locate=lambda marker, scene: small
         )
         result = agent.run()
         first = result.steps[0]

@@ -37,8 +37,8 @@ def _main(argv, capsys):
 def test_run_with_missing_checkpoints_says_how_to_make_them(tmp_path, capsys):
     code, err = _main(["run", "--skills", f"learned:{tmp_path}", "--out", str(tmp_path / "r")], capsys)
     assert code == 2 and len(err) == 1
-    assert err[0].startswith(f"error: no policy checkpoint at {tmp_path / 'pick'} ")
-    assert "train one with: skillpoint train --data" in err[0]
+    assert err[0].startswith(f"error: no checkpoint for 'pick' at {tmp_path / 'pick'}; train one with: ")
+    assert "skillpoint collect --skill pick --out data/pick.zarr && skillpoint train --data" in err[0]
 
 
 def test_run_rejects_an_unknown_skills_spec(tmp_path, capsys):

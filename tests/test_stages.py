@@ -5,6 +5,7 @@ import pytest
 
 from skillpoint.errors import ConfigError
 from skillpoint.perception import MolmoPointer, OpenAIPointer, OraclePointer
+from skillpoint.perception.noise import NoisyPointer, PointNoise
 from skillpoint.reasoning import OpenAIReasoner, OracleReasoner, RuleReasoner
 from skillpoint.scenepack import Accept, PackTruth, ScenePackSpec
 from skillpoint.stages import POINTERS, REASONERS, ModelPool, StageOptions, build_stages
@@ -43,10 +44,12 @@ def test_oracles_without_ground_truth_are_refused_with_the_reason():
 
 
 def test_locate_modes():
-    assert StageOptions().locate_mode == "true"  # auto: the oracle pointer reads true positions
-    assert StageOptions(pointer="molmo").locate_mode == "depth"
+    assert StageOptions().locate == "segment"  # the default: the object the marker lands on
+    assert StageOptions(pointer="molmo", locate="depth").locate == "depth"
     with pytest.raises(ConfigError, match="oracle pointer only"):
         StageOptions(pointer="openai", locate="true")
+    with pytest.raises(ConfigError, match="locate must be one of segment, depth, true"):
+        StageOptions(locate="auto")
 
     class Truth:
         def ground_truth_points(self):
@@ -60,7 +63,7 @@ def test_locate_modes():
 
     stages = build_stages(StageOptions(locate="true"), Truth())
     marker = Marker(1, "current", "small gear", 1.0, 2.0, "object")
-    np.testing.assert_array_equal(stages.locate(marker, None), [0.1, 0.2, 0.3])
+    np.testing.assert_array_equal(stages.locate(marker, None), [0.1, 0.2, 0.3])  # no image needed
     assert isinstance(stages.reasoner, RuleReasoner)
 
 
@@ -74,3 +77,16 @@ def test_the_model_pool_shares_one_client_per_server_and_shifts_the_cache_sample
     assert a.reasoner.client is pool.client(vlm) and b.reasoner.client is pool.client(vlm)
     assert (a.reasoner.sample, b.reasoner.sample) == (0, 3)
     assert (a.pointer.sample, b.pointer.sample) == (0, 3) and b.pointer.client is a.pointer.client
+
+
+def test_a_point_noise_wraps_any_pointer_and_is_labelled():
+    truth = PackTruth(ScenePackSpec(**SPEC, points={"current": {"small gear": (1.0, 2.0)}}))
+    stages = build_stages(StageOptions(point_noise="8+miss=0.1", locate="depth"), truth, seed=4)
+    assert isinstance(stages.pointer, NoisyPointer) and isinstance(stages.pointer.inner, OraclePointer)
+    assert stages.pointer.seed == 4 and stages.pointer.noise == PointNoise("gaussian", 8.0, miss_rate=0.1)
+    options = StageOptions(point_noise="8+miss=0.1")
+    assert options.settings()["point_noise_label"] == "gauss 8 px + miss 10%"
+    assert options.label() == "oracle pointer (gauss 8 px + miss 10%, segment locate) + rule reasoner"
+    assert not isinstance(build_stages(StageOptions(locate="depth"), truth).pointer, NoisyPointer)
+    with pytest.raises(ConfigError, match="no masks"):  # a pack exported without masks.npz
+        build_stages(StageOptions(point_noise="mask", locate="depth"), truth)

@@ -363,7 +363,7 @@ class AssemblyAgent:
         try:
             with _timed(timings, "locate"):
                 assert marker_id is not None  # validated: pick needs object_id, place/insert target_id
-                point = locate(scene.marker(marker_id), images)
+                point = locate(scene.marker(marker_id), scene)
                 pose = approach_pose(decision.skill, point, yaw=self.robot.tcp_pose()[3])
         except WorkspaceError as exc:
             self._finish(step, "refused", str(exc))

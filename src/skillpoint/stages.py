@@ -36,7 +36,7 @@ from skillpoint.reasoning import Reasoner
 from skillpoint.reasoning.openai_reasoner import OpenAIReasoner, OpenAIReasonerConfig
 from skillpoint.reasoning.oracle import LabelAnswer, OracleReasoner
 from skillpoint.reasoning.rule import RuleReasoner
-from skillpoint.types import DecisionContext, Marker, SceneImages
+from skillpoint.types import DecisionContext, MarkedScene, Marker
 from skillpoint.vlm import CACHE_MODES, CacheMode, VLMClient, VLMConfig
 from skillpoint.vlm.profiles import REASONING_EFFORTS, ReasoningEffort
 
@@ -216,7 +216,6 @@ class StageOptions:
             "point_noise": self.point_noise,
             "point_noise_label": self.noise.label(),
             "locate": self.locate,
-            "baseline": self.baseline,
         }
 
 
@@ -332,7 +331,7 @@ REASONERS: dict[str, ReasonerBuilder] = {
 
 
 def _true_locate(truth: GroundTruth) -> LocateFn:
-    def locate(marker: Marker, images: SceneImages) -> np.ndarray:
+    def locate(marker: Marker, scene: MarkedScene) -> np.ndarray:
         return truth.true_point(marker.label)
 
     return locate

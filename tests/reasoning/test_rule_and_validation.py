@@ -150,7 +150,7 @@ def test_rule_cannot_decide_without_the_markers_it_needs():
     )
     # the only unfinished part is not visible: no decision (the loop looks again)
     parts = {"small gear": SHAFTS["left shaft"], "large gear": SHAFTS["right shaft"]}
-    with pytest.raises(DecisionError, match="medium gear marked on the goal image but not on the current"):
+    with pytest.raises(DecisionError, match="cannot tell whether the medium gear is finished"):
         RuleReasoner().decide(scene(parts), ctx())
     with pytest.raises(DecisionError, match="no marker on the goal image"):
         RuleReasoner().decide(scene(ON_TABLE, goal={"small gear": "left shaft"}), ctx(holding="large gear"))

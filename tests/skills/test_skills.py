@@ -67,7 +67,8 @@ def test_scripted_skills_run_their_fixed_length_and_report_outcomes(blind_env):
     drive(blind_env, expert.move_to(expert.insert_hover(shaft)))
     ScriptedSkill("insert").run(blind_env)
     outcome = skill_outcome(SimTruth(blind_env), "insert", held_before=label)
-    assert outcome == SkillOutcome(True, f"the {label} is seated on the {C.shaft_label(shaft)}", None)
+    where = C.shaft_label(shaft)
+    assert outcome == SkillOutcome(True, f"the {label} is seated on the {where}", None, where)
 
 
 def test_scripted_pick_far_from_any_gear_fails_with_a_note(blind_env):

@@ -1,25 +1,35 @@
-"""Locate: a marker's pixel on the current image -> the 3-D point the robot moves to.
+"""Locate: a marker on the current image -> the 3-D point the robot moves to.
 
 ``depth`` back-projects the marker pixel with the top-surface depth around it (`depth_locate`).
-``segment`` finds the object the pixel lands on in the depth image and returns its centre and top
-(`segment_locate`), which holds up when a pointer's pixel is off the part's centre or off the part.
+``segment`` finds the object the marker stands for in the depth image and returns the centre of its
+top (`segment_locate`), which holds up when a pointer's pixel is anywhere on the part, or beside it.
 The simulator's oracle can instead return the true 3-D position of what the marker labels (built in
 `skillpoint.stages`, labelled ``true position`` in every table, since no real pointer gets it).
+
+A locate function takes the marker and the marked scene it belongs to (``scene.source`` holds the
+unmarked images, the current image's depth and its camera).
 """
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from skillpoint.errors import WorkspaceError
 from skillpoint.geometry import CameraModel, surface_depth
-from skillpoint.types import Marker, SceneImages
+from skillpoint.types import MarkedScene, Marker, SceneImages
 
-LocateFn = Callable[[Marker, SceneImages], np.ndarray]
-"""Marker + the images it was drawn on -> (3,) world point."""
+LocateFn = Callable[[Marker, MarkedScene], np.ndarray]
+"""Marker + the marked scene it was drawn on -> (3,) world point."""
+
+
+def _source(scene: MarkedScene) -> SceneImages:
+    if scene.source is None or scene.source.depth is None or scene.source.camera is None:
+        raise WorkspaceError("the current image has no depth or camera: the marker cannot be located in 3-D")
+    return scene.source
 
 
 def depth_locate(window_px: int = 6) -> LocateFn:
@@ -29,11 +39,9 @@ def depth_locate(window_px: int = 6) -> LocateFn:
         window_px: half-size of the window in which the top surface's depth is read.
     """
 
-    def locate(marker: Marker, images: SceneImages) -> np.ndarray:
-        if images.depth is None or images.camera is None:
-            raise WorkspaceError(
-                "the current image has no depth or camera: the marker cannot be located in 3-D"
-            )
+    def locate(marker: Marker, scene: MarkedScene) -> np.ndarray:
+        images = _source(scene)
+        assert images.depth is not None and images.camera is not None
         try:
             d = surface_depth(images.depth, marker.u, marker.v, window=window_px)
         except ValueError as exc:
@@ -45,89 +53,81 @@ def depth_locate(window_px: int = 6) -> LocateFn:
 
 @dataclass(frozen=True)
 class SegmentConfig:
-    """How `segment_locate` finds the object a marker lands on in the depth image.
+    """How `segment_locate` finds the objects of the current image in its depth.
 
     Attributes:
         cell_m: side of a height-map cell, metres.
-        window_m: half-size of the region around the marker's first 3-D point that is searched.
         floor_m: side of the square that the local floor is opened with: wider than the largest part
             (a 60 mm gear), narrower than the base plate, so parts stand out and the plate does not.
         raise_m: a cell is part of an object when it is this much above the local floor.
-        snap_px: the object may be this far from the marker in the image (a point that missed it), at
-            512 px (scaled with the image width).
         top_band_m: the object's top surface is the part of it within this of its highest point (a
-            gear's hub top, a shaft's tip): the point is its centre, unbiased by the sides the camera
-            sees.
-        pixel_radius: image pixels around the marker that are back-projected (at 512 px; scaled).
+            gear's hub top, a shaft's tip); its point is the centre of that top, unbiased by the sides
+            the camera sees.
+        snap_px: how far (image pixels at 512 px wide, scaled) a marker may be from the object it is
+            matched to; a marker farther than that from every object is located by its depth alone.
+        max_height_m: objects whose top is higher than this are not parts on the cell (the robot's
+            own gripper, parked above the plate, and what it holds).
     """
 
     cell_m: float = 0.001
     floor_m: float = 0.07
     raise_m: float = 0.003
-    snap_px: float = 40.0
     top_band_m: float = 0.003
-    pixel_radius: int = 110
+    snap_px: float = 90.0
+    max_height_m: float = 0.08
 
     def __post_init__(self) -> None:
-        if not (0 < self.cell_m <= 0.005 and self.snap_px > 0 and self.floor_m > 0 and self.top_band_m > 0):
+        if not (0 < self.cell_m <= 0.005 and self.floor_m > 0 and self.raise_m > 0 and self.snap_px > 0):
             raise ValueError(f"inconsistent segment settings: {self}")
 
 
-def segment_locate(config: SegmentConfig | None = None, window_px: int = 6) -> LocateFn:
-    """Locate a marker at the centre and top of the object its pixel lands on (or next to).
+@dataclass(eq=False)
+class SceneObjects:
+    """The raised objects of one depth image (the result of `find_objects`).
 
-    A pointer's pixel can land anywhere on a part, or just beside it (a shaft is 9 px wide on the
-    512-px scene image; a point that misses it reads the plate, 2 cm lower). The depth image around
-    the marker is turned into a top-down height map (Transporter-style, 1 mm cells); the floor under
-    the parts (table or plate) is removed with a morphological opening wider than any part (a white
-    top-hat); the connected raised region the marker falls in, or the nearest within ``snap_m``, is
-    the object. Its point is the centroid of that region's convex hull in x, y (the hull fills what
-    the part's own hub hides from the camera) and its top height in z. A marker with no object
-    near it (a free spot on the table) is located by its depth alone, like `depth_locate`.
-
-    Only the depth image and the camera are used: this is what an RGB-D robot has, not the simulator.
-
-    Args:
-        config: the height-map settings.
-        window_px: half-size of the window the fall-back depth is read in.
+    Attributes:
+        pixels: object index -> (K, 2) pixel (u, v) coordinates that see it.
+        points: object index -> (3,) the centre of its top surface, world metres.
     """
-    cfg = config or SegmentConfig()
-    fallback = depth_locate(window_px)
 
-    def locate(marker: Marker, images: SceneImages) -> np.ndarray:
-        seed = fallback(marker, images)
-        assert images.depth is not None and images.camera is not None
-        found = _segment(images.depth, images.camera, marker.u, marker.v, seed, cfg)
-        return seed if found is None else found
+    pixels: list[np.ndarray] = field(default_factory=list)
+    points: list[np.ndarray] = field(default_factory=list)
 
-    return locate
+    def distances(self, u: float, v: float) -> np.ndarray:
+        """(N,) pixel distance from (u, v) to the nearest pixel of each object."""
+        return np.array([np.hypot(p[:, 0] - u, p[:, 1] - v).min() for p in self.pixels])
 
 
-def _segment(
-    depth: np.ndarray, camera: CameraModel, u: float, v: float, seed: np.ndarray, cfg: SegmentConfig
-) -> np.ndarray | None:
+def find_objects(depth: np.ndarray, camera: CameraModel, config: SegmentConfig | None = None) -> SceneObjects:
+    """The objects standing on the table or the plate, from one depth image (no colour, no simulator).
+
+    The pixels are back-projected into a top-down height map (1 mm cells, Transporter-style); the
+    floor under the parts is removed with a morphological opening wider than any part (a white
+    top-hat); connected raised cells are one object. An object's point is the centroid of the convex
+    hull of its top band (a gear's hub top, a shaft's tip: the hull fills what the camera cannot see
+    of it) at the band's height.
+    """
     from scipy import ndimage
     from scipy.spatial import ConvexHull, QhullError
 
+    cfg = config or SegmentConfig()
     h, w = depth.shape
-    scale = w / 512
-    r = max(8, round(cfg.pixel_radius * scale))
-    u0, u1 = max(0, round(u) - r), min(w, round(u) + r + 1)
-    v0, v1 = max(0, round(v) - r), min(h, round(v) + r + 1)
-    vv, uu = np.mgrid[v0:v1, u0:u1]
-    d = depth[v0:v1, u0:u1].ravel()
-    ok = np.isfinite(d) & (d > 0)
-    if not ok.any():
-        return None
+    vv, uu = np.mgrid[:h, :w]
+    d = depth.ravel()
+    ok = np.isfinite(d) & (d > 0) & (d < 10.0)
     uv = np.stack([uu.ravel()[ok], vv.ravel()[ok]], axis=1).astype(np.float64)  # (N, 2)
-    pts = camera.pixel_to_world(uv, d[ok])  # (N, 3) world points of the pixels around the marker
+    pts = camera.pixel_to_world(uv, d[ok])  # (N, 3) world points
+    near = (np.abs(pts[:, 0]) < 1.0) & (np.abs(pts[:, 1]) < 1.0) & (pts[:, 2] > -0.2)
+    uv, pts = uv[near], pts[near]
+    if len(pts) == 0:
+        return SceneObjects()
     origin = pts[:, :2].min(axis=0) - cfg.floor_m
     ij = np.floor((pts[:, :2] - origin) / cfg.cell_m).astype(int)  # (N, 2) height-map cells
     shape = tuple(ij.max(axis=0) + 1 + round(cfg.floor_m / cfg.cell_m))
     height = np.full(shape, -np.inf)
     np.maximum.at(height, (ij[:, 0], ij[:, 1]), pts[:, 2])  # the top surface per cell
     seen = np.isfinite(height)
-    # cells nobody sees (behind a part, outside the window) take their nearest seen cell's height
+    # cells nobody sees (behind a part, off the image) take their nearest seen cell's height
     nearest = ndimage.distance_transform_edt(~seen, return_distances=False, return_indices=True)
     filled = height[tuple(nearest)]
     k = max(3, round(cfg.floor_m / cfg.cell_m))
@@ -136,27 +136,88 @@ def _segment(
     # a part's own hub can hide a strip of its disc: close small gaps before splitting into objects
     joined = ndimage.binary_closing(raised, structure=np.ones((5, 5))) | raised
     labels, count = ndimage.label(joined, structure=np.ones((3, 3)))
-    if count == 0:
-        return None
-    # the object nearest the marker in the image (a 3-D distance would slide along the ray)
-    ids = labels[ij[:, 0], ij[:, 1]]
-    on = (ids > 0) & raised[ij[:, 0], ij[:, 1]]
-    if not on.any():
-        return None
-    gap = np.hypot(uv[on, 0] - u, uv[on, 1] - v)
-    best = int(np.argmin(gap))
-    if gap[best] > cfg.snap_px * scale:
-        return None
-    region = (labels == ids[on][best]) & raised
-    top = float(np.percentile(height[region], 98))
-    band = np.argwhere(region & (height >= top - cfg.top_band_m)) + 0.5  # (K, 2) cell centres
-    try:
-        hull = ConvexHull(band)
-        centre = _polygon_centroid(band[hull.vertices])
-    except (QhullError, ValueError):  # a band of one row or column of cells
-        centre = band.mean(axis=0)
-    xy = origin + centre * cfg.cell_m
-    return np.array([xy[0], xy[1], top])
+    pixel_label = np.where(raised[ij[:, 0], ij[:, 1]], labels[ij[:, 0], ij[:, 1]], 0)  # (N,)
+    out = SceneObjects()
+    for obj in range(1, count + 1):
+        region = (labels == obj) & raised
+        mine = pixel_label == obj
+        if region.sum() < 4 or not mine.any():
+            continue
+        top = float(np.percentile(height[region], 98))
+        if top > cfg.max_height_m:
+            continue
+        band = np.argwhere(region & (height >= top - cfg.top_band_m)) + 0.5  # (K, 2) cell centres
+        try:
+            hull = ConvexHull(band)
+            centre = _polygon_centroid(band[hull.vertices])
+        except (QhullError, ValueError):  # a band of one row or column of cells
+            centre = band.mean(axis=0)
+        xy = origin + centre * cfg.cell_m
+        out.pixels.append(uv[mine])
+        out.points.append(np.array([xy[0], xy[1], top]))
+    return out
+
+
+def match_markers(markers: list[Marker], objects: SceneObjects, max_px: float) -> dict[int, int]:
+    """Marker id -> object index: a joint minimum-distance assignment, one object per marker.
+
+    A marker is left out when its assigned object is farther than ``max_px``. Jointly, a pixel that
+    strayed towards a neighbour's object does not take it from the neighbour's own marker.
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    if not markers or not objects.points:
+        return {}
+    cost = np.stack([objects.distances(m.u, m.v) for m in markers])  # (M, N)
+    blocked = 1e6
+    cost = np.where(cost <= max_px, cost, blocked)
+    # every marker may also stay unmatched, at a cost higher than any allowed match
+    cost = np.concatenate([cost, np.full((len(markers), len(markers)), 4 * max_px)], axis=1)
+    rows, cols = linear_sum_assignment(cost)
+    return {
+        markers[r].id: int(c)
+        for r, c in zip(rows, cols, strict=True)
+        if c < len(objects.points) and cost[r, c] < blocked
+    }
+
+
+def segment_locate(config: SegmentConfig | None = None, window_px: int = 6) -> LocateFn:
+    """Locate a marker at the centre of the top of the object it stands for.
+
+    The current image's objects are found in its depth (`find_objects`, once per scene); the markers
+    of the marker's kind on the current image (all parts, or all locations) are matched to them
+    jointly (`match_markers`), so a point anywhere on a part, or beside it, gives that part's
+    centre, and a point that strayed towards a neighbour does not take the neighbour. A marker
+    matched to no object (a free spot on the table) is located by its depth alone, like
+    `depth_locate`. Only the depth image and the camera are read: what an RGB-D robot has.
+
+    Args:
+        config: the height-map settings.
+        window_px: half-size of the window the fall-back depth is read in.
+    """
+    cfg = config or SegmentConfig()
+    fallback = depth_locate(window_px)
+    cache: weakref.WeakKeyDictionary[MarkedScene, tuple[SceneObjects, dict[str, dict[int, int]]]]
+    cache = weakref.WeakKeyDictionary()  # per scene, found once
+
+    def locate(marker: Marker, scene: MarkedScene) -> np.ndarray:
+        images = _source(scene)
+        assert images.depth is not None and images.camera is not None
+        key = scene
+        if key not in cache:
+            objects = find_objects(images.depth, images.camera, cfg)
+            max_px = cfg.snap_px * images.depth.shape[1] / 512
+            current = scene.in_image("current")
+            matches = {
+                kind: match_markers([m for m in current if m.kind == kind], objects, max_px)
+                for kind in ("object", "location")
+            }
+            cache[key] = (objects, matches)
+        objects, matches = cache[key]
+        index = matches[marker.kind].get(marker.id)
+        return fallback(marker, scene) if index is None else objects.points[index].copy()
+
+    return locate
 
 
 def _polygon_centroid(vertices: np.ndarray) -> np.ndarray:

@@ -83,11 +83,14 @@ def _first_by_label(markers: tuple[Marker, ...], kind: str) -> dict[str, Marker]
     return table
 
 
-def _spacing(places: dict[str, Marker]) -> float:
-    """The median distance between neighbouring location markers (the shaft spacing, px)."""
+def _spacing(places: dict[str, Marker], scene: MarkedScene) -> float:
+    """The median distance between neighbouring location markers (the shaft spacing, px).
+
+    With fewer than two markers, a tenth of the image width.
+    """
     points = sorted((m.u, m.v) for m in places.values())
     gaps = [math.dist(a, b) for a, b in itertools.pairwise(points)]
-    return float(np.median(gaps)) if gaps else float("inf")
+    return float(np.median(gaps)) if gaps else scene.images["current"].shape[1] / 10
 
 
 def match(
@@ -156,10 +159,16 @@ class RuleReasoner:
         goal_places = {**places, **_first_by_label(scene.in_image("goal"), "location")}
         if not places:
             raise DecisionError(f"{TAG} the current image has no location marker to act at")
-        parts = [o for o in context.objects if o in goal]
-        if not parts:
+        parts = list(context.objects)
+        if not any(o in goal for o in parts):
             raise DecisionError(f"{TAG} no part has a marker on the goal image; nothing to compare")
-        goal_of = match({o: goal[o] for o in parts}, goal_places)
+        goal_of = match({o: goal[o] for o in parts if o in goal}, goal_places)
+        last = _last_put(context.history)
+        for o in parts:  # a goal the pointer missed this time: where our own insert of it was aimed
+            put = last.get(o)
+            aimed = put is not None and put.outcome == "success" and put.location == put.target_label
+            if o not in goal_of and aimed and put is not None and put.location:
+                goal_of[o] = put.location
 
         if context.holding is not None:
             held = context.holding
@@ -180,10 +189,9 @@ class RuleReasoner:
                 ),
             )
 
-        spacing = _spacing(places)
+        spacing = _spacing(places, scene)
         seen = {o: current[o] for o in parts if o in current}
         where = match(seen, places, table_cost=cfg.table_frac * spacing)
-        last = _last_put(context.history)
         state: dict[str, str] = {}  # part -> "finished" | why it is not | "unknown"
         for o in parts:
             put = last.get(o)
@@ -193,15 +201,17 @@ class RuleReasoner:
                 on = put.location
                 if o in seen and on in places and _dist(seen[o], places[on]) > cfg.knocked_frac * spacing:
                     state[o] = f"its marker is far from the {on} it was seated on (knocked off?)"
-                elif on != goal_of.get(o):
-                    state[o] = f"it went onto the {on}; its goal is the {goal_of.get(o)}"
+                elif o not in goal_of:
+                    state[o] = "unknown"
+                elif on != goal_of[o]:
+                    state[o] = f"it went onto the {on}; its goal is the {goal_of[o]}"
                 else:
                     state[o] = "finished"
             elif put is not None and put.outcome == "failed":
                 state[o] = (
                     f"its last {put.skill} failed ({put.note or 'not seated'})" if o in seen else "unknown"
                 )
-            elif o not in seen:
+            elif o not in seen or o not in goal_of:
                 state[o] = "unknown"
             elif where[o] == goal_of.get(o):
                 state[o] = "finished"
@@ -214,7 +224,8 @@ class RuleReasoner:
             unknown = [o for o in parts if state[o] == "unknown"]
             if unknown:
                 raise DecisionError(
-                    f"{TAG} {', '.join(unknown)} marked on the goal image but not on the current image"
+                    f"{TAG} cannot tell whether the {', '.join(unknown)} is finished: its marker is missing "
+                    "on the current or the goal image"
                 )
             return Decision(
                 skill="done",
