@@ -45,9 +45,9 @@ def measure(seeds: int, conditions: tuple[str, ...]) -> dict[tuple[str, str, str
             images = env.scene_images()
             objects, places = env.object_labels(), env.location_labels()
             for condition in conditions:
-                pointer = NoisyPointer(
-                    OraclePointer(truth.ground_truth_points), PointNoise.parse(condition), seed, truth.part_masks
-                )
+                noise = PointNoise.parse(condition)
+                oracle = OraclePointer(truth.ground_truth_points)
+                pointer = NoisyPointer(oracle, noise, seed, truth.part_masks)
                 scene = mark(images, pointer.point(images, objects, places), objects, places)
                 joint, single, depth = segment_locate(), segment_locate(), depth_locate()
                 for marker in scene.in_image("current"):
@@ -81,7 +81,8 @@ def main() -> None:
             cells = []
             for name in ("depth", "segment, one marker", "segment, joint"):
                 e = np.array(errors[(condition, kind, name)])
-                cells.append(f"{np.median(e):.1f} / {np.percentile(e, 90):.1f}, {(e > 4).mean():.1%} of {len(e)}")
+                median, p90 = np.median(e), np.percentile(e, 90)
+                cells.append(f"{median:.1f} / {p90:.1f}, {(e > 4).mean():.1%} of {len(e)}")
             table.add_row(PointNoise.parse(condition).label(), *cells)
         Console().print(table)
 

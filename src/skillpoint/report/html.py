@@ -11,6 +11,7 @@ import base64
 import html
 import io
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -54,6 +55,17 @@ def _outcome_class(outcome: str | None) -> str:
     return {"success": "ok", "skipped": "skip"}.get(outcome or "", "bad")
 
 
+def _perturbation(p: dict[str, Any]) -> str:
+    """One line of what the pointing-error model did to a name, e.g. ``left shaft: 12 px off``."""
+    if p.get("uv") is None:
+        return f"{p['label']}: {p['what']}"
+    (u0, v0), (u, v) = p["true_uv"], p["uv"]
+    off = f"{math.hypot(u - u0, v - v0):.0f} px off"
+    if p.get("what") == "confused":
+        return f"{p['label']}: on the {p['source']}, {off}"
+    return f"{p['label']}: {off}"
+
+
 def _step_html(step_dir: Path) -> str:
     rec = _read_json(step_dir / "decision.json") or {}
     summary = rec if "outcome" in rec else {**rec, **(rec.get("summary") or {})}
@@ -87,6 +99,9 @@ def _step_html(step_dir: Path) -> str:
         rows.append(("3-D target (m)", esc(", ".join(f"{v:.3f}" for v in summary["target_world"]))))
     if summary.get("missing"):
         rows.append(("not found by the pointer", esc(", ".join(f"{i}: {n}" for i, n in summary["missing"]))))
+    noise = [p for p in summary.get("pointing_error") or [] if p.get("image") == "current"]
+    if noise:
+        rows.append(("pointing error (current image)", esc("; ".join(_perturbation(p) for p in noise))))
     timings = summary.get("timings_s") or {}
     if timings:
         rows.append(("timings (s)", esc(", ".join(f"{k} {v:.2f}" for k, v in timings.items()))))

@@ -21,6 +21,7 @@ or other secret is ever written: model calls are recorded as the client reports 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 from typing import Any
@@ -95,6 +96,8 @@ class TraceWriter:
         summary = step_summary(trace.record) if trace.record is not None else {"iteration": trace.iteration}
         summary["attempts"] = list(trace.attempts)
         summary["missing"] = [list(m) for m in trace.pointing.missing] if trace.pointing else []
+        if trace.pointing is not None and trace.pointing.perturbed:  # what the pointing-error model did
+            summary["pointing_error"] = [dataclasses.asdict(p) for p in trace.pointing.perturbed]
         if trace.scene is not None:
             write_decision_record(step_dir, trace.scene, trace.prompt, trace.decision, summary, trace.calls())
         else:
