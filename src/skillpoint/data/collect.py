@@ -14,16 +14,18 @@ interrupted run loses no finished episode (the store commits whole episodes only
 
 from __future__ import annotations
 
+import uuid
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
+from skillpoint.bench.parallel import Job, run_jobs
 from skillpoint.control import drive
-from skillpoint.data.store import DemoStore, EpisodeWriter
-from skillpoint.errors import ConfigError
+from skillpoint.data.store import DemoStore
+from skillpoint.errors import ConfigError, SkillpointError
 from skillpoint.policy.view import policy_frame
 from skillpoint.sim import constants as C
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
@@ -96,39 +98,102 @@ def _succeeded(env: GearAssemblyEnv, config: CollectConfig, gear: str | None) ->
     return skill_outcome(SimTruth(env), config.skill, intended=part, held_before=part).success
 
 
-def _record(
-    env: GearAssemblyEnv, actions: Iterator[np.ndarray], writer: EpisodeWriter, max_steps: int | None
-) -> None:
-    """Drive ``env`` through ``actions``, storing each action with the observation it was chosen on."""
+Step = tuple[dict[str, np.ndarray], np.ndarray]
+"""One recorded control step: the policy frame the action was chosen on, and the action."""
+
+
+def _record(env: GearAssemblyEnv, actions: Iterator[np.ndarray], max_steps: int | None) -> list[Step]:
+    """Drive ``env`` through ``actions``; returns each action with the observation it was chosen on."""
     before = env.policy_observation()
     start_pose = before["ee_pose"].astype(np.float64)
+    steps: list[Step] = []
 
     def record(step: dict) -> None:
         nonlocal before
-        writer.add_step(policy_frame(before, start_pose), action=np.asarray(step["action"], np.float32))
+        frame = {k: np.array(v, copy=True) for k, v in policy_frame(before, start_pose).items()}
+        steps.append((frame, np.asarray(step["action"], np.float32)))
         before = step["obs"]
 
     drive(env, actions, record, max_steps=max_steps)
+    return steps
+
+
+_ENVS: dict[str, GearAssemblyEnv] = {}
+"""Collection run id -> this process's env (a worker keeps it between episodes)."""
+
+
+def _make_env(config: CollectConfig) -> GearAssemblyEnv:
+    return GearAssemblyEnv(
+        EnvConfig(task=config.task, policy_size=(config.image_size, config.image_size), scene_size=(64, 64))
+    )
+
+
+def _release(run: str) -> None:
+    env = _ENVS.pop(run, None)
+    if env is not None:
+        env.close()
+
+
+def record_episode_job(run: str, config: CollectConfig, seed: int) -> dict[str, Any]:
+    """Try one candidate episode on ``seed``, in whichever process runs it (a `Job` target).
+
+    Seeded exactly as a serial collection seeds it: the env from ``seed``, the handover from
+    ``(config.seed, seed)``.
+
+    Returns:
+        ``{"outcome": "skipped"}`` (the expert could not set it up), ``{"outcome": "failed"}`` (the
+        demonstration did not succeed) or ``{"outcome": "success", "steps": [(frame, action), ...]}``.
+    """
+    if run not in _ENVS:
+        for old in list(_ENVS):  # a long-lived (Ray) worker's earlier run is over
+            _release(old)
+        _ENVS[run] = _make_env(config)
+    env = _ENVS[run]
+    env.reset(seed=seed)
+    rng = np.random.default_rng([config.seed, seed])
+    try:
+        actions, gear = _episode(env, config, rng)
+    except HandoverError:
+        return {"outcome": "skipped"}
+    steps = _record(env, actions, max_steps=TASK_MAX_STEPS if config.skill == "task" else None)
+    if not _succeeded(env, config, gear):
+        return {"outcome": "failed"}
+    return {"outcome": "success", "steps": steps}
 
 
 def collect(
     out: str | Path,
     config: CollectConfig,
     on_episode: Callable[[int, int], None] | None = None,
+    workers: int = 1,
+    ray: str | None = None,
 ) -> DemoStore:
     """Record ``config.episodes`` successful episodes into the store at ``out`` (resuming it).
+
+    Candidate episodes are jobs (`skillpoint.bench.parallel`), one per seed, on consecutive seeds
+    after the store's last one; the results are committed in seed order (a seed that was skipped or
+    failed is passed over) until the store holds ``config.episodes``, so a parallel collection writes
+    the same store, bit for bit, as a serial one. With ``workers`` > 1 or Ray, seeds are tried in
+    batches of at least ``workers``; candidates past the last one needed are dropped.
 
     Args:
         out: store directory, e.g. ``data/pick.zarr``.
         config: what to record.
         on_episode: called with (episodes in the store, episodes wanted) after each commit.
+        workers: candidate episodes recorded at once in local worker processes (1: in this process).
+        ray: a Ray cluster address (``local`` starts one here, ``auto`` finds a running one; also
+            ``$RAY_ADDRESS``) to record them on instead.
 
     Returns:
         The store, opened for appending.
+
+    Raises:
+        SkillpointError: an episode raised (or lost its worker process twice); the episodes
+            committed before it stay in the store.
+        ConfigError: ``workers`` < 1, or the Ray cluster cannot be reached.
     """
-    env = GearAssemblyEnv(
-        EnvConfig(task=config.task, policy_size=(config.image_size, config.image_size), scene_size=(64, 64))
-    )
+    run = uuid.uuid4().hex
+    env = _ENVS[run] = _make_env(config)  # serial episodes run in this env, as they always did
     try:
         env.reset(seed=config.seed)
         cameras = {c: env.camera_model(c).to_dict() for c in C.POLICY_CAMERAS}
@@ -143,21 +208,45 @@ def collect(
         seeds = store.episode_seeds
         next_seed = int(seeds.max()) + 1 if len(seeds) else config.seed
         while store.n_episodes < config.episodes:
-            seed, next_seed = next_seed, next_seed + 1
-            env.reset(seed=seed)
-            rng = np.random.default_rng([config.seed, seed])
+            batch = range(next_seed, next_seed + max(config.episodes - store.n_episodes, workers))
+            jobs = [
+                Job(
+                    "skillpoint.data.collect:record_episode_job",
+                    {"run": run, "config": config, "seed": s},
+                    (s,),
+                )
+                for s in batch
+            ]
+            done: dict[int, dict[str, Any]] = {}
+            results = run_jobs(jobs, workers=workers, ray=ray)
             try:
-                actions, gear = _episode(env, config, rng)
-            except HandoverError:
-                continue
-            writer = store.episode_writer(seed=seed)
-            _record(env, actions, writer, max_steps=TASK_MAX_STEPS if config.skill == "task" else None)
-            if _succeeded(env, config, gear):
-                writer.commit()
-                if on_episode is not None:
-                    on_episode(store.n_episodes, config.episodes)
-            else:
-                writer.discard()
+                for job, result in results:
+                    done[job.key[0]] = result
+                    while next_seed in done and store.n_episodes < config.episodes:
+                        committed = _commit(store, next_seed, done.pop(next_seed))
+                        next_seed += 1
+                        if committed and on_episode is not None:
+                            on_episode(store.n_episodes, config.episodes)
+                    if store.n_episodes >= config.episodes:
+                        break
+            finally:
+                results.close()  # drops the candidates not needed
         return store
     finally:
-        env.close()
+        _release(run)
+
+
+def _commit(store: DemoStore, seed: int, result: dict[str, Any]) -> bool:
+    """Write a successful candidate's steps to the store, step by step; False if it was not one."""
+    if "error" in result:
+        raise SkillpointError(
+            f"the episode on seed {seed} failed: {result['error']}; the store keeps the "
+            f"{store.n_episodes} episodes committed before it"
+        )
+    if result["outcome"] != "success":
+        return False
+    writer = store.episode_writer(seed=seed)
+    for frame, action in result["steps"]:
+        writer.add_step(frame, action=action)
+    writer.commit()
+    return True

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -9,6 +10,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from skillpoint.bench.parallel import Job, run_jobs
+from skillpoint.errors import SkillpointError
 from skillpoint.sim import constants as C
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.oracle import SimTruth
@@ -30,6 +33,8 @@ class SkillTrials:
         success: one bool per seed in ``seeds``.
         notes: the outcome sentence per seed.
         skipped: seeds whose set-up the expert could not do (not counted).
+        errors: seeds whose trial raised or lost its worker process (counted as failures; the
+            note says why).
     """
 
     name: str
@@ -37,6 +42,7 @@ class SkillTrials:
     success: list[bool] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     skipped: list[int] = field(default_factory=list)
+    errors: list[int] = field(default_factory=list)
 
     @property
     def k(self) -> int:
@@ -58,39 +64,153 @@ def evaluate_skill(
     noise: HandoverNoise | None = None,
     image_size: int = 96,
     on_trial: Callable[[str, int, bool], None] | None = None,
+    workers: int = 1,
+    ray: str | None = None,
 ) -> dict[str, SkillTrials]:
     """Run each skill in ``skills`` (row label -> skill) from the same start states.
 
     Every row sees the same seeds and the same handover noise: the start state is rebuilt from the
     seed for each row, and torch's global RNG (a policy's sampling noise) is seeded from the env seed
-    before each trial, so a row's outcomes do not depend on which rows ran before it.
+    before each trial, so a row's outcomes do not depend on which rows ran before it, nor on which
+    process ran it: each (row, seed) trial is one job (`skillpoint.bench.parallel`), and the rows
+    are filled in seed order whatever order the trials finish in.
+
+    A trial that raises (or whose worker process dies twice) is a failed trial whose note starts
+    with ``error:``, and its seed is listed in ``errors``.
+
+    Args:
+        skill_name: the primitive (``pick``, ``place``, ``insert``).
+        skills: row label -> skill. With ``workers`` > 1 or Ray each trial gets a pickled copy (a
+            worker keeps the first copy of each row for the run, so a `LearnedSkill` loads its policy
+            once per worker); pass skills whose policy is not loaded yet.
+        episodes: seeds per row, ``first_seed`` onwards.
+        task: the task variant the scenes are drawn from.
+        first_seed: the first env seed.
+        noise: the Move-target noise (default `HandoverNoise()`).
+        image_size: policy camera size (square), pixels.
+        on_trial: called with (row, seed, success) after each counted trial, in the order they finish.
+        workers: trials run at once in local worker processes (1: in this process, in order).
+        ray: a Ray cluster address (``local`` starts one here, ``auto`` finds a running one; also
+            ``$RAY_ADDRESS``) to run the trials on instead.
+
+    Raises:
+        SkillpointError: every trial of a row failed with an error (e.g. an unreadable checkpoint);
+            the message quotes the first.
+        ConfigError: ``workers`` < 1, or the Ray cluster cannot be reached.
     """
     noise = noise or HandoverNoise()
-    env = GearAssemblyEnv(EnvConfig(task=task, policy_size=(image_size, image_size), scene_size=(64, 64)))
-    results = {label: SkillTrials(label) for label in skills}
+    run = uuid.uuid4().hex
+    # This process's env is the one the trials run in when they run here (workers=1).
+    _TRIALS[run] = _TrialWorker(_make_env(task, image_size))
+    jobs = [
+        Job(
+            "skillpoint.skills.evaluate:run_trial_job",
+            {
+                "run": run,
+                "label": label,
+                "skill": skill,
+                "skill_name": skill_name,
+                "seed": first_seed + i,
+                "task": task,
+                "noise": noise,
+                "image_size": image_size,
+            },
+            (label, first_seed + i),
+        )
+        for i in range(episodes)
+        for label, skill in skills.items()
+    ]
+    finished: dict[tuple[str, int], dict[str, Any]] = {}
     try:
-        for i in range(episodes):
-            seed = first_seed + i
-            for label, skill in skills.items():
-                env.reset(seed=seed)
-                try:
-                    start = start_skill(env, skill_name, np.random.default_rng([7, seed]), noise)
-                except HandoverError:
-                    results[label].skipped.append(seed)
-                    continue
-                torch.manual_seed(seed)
-                skill.run(env)
-                part = C.GEARS[start.gear].label
-                result = skill_outcome(SimTruth(env), skill_name, intended=part, held_before=part)
-                trials = results[label]
-                trials.seeds.append(seed)
-                trials.success.append(result.success)
-                trials.notes.append(result.note)
-                if on_trial is not None:
-                    on_trial(label, seed, result.success)
+        for job, result in run_jobs(jobs, workers=workers, ray=ray):
+            label, seed = job.key
+            finished[label, seed] = result
+            if on_trial is not None and not result.get("skipped"):
+                on_trial(label, seed, bool(result.get("success")))
     finally:
-        env.close()
+        _release(run)
+    results = {label: SkillTrials(label) for label in skills}
+    for i in range(episodes):  # seed order, as a serial run fills them
+        seed = first_seed + i
+        for label in skills:
+            result, trials = finished[label, seed], results[label]
+            if result.get("skipped"):
+                trials.skipped.append(seed)
+                continue
+            trials.seeds.append(seed)
+            if "error" in result:
+                trials.errors.append(seed)
+                trials.success.append(False)
+                trials.notes.append(f"error: {result['error']}")
+            else:
+                trials.success.append(bool(result["success"]))
+                trials.notes.append(str(result["note"]))
+    for trials in results.values():
+        if trials.errors and len(trials.errors) == trials.n:
+            first = trials.notes[0].removeprefix("error: ")
+            raise SkillpointError(
+                f"every trial of {trials.name!r} failed with an error; "
+                f"the first (seed {trials.seeds[0]}): {first}"
+            )
     return results
+
+
+@dataclass
+class _TrialWorker:
+    """What one process keeps for the evaluation run it works on: the env and each row's skill."""
+
+    env: GearAssemblyEnv
+    skills: dict[str, Skill] = field(default_factory=dict)
+
+
+_TRIALS: dict[str, _TrialWorker] = {}
+"""Evaluation run id -> this process's env and skills (a worker keeps them between trials)."""
+
+
+def _make_env(task: str, image_size: int) -> GearAssemblyEnv:
+    return GearAssemblyEnv(EnvConfig(task=task, policy_size=(image_size, image_size), scene_size=(64, 64)))
+
+
+def _release(run: str) -> None:
+    """Close this process's env of ``run``."""
+    worker = _TRIALS.pop(run, None)
+    if worker is not None:
+        worker.env.close()
+
+
+def run_trial_job(
+    run: str,
+    label: str,
+    skill: Skill,
+    skill_name: str,
+    seed: int,
+    task: str,
+    noise: HandoverNoise,
+    image_size: int,
+) -> dict[str, Any]:
+    """One trial of row ``label`` on ``seed``, in whichever process runs it (a `Job` target).
+
+    Returns:
+        ``{"skipped": True}`` when the expert could not set the start state up, else
+        ``{"success": bool, "note": str}``.
+    """
+    if run not in _TRIALS:
+        for old in list(_TRIALS):  # a long-lived (Ray) worker's earlier run is over
+            _release(old)
+        _TRIALS[run] = _TrialWorker(_make_env(task, image_size))
+    worker = _TRIALS[run]
+    skill = worker.skills.setdefault(label, skill)  # the first copy, whose policy is loaded
+    env = worker.env
+    env.reset(seed=seed)
+    try:
+        start = start_skill(env, skill_name, np.random.default_rng([7, seed]), noise)
+    except HandoverError:
+        return {"skipped": True}
+    torch.manual_seed(seed)
+    skill.run(env)
+    part = C.GEARS[start.gear].label
+    result = skill_outcome(SimTruth(env), skill_name, intended=part, held_before=part)
+    return {"success": bool(result.success), "note": result.note}
 
 
 def trials_table(trials: dict[str, SkillTrials], title: str, first_column: str = "skill") -> Any:
