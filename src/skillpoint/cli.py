@@ -357,6 +357,8 @@ def collect(
     task: TaskOpt = "gear-3-shuffled",
     image_size: Annotated[int, typer.Option(help="Policy camera size (square), pixels.")] = 96,
     noise_xy: Annotated[float, typer.Option(help="+- Move-target noise in x and y, metres.")] = 0.02,
+    workers: WorkersOpt = 1,
+    ray: RayOpt = None,
 ) -> None:
     """Record scripted-expert demonstrations into a zarr store (resumes an existing one)."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -376,7 +378,13 @@ def collect(
     columns = (TextColumn(f"collect {skill}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     with Progress(*columns) as progress:
         bar = progress.add_task(skill, total=episodes)
-        store = run_collect(out, config, on_episode=lambda n, total: progress.update(bar, completed=n))
+        store = run_collect(
+            out,
+            config,
+            on_episode=lambda n, total: progress.update(bar, completed=n),
+            workers=workers,
+            ray=ray,
+        )
         progress.update(bar, completed=store.n_episodes)
     typer.echo(f"{store.path}: {store.n_episodes} episodes, {store.n_steps} steps")
 
@@ -390,6 +398,8 @@ def eval_skill(
     noise_xy: Annotated[float, typer.Option(help="+- Move-target noise in x and y, metres.")] = 0.02,
     scripted: Annotated[bool, typer.Option(help="Also run the scripted expert on the same seeds.")] = True,
     out: Annotated[Path | None, typer.Option(help="Write per-seed results here (JSON).")] = None,
+    workers: WorkersOpt = 1,
+    ray: RayOpt = None,
 ) -> None:
     """Success of a learned primitive from the post-Move start distribution, beside the scripted expert."""
     import json
@@ -417,6 +427,8 @@ def eval_skill(
             noise=HandoverNoise(xy_m=noise_xy),
             image_size=image_size,
             on_trial=lambda *_: progress.advance(bar),
+            workers=workers,
+            ray=ray,
         )
     title = f"{skill}: held-out seeds from {HELD_OUT_SEED}, Move noise +-{noise_xy * 100:.1f} cm"
     Console().print(trials_table(results, title))
