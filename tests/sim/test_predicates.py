@@ -136,3 +136,64 @@ def test_task_success_fails_on_one_wrong_shaft_one_tip_or_one_held_gear():
     assert not P.task_success(on_tip, ASSIGNMENT)
     still_held = {**gears, "small": gear_at(*shaft("left"), C.PLATE_TOP_Z, held=True)}
     assert not P.task_success(still_held, ASSIGNMENT)
+
+
+# --- where a gear is, wrong shafts, free spots (hand-built states) ------------------------------
+
+
+def test_gear_location_says_shaft_table_held_or_loose():
+    assert P.gear_location(_seated("left")) == P.GearLocation("shaft", "left", seated=True)
+    x, y = shaft("middle")
+    on_tip = gear_at(x + 0.006, y, C.PLATE_TOP_Z + C.SHAFT_HEIGHT)
+    assert P.gear_location(on_tip) == P.GearLocation("shaft", "middle", seated=False)
+    assert P.gear_location(gear_at(0.05, -0.1, 0.0)) == P.GearLocation("table")
+    assert P.gear_location(gear_at(*shaft("left"), C.PLATE_TOP_Z, held=True)) == P.GearLocation("held")
+    # Flat on the plate 20 mm beside the middle shaft: neither on a shaft nor on the table.
+    assert P.gear_location(gear_at(x + 0.02, y, C.PLATE_TOP_Z)) == P.GearLocation("loose")
+
+
+def test_a_gear_on_a_wrong_shaft_is_named_and_fails_the_task():
+    gears = {"small": _seated("left"), "medium": _seated("right"), "large": gear_at(0.05, -0.1, 0.0)}
+    assert P.wrong_shafts(gears, ASSIGNMENT) == {"medium": "right"}
+    assert not P.task_success(gears, ASSIGNMENT)
+
+
+def test_a_gear_knocked_off_its_shaft_is_on_the_table_and_fails_the_task():
+    gears = {"small": _seated("left"), "medium": _seated("middle"), "large": gear_at(-0.1, -0.08, 0.0)}
+    assert P.gear_location(gears["large"]).place == "table"
+    assert P.wrong_shafts(gears, ASSIGNMENT) == {}
+    assert not P.task_success(gears, ASSIGNMENT)
+
+
+def test_a_swapped_pair_is_two_wrong_shafts():
+    gears = {"small": _seated("left"), "medium": _seated("right"), "large": _seated("middle")}
+    assert P.wrong_shafts(gears, ASSIGNMENT) == {"medium": "right", "large": "middle"}
+    assert not P.task_success(gears, ASSIGNMENT)
+    resting = {**gears, "large": gear_at(*shaft("middle"), C.PLATE_TOP_Z + 0.005)}  # jammed part-way
+    assert P.wrong_shafts(resting, ASSIGNMENT) == {"medium": "right", "large": "middle"}
+
+
+def test_a_gear_without_a_goal_left_on_a_shaft_fails_the_task():
+    gears = {"small": _seated("left"), "medium": _seated("middle")}
+    assert P.task_success(gears, {"small": "left"}) is False
+    assert P.task_success({"small": _seated("left")}, {"small": "left"}) is True
+
+
+# A spot at (0.0, -0.1): free when every gear's centre is at least its tip radius + 45 mm away
+# (SPOT_CLEARANCE_M = large tip 30 mm + 15 mm). Small gear tip 16 mm: 61 mm.
+SPOT = {"table spot A": (0.0, -0.1), "table spot B": (0.15, -0.1)}
+
+
+@pytest.mark.parametrize(
+    ("dx", "free"), [(0.0611, ("table spot A", "table spot B")), (0.0609, ("table spot B",))]
+)
+def test_a_spot_is_free_beyond_the_gear_radius_plus_45_mm(dx, free):
+    assert abs(C.SPOT_CLEARANCE_M - 0.045) < 1e-12
+    gears = {"small": gear_at(-dx, -0.1, 0.0)}
+    assert P.free_spots(SPOT, gears) == free
+
+
+def test_held_and_ignored_gears_do_not_take_a_spot():
+    assert P.free_spots(SPOT, {"small": gear_at(0.0, -0.1, 0.05, held=True)}) == tuple(SPOT)
+    assert P.free_spots(SPOT, {"small": gear_at(0.0, -0.1, 0.0)}, ignore="small") == tuple(SPOT)
+    assert P.free_spots(SPOT, {"small": gear_at(0.0, -0.1, 0.0)}) == ("table spot B",)

@@ -87,6 +87,15 @@ WORKSPACE_HIGH = (0.27, 0.22, 0.28)
 SPAWN_LOW = (-0.20, -0.17)
 SPAWN_HIGH = (0.20, 0.0)
 
+# Named free table spots (places to put a gear down), drawn per episode where no part is.
+SPOT_CLEARANCE_M = GEARS["large"].tip_radius + 0.015
+"""How far a table spot's centre stays from the rim of every part on the table, m: room for the largest
+gear (tip radius 30 mm) put down on it, with the 15 mm the fingers need between parts."""
+SPOT_SPACING_M = 2 * GEARS["large"].tip_radius + 0.015
+"""Least distance between two table spots, m: two large gears put down on them stay 15 mm apart."""
+SPOT_MASK_RADIUS_M = 0.008
+"""Radius of a table spot's disc in the part masks (the mask point-noise draws inside it), m."""
+
 # --- MJCF names --------------------------------------------------------------------------------
 GRIPPER_JOINTS = ("gripper_x", "gripper_y", "gripper_z", "gripper_yaw")
 FINGER_JOINTS = ("finger_left", "finger_right")

@@ -66,6 +66,12 @@ class EnvConfig:
         )
 
 
+SETTLE_SEATED_S = 0.2
+"""Extra simulated time at reset when gears start seated on shafts, s: they sink onto the plate by the
+contact penetration (~0.05 mm) and come to rest well within it."""
+SETTLE_TELEPORT_S = 0.3
+"""Simulated time after `GearAssemblyEnv.set_gear_pose`, s: a gear put on the table comes to rest."""
+
 # Force (N) and torque (N m) range of the wrist sensor; readings are clipped to it, like a real sensor.
 WRENCH_LIMIT = np.array([100.0, 100.0, 100.0, 10.0, 10.0, 10.0], dtype=np.float32)
 
@@ -128,8 +134,10 @@ class GearAssemblyEnv(gym.Env):
 
     ## Starting State
     Drawn from the seed (`skillpoint.sim.tasks.sample_layout`): gear poses on the table, the goal
-    assignment (for shuffled variants), colour and lighting jitter, the distractor's pose. The gripper
-    starts open at its home pose. ``options={"layout": EpisodeLayout}`` sets the layout explicitly.
+    assignment (for shuffled variants), colour and lighting jitter, the distractor's pose; in the
+    ``misplaced`` variant one or two gears start seated on other gears' goal shafts, and variants with
+    ``table_spots`` name free table places to put a gear down on (`table_spots`). The gripper starts
+    open at its home pose. ``options={"layout": EpisodeLayout}`` sets the layout explicitly.
 
     ## Episode End
     Terminates when every assigned gear is seated on its goal shaft and released
@@ -238,7 +246,9 @@ class GearAssemblyEnv(gym.Env):
         m.light_diffuse[self._ids.key_light] = self._base_light * layout.light_scale
         m.light_dir[self._ids.key_light] = layout.light_dir
         for key, (x, y, yaw) in layout.gear_poses.items():
-            self._set_free(d, self._ids.gear_qpos[key], (x, y, 0.0), yaw)
+            # A gear that starts on a shaft is centred on it with its bottom face on the plate top.
+            z = C.PLATE_TOP_Z if key in layout.initial_shafts else 0.0
+            self._set_free(d, self._ids.gear_qpos[key], (x, y, z), yaw)
         if self._ids.distractor_qpos is not None and layout.distractor_pose is not None:
             x, y, yaw = layout.distractor_pose
             self._set_free(d, self._ids.distractor_qpos, (x, y, 0.0), yaw)
@@ -249,6 +259,8 @@ class GearAssemblyEnv(gym.Env):
         mujoco.mj_forward(m, d)
         for _ in range(self._n_substeps):  # let contacts settle before the first observation
             mujoco.mj_step(m, d)
+        if layout.initial_shafts:  # seated gears settle onto the plate for a little longer
+            self._settle(SETTLE_SEATED_S)
         self._tare = self._raw_wrench()
         self._vlm_cache.clear()
         return self._observation(), self.task_info()
@@ -289,6 +301,30 @@ class GearAssemblyEnv(gym.Env):
     def _set_free(d: mujoco.MjData, adr: int, pos: tuple[float, float, float], yaw: float) -> None:
         d.qpos[adr : adr + 3] = pos
         d.qpos[adr + 3 : adr + 7] = _quat_z(yaw)
+
+    def _settle(self, duration_s: float) -> None:
+        """Simulate ``duration_s`` with the controls unchanged (no control step: set-ups only)."""
+        for _ in range(max(1, round(duration_s / self.model.opt.timestep))):
+            mujoco.mj_step(self.model, self.data)
+
+    def set_gear_pose(self, gear: str, pos: tuple[float, float, float], yaw_rad: float) -> None:
+        """Teleport a gear (privileged: set-ups and disturbances, not part of `skillpoint.types.Robot`).
+
+        The gear is put at ``pos`` (its frame: the centre of the bottom face) upright with ``yaw_rad``,
+        at rest, then the world settles for `SETTLE_TELEPORT_S` with the gripper's controls unchanged.
+
+        Args:
+            gear: a gear key of the task.
+            pos: (x, y, z) in metres; z = 0 lies it on the table, `constants.PLATE_TOP_Z` on a shaft.
+            yaw_rad: rotation about +z.
+        """
+        adr = self._ids.gear_qpos[gear]
+        dof = self.model.jnt_dofadr[self.model.joint(f"{C.gear_body(gear)}_free").id]
+        self._set_free(self.data, adr, pos, yaw_rad)
+        self.data.qvel[dof : dof + 6] = 0.0
+        mujoco.mj_forward(self.model, self.data)
+        self._settle(SETTLE_TELEPORT_S)
+        self._vlm_cache.pop("current", None)
 
     def _set_gripper(self, d: mujoco.MjData, pose: np.ndarray, opening: float) -> None:
         d.qpos[self._ids.arm_qpos] = pose
@@ -501,5 +537,11 @@ class GearAssemblyEnv(gym.Env):
         return tuple(C.GEARS[k].label for k in self.task.gears)
 
     def location_labels(self) -> tuple[str, ...]:
-        """Pointer names of the shafts."""
-        return tuple(C.shaft_label(s) for s in C.SHAFT_KEYS)
+        """Pointer names of the shafts, then of the episode's table spots (variants that have them)."""
+        spots = tuple(self.layout.table_spots) if self.layout is not None else ()
+        return (*(C.shaft_label(s) for s in C.SHAFT_KEYS), *spots)
+
+    def table_spots(self) -> dict[str, np.ndarray]:
+        """Spot label -> (3,) its point on the table top (z = 0); empty for variants without spots."""
+        assert self.layout is not None, "call reset() first"
+        return {label: np.array([x, y, 0.0]) for label, (x, y) in self.layout.table_spots.items()}

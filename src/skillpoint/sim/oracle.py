@@ -9,12 +9,16 @@ What the gripper holds has one definition, `SimTruth.held_part`: the gear both f
 the fingers are closed on something (`skillpoint.control.closed_on_part`, the robot-side reading).
 Skill outcomes, the agent's ``holding`` (which it takes from the outcome) and the ground-truth
 reasoner all go through it, so they cannot disagree.
+
+The ground-truth next step has one definition too, the pure `plan_next_step`: the ``oracle`` reasoner
+(`SimTruth.next_step_answer`) and the scripted expert's whole task (`ScriptedExpert.task`) follow it.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import Any
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
 
 import numpy as np
 
@@ -29,6 +33,67 @@ from skillpoint.types import DecisionContext, ImageName
 def gear_key(label: str) -> str | None:
     """The gear key of a part label (``"large gear"`` -> ``"large"``), or None."""
     return next((k for k, g in C.GEARS.items() if g.label == label), None)
+
+
+@dataclass(frozen=True)
+class PlannedStep:
+    """One ground-truth step (`plan_next_step`).
+
+    Attributes:
+        skill: pick, place, insert or done.
+        gear: the gear key it acts on (None for done).
+        target: insert: the shaft key; place: the table spot's label, or None when no spot is free.
+    """
+
+    skill: Literal["pick", "place", "insert", "done"]
+    gear: str | None = None
+    target: str | None = None
+
+
+def plan_next_step(
+    gears: Mapping[str, P.GearState],
+    assignment: Mapping[str, str],
+    held: str | None,
+    spots: Mapping[str, Sequence[float]] | None = None,
+) -> PlannedStep:
+    """The next step towards every gear seated on its goal, from where the gears are now (pure).
+
+    Holding a gear: insert it on its goal shaft if no other gear is on that shaft, else put it down on
+    the first free table spot (`predicates.free_spots`). Holding nothing, pick, largest first within
+    the first non-empty group of the gears not seated on their goal:
+
+    1. gears on a wrong shaft whose own goal is free (taken off, they go straight home);
+    2. gears on a wrong shaft (their goal is taken, as in a swapped pair: they go to the table);
+    3. gears whose goal shaft is free (no other gear on it);
+    4. the rest.
+
+    Nothing left to do: done. On a scene where nothing is on a wrong shaft this is the order the
+    scripted expert always used: the largest gear not seated, then its insert.
+
+    Args:
+        gears: gear key -> state.
+        assignment: gear key -> goal shaft key.
+        held: the gear key in the gripper (the caller's definition of holding), or None.
+        spots: table spot label -> (x, y[, z]); None or empty: the task has none.
+    """
+    where = {k: P.gear_location(st) for k, st in gears.items()}
+
+    def goal_free(key: str) -> bool:
+        goal = assignment[key]
+        return not any(w.place == "shaft" and w.shaft == goal for k, w in where.items() if k != key)
+
+    if held is not None:
+        if goal_free(held):
+            return PlannedStep("insert", held, assignment[held])
+        free = P.free_spots(spots or {}, gears, ignore=held)
+        return PlannedStep("place", held, free[0] if free else None)
+    todo = [k for k in assignment if not P.is_seated(gears[k], assignment[k])]
+    wrong = [k for k in todo if where[k].place == "shaft" and where[k].shaft != assignment[k]]
+    groups = ([k for k in wrong if goal_free(k)], wrong, [k for k in todo if goal_free(k)], todo)
+    for group in groups:
+        if group:
+            return PlannedStep("pick", max(group, key=lambda k: C.GEARS[k].tip_radius))
+    return PlannedStep("done")
 
 
 class SimTruth:
@@ -76,7 +141,7 @@ class SimTruth:
         return part_masks(self.env, image, tuple(labels) or None)
 
     def true_point(self, label: str) -> np.ndarray:
-        """(3,) where a named thing really is now: a gear's hub top or a shaft's tip."""
+        """(3,) where a named thing really is now: a gear's hub top, a shaft's tip, a table spot (z = 0)."""
         key = gear_key(label)
         if key is not None and key in self.env.task.gears:
             st = self.env.gear_states()[key]
@@ -84,6 +149,9 @@ class SimTruth:
         for shaft in C.SHAFT_KEYS:
             if C.shaft_label(shaft) == label:
                 return self.env.shaft_tip(shaft)
+        spots = self.env.table_spots()
+        if label in spots:
+            return spots[label]
         raise KeyError(f"nothing called {label!r} in this scene")
 
     def answer(self, context: DecisionContext) -> tuple[str, str | None, str | None]:
@@ -96,17 +164,20 @@ class SimTruth:
         Args:
             holding: the label of the part in the gripper, as the agent knows it (`held_label`).
 
-        Holding a gear: insert it on its goal shaft. Otherwise pick the largest gear not yet seated on
-        its goal shaft (the order the scripted expert uses); when all are seated: done.
+        `plan_next_step` on the true gear states: holding a gear, insert it on its goal shaft, or put
+        it down on a free table spot while another gear is on that shaft (without a free spot: insert,
+        which fails and says so). Otherwise pick the largest gear not seated on its goal, gears on a
+        wrong shaft first (the order the scripted expert uses); when all are seated: done.
         """
         env = self.env
         assert env.layout is not None, "call reset() first"
         held = gear_key(holding) if holding is not None else None
-        if held is not None:
-            return "insert", C.GEARS[held].label, C.shaft_label(env.layout.assignment[held])
-        info = env.task_info()
-        todo = [k for k, g in info["gears"].items() if not g["seated"]]
-        if not todo:
+        step = plan_next_step(env.gear_states(), env.layout.assignment, held, env.table_spots())
+        if step.skill == "done" or step.gear is None:
             return "done", None, None
-        gear = max(todo, key=lambda k: C.GEARS[k].tip_radius)
-        return "pick", C.GEARS[gear].label, None
+        label = C.GEARS[step.gear].label
+        if step.skill == "pick":
+            return "pick", label, None
+        if step.skill == "place" and step.target is not None:
+            return "place", label, step.target
+        return "insert", label, C.shaft_label(env.layout.assignment[step.gear])

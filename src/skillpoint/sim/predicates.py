@@ -4,13 +4,17 @@ A gear is *seated* on a shaft when its bore axis is within ``xy_tol_m`` of the s
 face is within ``z_tol_m`` of the plate top (fully down), and it is not tilted. A gear resting on a shaft's
 tip, or on the wrong shaft, is not seated on its goal. Thresholds follow Isaac Lab Factory (xy error
 < 2.5 mm) and allow 1.5 mm in height, about three times the contact penetration.
+
+`gear_location` says where a gear is (held, on which shaft, on the table, or loose somewhere else);
+`wrong_shafts` lists the gears left on a shaft that is not their goal, which `task_success` refuses.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -79,6 +83,96 @@ def on_table(gear: GearState, z_tol_m: float = Z_TOL_M) -> bool:
     return abs(gear.pos[2]) <= z_tol_m and tilt_rad(gear) <= TILT_TOL_RAD
 
 
+Place = Literal["held", "shaft", "table", "loose"]
+"""Where a gear is: in the gripper, on (or resting on) a shaft, lying on the table, or anywhere else
+(on the plate beside a shaft, on another part, tilted, falling)."""
+
+
+@dataclass(frozen=True)
+class GearLocation:
+    """Where one gear is (`gear_location`).
+
+    Attributes:
+        place: held, shaft, table or loose.
+        shaft: the shaft key when ``place`` is ``shaft``, else None.
+        seated: fully down on that shaft (`is_seated`); False when only resting on its tip or part-way.
+    """
+
+    place: Place
+    shaft: str | None = None
+    seated: bool = False
+
+
+def gear_location(gear: GearState) -> GearLocation:
+    """Where a gear is: held (whatever it touches), seated on a shaft, resting on one, on the table, loose.
+
+    A gear both pads touch is held, even while still on a shaft. Otherwise it is on the shaft it is
+    seated on, or the nearest one it rests on (`rests_on_top`: over the shaft within the largest gear's
+    radius, above the plate top), or on the table (`on_table`), or loose.
+    """
+    if is_held(gear):
+        return GearLocation("held")
+    for key in C.SHAFT_KEYS:
+        if is_seated(gear, key):
+            return GearLocation("shaft", key, seated=True)
+    resting = [k for k in C.SHAFT_KEYS if rests_on_top(gear, k)]
+    if resting:
+        nearest = min(resting, key=lambda k: float(np.linalg.norm(gear.pos[:2] - shaft_xy(k))))
+        return GearLocation("shaft", nearest)
+    if on_table(gear):
+        return GearLocation("table")
+    return GearLocation("loose")
+
+
+def wrong_shafts(gears: Mapping[str, GearState], assignment: Mapping[str, str]) -> dict[str, str]:
+    """Gear key -> the shaft it is seated or resting on, for every gear on a shaft that is not its goal.
+
+    A gear without a goal (not in ``assignment``) on any shaft counts too. Held gears are not on a shaft.
+    """
+    out = {}
+    for key, state in gears.items():
+        where = gear_location(state)
+        if where.place == "shaft" and where.shaft != assignment.get(key):
+            assert where.shaft is not None
+            out[key] = where.shaft
+    return out
+
+
 def task_success(gears: Mapping[str, GearState], assignment: Mapping[str, str]) -> bool:
-    """Every assigned gear is seated on its goal shaft and released."""
-    return all(is_seated(gears[g], s) and not is_held(gears[g]) for g, s in assignment.items())
+    """Every assigned gear is seated on its goal shaft and released, and no gear is on a wrong shaft.
+
+    With every gear of the scene assigned (all registered tasks), the second half follows from the first;
+    it is spelled out so that a gear without a goal left on a shaft is a failure too.
+    """
+    seated = all(is_seated(gears[g], s) and not is_held(gears[g]) for g, s in assignment.items())
+    return seated and not wrong_shafts(gears, assignment)
+
+
+def free_spots(
+    spots: Mapping[str, Sequence[float]],
+    gears: Mapping[str, GearState],
+    ignore: str | None = None,
+    clearance_m: float = C.SPOT_CLEARANCE_M,
+) -> tuple[str, ...]:
+    """The table spots no gear is on or near, in the order given.
+
+    A spot is free when its centre is at least a gear's tip radius plus ``clearance_m`` (room for the
+    largest gear and the fingers) from every gear but the held ones and ``ignore``. The distractor is
+    not a gear: spots are drawn clear of it at reset, and nothing moves it.
+
+    Args:
+        spots: spot label -> (x, y) or (x, y, z).
+        gears: gear key -> state.
+        ignore: a gear that does not count (the one about to be put down).
+        clearance_m: required distance from a gear's rim, metres.
+    """
+    out = []
+    for label, xy in spots.items():
+        centre = np.asarray(xy, float)[:2]
+        if all(
+            np.linalg.norm(st.pos[:2] - centre) >= C.GEARS[key].tip_radius + clearance_m
+            for key, st in gears.items()
+            if key != ignore and not is_held(st)
+        ):
+            out.append(label)
+    return tuple(out)

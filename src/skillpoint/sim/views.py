@@ -4,7 +4,8 @@
 shaft; ``object`` shows the parts alone in a row on a neutral backdrop (same intrinsics). Both are
 rendered from scratch copies of the state, never by moving the real one, and cached per episode.
 `ground_truth_points` projects where every part and shaft really is, for the ``oracle`` pointer and
-scene packs.
+scene packs. Table spots (variants with ``table_spots``) are named places on the table, not drawn: they
+have ground-truth pixels on the current and goal images and a small disc in `part_masks`.
 """
 
 from __future__ import annotations
@@ -74,9 +75,10 @@ def scene_images(env: GearAssemblyEnv) -> SceneImages:
 
 
 def ground_truth_points(env: GearAssemblyEnv) -> dict[ImageName, dict[str, tuple[float, float]]]:
-    """Pixel of every named part and shaft in each Stage-1 image (gear: hub top; shaft: tip).
+    """Pixel of every named part and place in each Stage-1 image (gear: hub top; shaft: tip; spot: table).
 
-    Projections of the true 3-D positions; occlusion is not checked.
+    Projections of the true 3-D positions; occlusion is not checked. Shafts and table spots are on the
+    current and goal images, gears on all three.
     """
     assert env.layout is not None, "call reset() first"
     cam = env.camera_model(C.SCENE_CAMERA)
@@ -87,7 +89,7 @@ def ground_truth_points(env: GearAssemblyEnv) -> dict[ImageName, dict[str, tuple
         uv, _ = cam.world_to_pixel(np.stack(list(points.values())))
         return {k: (float(u), float(v)) for k, (u, v) in zip(points, uv, strict=True)}
 
-    shafts = {C.shaft_label(s): env.shaft_tip(s) for s in C.SHAFT_KEYS}
+    shafts = {C.shaft_label(s): env.shaft_tip(s) for s in C.SHAFT_KEYS} | env.table_spots()
     current = {C.GEARS[k].label: st.pos + st.axis * C.GEAR_HEIGHT for k, st in states.items()}
     goal = {
         C.GEARS[k].label: np.array([*P.shaft_xy(s), C.PLATE_TOP_Z]) + lift
@@ -114,10 +116,29 @@ def _label_of_geom(env: GearAssemblyEnv) -> dict[int, str]:
     return out
 
 
+def spot_disc(env: GearAssemblyEnv, centre: np.ndarray, radius_m: float = C.SPOT_MASK_RADIUS_M) -> np.ndarray:
+    """(H, W) bool: the scene-camera pixels whose ray meets the table top within ``radius_m`` of ``centre``.
+
+    Every pixel's ray is intersected with the plane z = 0; what stands on the table in front of the
+    disc is not taken out (a spot is a place, and a gear put on it still marks it).
+    """
+    cam = env.camera_model(C.SCENE_CAMERA)
+    v, u = np.mgrid[0 : cam.height, 0 : cam.width]
+    uv = np.stack([u.ravel(), v.ravel()], axis=1).astype(float)  # (H*W, 2)
+    ray = cam.pixel_to_world(uv, 1.0) - cam.position  # (H*W, 3): the point at unit depth, minus the centre
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = -cam.position[2] / ray[:, 2]  # (H*W,) the depth where the ray meets z = 0
+    hit = cam.position + t[:, None] * ray  # (H*W, 3)
+    near = (t > 0) & (np.linalg.norm(hit[:, :2] - np.asarray(centre)[:2], axis=1) <= radius_m)
+    return near.reshape(cam.height, cam.width)
+
+
 def part_masks(
     env: GearAssemblyEnv, image: str, labels: tuple[str, ...] | None = None
 ) -> dict[str, np.ndarray]:
     """The visible mask of every part and shaft in one Stage-1 image (the simulator's segmentation).
+
+    Table spots (current and goal images) get the disc of `spot_disc` instead of a segment.
 
     Args:
         env: the environment.
@@ -140,4 +161,8 @@ def part_masks(
             continue
         hit = ids == geom
         masks[label] = masks[label] | hit if label in masks else hit
+    if image != "object":
+        for label, point in env.table_spots().items():
+            if labels is None or label in labels:
+                masks[label] = spot_disc(env, point)
     return masks
