@@ -1,0 +1,122 @@
+"""Disturbances (`skillpoint.sim.disturb`): what `disturb` says happened is what happened."""
+
+import dataclasses
+import re
+
+import numpy as np
+import pytest
+
+from skillpoint.control import drive
+from skillpoint.sim import constants as C
+from skillpoint.sim import predicates as P
+from skillpoint.sim.disturb import DisturbSchedule, disturb
+from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
+from skillpoint.sim.expert import OPEN, ScriptedExpert
+from skillpoint.sim.tasks import sample_layout
+
+AT = r"\((-?\d\.\d{3}), (-?\d\.\d{3})\) m$"
+
+
+@pytest.fixture
+def one_gear_env():
+    env = GearAssemblyEnv(EnvConfig(task="gear-1", scene_size=(64, 64), render_policy_cameras=False))
+    yield env
+    env.close()
+
+
+def _seated_medium(env, seed=0):
+    """Reset gear-1 with its medium gear already seated on its goal (the middle shaft)."""
+    layout = sample_layout(env.task, np.random.default_rng(seed))
+    poses = {"medium": (*P.shaft_xy("middle"), 0.3)}
+    seated = dataclasses.replace(layout, gear_poses=poses, initial_shafts={"medium": "middle"})
+    _, info = env.reset(seed=seed, options={"layout": seated})
+    assert info["is_success"]
+
+
+def test_a_seated_gear_is_knocked_off_onto_the_table_where_the_note_says(one_gear_env):
+    _seated_medium(one_gear_env)
+    note = disturb(one_gear_env, np.random.default_rng(0))
+    match = re.fullmatch(r"the medium gear was knocked off the middle shaft onto the table at " + AT, note)
+    assert match, note
+    state = one_gear_env.gear_states()["medium"]
+    np.testing.assert_allclose(state.pos[:2], [float(match[1]), float(match[2])], atol=0.001)
+    assert P.gear_location(state) == P.GearLocation("table")
+    assert one_gear_env.task_info()["is_success"] is False
+    lo, hi = np.asarray(C.SPAWN_LOW) + 0.023, np.asarray(C.SPAWN_HIGH) - 0.023  # medium tip radius 23 mm
+    assert np.all(lo <= state.pos[:2]) and np.all(state.pos[:2] <= hi)
+
+
+def test_a_table_gear_is_moved_to_another_free_place_on_the_table(one_gear_env):
+    one_gear_env.reset(seed=3)
+    before = one_gear_env.gear_states()["medium"].pos.copy()
+    note = disturb(one_gear_env, np.random.default_rng(1))
+    match = re.fullmatch(r"the medium gear was moved on the table from " + AT[:-3] + " to " + AT, note)
+    assert match, note
+    assert (float(match[1]), float(match[2])) == pytest.approx(tuple(before[:2]), abs=0.0006)
+    after = one_gear_env.gear_states()["medium"]
+    np.testing.assert_allclose(after.pos[:2], [float(match[3]), float(match[4])], atol=0.001)
+    assert np.linalg.norm(after.pos[:2] - before[:2]) >= 0.03
+    assert P.gear_location(after) == P.GearLocation("table")
+
+
+def test_a_held_gear_is_never_disturbed(one_gear_env):
+    one_gear_env.reset(seed=0)
+    expert = ScriptedExpert(one_gear_env)
+    drive(one_gear_env, expert.move_to(expert.pick_hover("medium"), grip=OPEN))
+    drive(one_gear_env, expert.pick("medium"))
+    assert one_gear_env.held_gear() == "medium"
+    held_at = one_gear_env.gear_states()["medium"].pos.copy()
+    assert disturb(one_gear_env, np.random.default_rng(0)) == ""
+    np.testing.assert_allclose(one_gear_env.gear_states()["medium"].pos, held_at, atol=0.0005)
+
+
+def test_disturbing_the_misplaced_variant_keeps_its_spots_free():
+    env = GearAssemblyEnv(
+        EnvConfig(task="gear-3-misplaced", scene_size=(64, 64), render_policy_cameras=False)
+    )
+    try:
+        for seed in (0, 2):
+            env.reset(seed=seed)
+            assert disturb(env, np.random.default_rng(seed)) != ""
+            assert P.free_spots(env.table_spots(), env.gear_states()) == tuple(env.table_spots())
+    finally:
+        env.close()
+
+
+def test_the_schedule_draws_its_iteration_from_the_seed_in_2_to_6():
+    drawn = {DisturbSchedule(seed).iterations for seed in range(30)}
+    assert drawn == {(2,), (3,), (4,), (5,), (6,)}  # 30 draws from 5 values: each comes up
+    assert DisturbSchedule(7).iterations == DisturbSchedule(7).iterations
+    two = DisturbSchedule(7, max_events=2).iterations
+    assert len(set(two)) == 2 and all(2 <= i <= 6 for i in two)
+    assert DisturbSchedule(7, max_events=0).iterations == ()
+
+
+def test_the_schedule_fires_once_at_its_iteration(one_gear_env):
+    one_gear_env.reset(seed=0)
+    schedule = DisturbSchedule(seed=0)
+    (due,) = schedule.iterations
+    notes = [schedule.maybe(one_gear_env, it) for it in range(8)]
+    assert [it for it, n in enumerate(notes) if n is not None] == [due]
+    assert notes[due].startswith("the medium gear was moved on the table")
+    assert [(e.iteration, e.note) for e in schedule.events] == [(due, notes[due])]
+
+
+def test_a_due_event_with_nothing_to_disturb_waits_for_the_next_iteration(one_gear_env):
+    one_gear_env.reset(seed=0)
+    expert = ScriptedExpert(one_gear_env)
+    drive(one_gear_env, expert.move_to(expert.pick_hover("medium"), grip=OPEN))
+    drive(one_gear_env, expert.pick("medium"))
+    schedule = DisturbSchedule(seed=0)
+    (due,) = schedule.iterations
+    assert schedule.maybe(one_gear_env, due) is None  # the only gear is held
+    drive(one_gear_env, expert.init())  # opens: the gear drops to the table
+    assert schedule.maybe(one_gear_env, due + 1) is not None
+    assert schedule.events[0].iteration == due + 1
+
+
+def test_the_schedule_rejects_impossible_settings():
+    with pytest.raises(ValueError, match="first_iteration"):
+        DisturbSchedule(0, first_iteration=5, last_iteration=4)
+    with pytest.raises(ValueError, match=r"max_events must be in \[0, 2\]"):
+        DisturbSchedule(0, max_events=3, first_iteration=2, last_iteration=3)
