@@ -3,6 +3,8 @@ import pytest
 
 from skillpoint.control import drive
 from skillpoint.sim import constants as C
+from skillpoint.sim.disturb import disturb
+from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.expert import CLOSE, OPEN, ScriptedExpert
 
 
@@ -56,3 +58,46 @@ def test_expert_solves_the_full_task(blind_env):
     info = blind_env.task_info()
     assert info["is_success"]
     assert np.all([g["seated"] for g in info["gears"].values()])
+
+
+@pytest.mark.parametrize(
+    ("seed", "skills"),
+    [
+        # seed 0: the small gear starts on the right shaft (the medium's goal); its own goal is free.
+        (0, ["pick", "insert", "pick", "insert", "pick", "insert", "done"]),
+        # seed 2: large and small swapped; the large is put down on a table spot first.
+        (2, ["pick", "place", "pick", "insert", "pick", "insert", "pick", "insert", "done"]),
+    ],
+)
+def test_expert_solves_both_misplaced_cases_through_the_actions(seed, skills):
+    env = GearAssemblyEnv(
+        EnvConfig(task="gear-3-misplaced", scene_size=(64, 64), render_policy_cameras=False)
+    )
+    try:
+        env.reset(seed=seed)
+        assert len(env.layout.initial_shafts) == (1 if seed == 0 else 2)
+        expert = ScriptedExpert(env)
+        plans = []
+        drive(env, expert.task(between=lambda _: plans.append(expert.plan())), max_steps=1200)
+        assert [p.skill for p in plans] == skills
+        if seed == 2:
+            assert plans[1].target == "table spot A"
+        assert env.task_info()["is_success"]
+    finally:
+        env.close()
+
+
+def test_expert_redoes_the_work_after_a_gear_is_knocked_off(blind_env):
+    blind_env.reset(seed=4)
+    expert = ScriptedExpert(blind_env)
+    notes = []
+
+    def knock_after_first_insert(index):
+        if index == 2:  # the large gear has just been inserted on the right shaft
+            assert blind_env.task_info()["gears"]["large"]["seated"]
+            notes.append(disturb(blind_env, np.random.default_rng(1)))  # draws "knock" first
+            assert not blind_env.task_info()["gears"]["large"]["seated"]
+
+    drive(blind_env, expert.task(between=knock_after_first_insert), max_steps=1200)
+    assert notes[0].startswith("the large gear was knocked off the right shaft")
+    assert blind_env.task_info()["is_success"]

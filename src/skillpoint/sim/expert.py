@@ -5,13 +5,16 @@ It reads privileged simulator state (gear and shaft poses) to choose waypoints, 
 every step, so it reacts to what really happens (a grasp that shifted the gear, a slow descent).
 
 Skills: `init`, `move_to` (the loop's Move), `pick(gear)`, `place(gear, xy)`, `insert(gear, shaft)`,
-and `task()` (the whole assembly). `run` steps the env through a skill and collects the transitions.
+and `task()` (the whole assembly, re-planned after every skill with `skillpoint.sim.oracle.plan_next_step`
+from where the gears really are: a gear on a wrong shaft is taken off first, and put down on a free
+table spot while its own goal is taken). `control.drive` steps the env through any of them.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -20,6 +23,7 @@ from skillpoint.control import CLOSE, OPEN, TRAVEL_Z
 from skillpoint.sim import constants as C
 from skillpoint.sim import predicates as P
 from skillpoint.sim.env import GearAssemblyEnv
+from skillpoint.sim.oracle import PlannedStep, plan_next_step
 
 
 @dataclass(frozen=True)
@@ -215,14 +219,47 @@ class ScriptedExpert:
         up[2] += 0.06
         yield from self._reach(up, OPEN, max_steps=15)
 
-    def task(self) -> Iterator[Action]:
-        """The whole assembly: every gear, largest first, picked and inserted on its goal shaft."""
+    def plan(self) -> PlannedStep:
+        """The next step from the current state (`plan_next_step`; held: what both pads touch)."""
+        env = self.env
+        assert env.layout is not None, "call env.reset() first"
+        return plan_next_step(env.gear_states(), env.layout.assignment, env.held_gear(), env.table_spots())
+
+    def run_step(self, step: PlannedStep) -> Iterator[Action]:
+        """One planned skill with the Move before it: pick, insert on a shaft, or place on a table spot."""
+        if step.gear is None or step.skill == "done":
+            return
+        if step.skill == "pick":
+            yield from self.move_to(self.pick_hover(step.gear), grip=OPEN)
+            yield from self.pick(step.gear)
+        elif step.skill == "insert":
+            assert step.target is not None
+            yield from self.move_to(self.insert_hover(step.target), grip=CLOSE)
+            yield from self.insert(step.gear, step.target)
+        elif step.skill == "place":
+            assert step.target is not None
+            yield from self.place(step.gear, self.env.table_spots()[step.target][:2])
+
+    def task(self, between: Callable[[int], Any] | None = None, max_skills: int = 16) -> Iterator[Action]:
+        """The whole assembly, re-planned from the current state before every skill.
+
+        ``init``, then `plan` and `run_step` until the plan says done (or a place finds no free table
+        spot, or ``max_skills`` skills ran), then ``init``. On a scene with nothing on a wrong shaft
+        and every skill succeeding these are the actions of the fixed plan: every gear, largest first,
+        picked and inserted on its goal shaft.
+
+        Args:
+            between: called with the 0-based skill index before each plan (e.g. a disturbance
+                schedule's ``lambda i: schedule.maybe(env, i)``); the plan reads the state after it.
+            max_skills: skill budget (a failed skill is planned again from what it left).
+        """
         assert self.env.layout is not None, "call env.reset() first"
         yield from self.init()
-        for gear in sorted(self.env.layout.assignment, key=lambda k: -C.GEARS[k].tip_radius):
-            shaft = self.env.layout.assignment[gear]
-            yield from self.move_to(self.pick_hover(gear), grip=OPEN)
-            yield from self.pick(gear)
-            yield from self.move_to(self.insert_hover(shaft), grip=CLOSE)
-            yield from self.insert(gear, shaft)
+        for index in range(max_skills):
+            if between is not None:
+                between(index)
+            step = self.plan()
+            if step.skill == "done" or (step.skill == "place" and step.target is None):
+                break
+            yield from self.run_step(step)
         yield from self.init()
