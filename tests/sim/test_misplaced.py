@@ -109,3 +109,17 @@ def test_the_oracle_answer_takes_a_swapped_gear_off_and_puts_it_down_on_a_spot(m
     # Holding either, its goal is taken by the other: put it down on the first free spot.
     assert truth.next_step_answer("large gear") == ("place", "large gear", "table spot A")
     assert truth.next_step_answer("small gear") == ("place", "small gear", "table spot A")
+
+
+def test_same_seed_same_misplaced_start_and_rollout(misplaced_env):
+    def rollout(seed):
+        misplaced_env.reset(seed=seed)
+        rng = np.random.default_rng(7)
+        for _ in range(5):
+            misplaced_env.step(rng.uniform(-1, 1, 5).astype(np.float32))
+        return misplaced_env.layout, misplaced_env.data.qpos.copy()
+
+    (layout_a, qpos_a), (layout_b, qpos_b) = rollout(5), rollout(5)
+    assert (layout_a.initial_shafts, layout_a.table_spots) == (layout_b.initial_shafts, layout_b.table_spots)
+    np.testing.assert_array_equal(qpos_a, qpos_b)
+    assert rollout(6)[0].table_spots != layout_a.table_spots
