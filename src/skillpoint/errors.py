@@ -62,6 +62,18 @@ class CheckpointError(SkillpointError):
     """A policy checkpoint is missing, corrupt or does not match the code that loads it."""
 
 
+class SimulationError(SkillpointError):
+    """The simulator went unstable or was given a non-finite action; the episode cannot go on.
+
+    Raised by `skillpoint.sim.env.GearAssemblyEnv.step` for a NaN or Inf in the action or in the state
+    after the step, or a MuJoCo warning (bad qpos/qvel/qacc/ctrl, ...) during it. The env must be reset.
+    """
+
+
+class PolicyError(SkillpointError):
+    """A learned policy produced a non-finite action (NaN or Inf); it is never sent to the robot."""
+
+
 class DatasetError(SkillpointError):
     """A demonstration store is missing, corrupt or inconsistent."""
 

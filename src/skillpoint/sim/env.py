@@ -12,7 +12,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from skillpoint.errors import SkillpointError
+from skillpoint.errors import SimulationError, SkillpointError
 from skillpoint.geometry import CameraModel
 from skillpoint.sim import constants as C
 from skillpoint.sim import predicates as P
@@ -166,6 +166,7 @@ class GearAssemblyEnv(gym.Env):
         self._target = np.zeros(4)
         self._grip_cmd = -1.0
         self._tare = np.zeros(6)
+        self._steps = 0
         self.layout: EpisodeLayout | None = None
         self.render_policy_cameras = self.config.render_policy_cameras
         """Render the policy cameras into observations (can be switched off for unrecorded set-up)."""
@@ -263,11 +264,26 @@ class GearAssemblyEnv(gym.Env):
             self._settle(SETTLE_SEATED_S)
         self._tare = self._raw_wrench()
         self._vlm_cache.clear()
+        self._steps = 0
         return self._observation(), self.task_info()
 
     def step(self, action: np.ndarray) -> tuple[dict, float, bool, bool, dict]:
-        """Apply one 10 Hz action (see the class docstring) and simulate until the next control tick."""
-        a = np.clip(np.asarray(action, dtype=np.float64).reshape(5), -1.0, 1.0)
+        """Apply one 10 Hz action (see the class docstring) and simulate until the next control tick.
+
+        Raises:
+            SimulationError: the action holds a NaN or Inf (nothing is applied), or the physics went
+                unstable during the step (a NaN or Inf in qpos or qvel, or a MuJoCo warning such as
+                bad qacc, after which MuJoCo has reset the state); reset the env to go on.
+        """
+        self._steps += 1  # this step's 1-based index since reset, for the errors
+        index = self._steps
+        a = np.asarray(action, dtype=np.float64).reshape(5)
+        if not np.isfinite(a).all():
+            raise SimulationError(
+                f"step {index}: the action {a.tolist()} holds a NaN or Inf; nothing was applied (the "
+                "policy or controller that sent it is at fault)"
+            )
+        a = np.clip(a, -1.0, 1.0)
         delta = np.concatenate([a[:3] * self.config.max_delta_m, [a[3] * self.config.max_delta_yaw_rad]])
         target = self._target + delta
         tcp = self.tcp_pose()
@@ -279,12 +295,45 @@ class GearAssemblyEnv(gym.Env):
         self._target = target
         self._grip_cmd = float(a[4])
         self._apply_ctrl()
+        warnings = self.data.warning.number.copy()  # (mjNWARNING,) counts; a few microseconds a step
         for _ in range(self._n_substeps):
             mujoco.mj_step(self.model, self.data)
+        self._check_stable(warnings, index)
         self._vlm_cache.pop("current", None)
         info = self.task_info()
         success = info["is_success"]
         return self._observation(), float(success), success, False, info
+
+    def _check_stable(self, warnings_before: np.ndarray, index: int) -> None:
+        """Raise `SimulationError` if MuJoCo warned during step ``index`` or the state is not finite."""
+        m, d = self.model, self.data
+        new = d.warning.number - warnings_before
+        if not new.any() and np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all():
+            return
+        W = mujoco.mjtWarning
+
+        def joint(i: int, qpos: bool) -> str:
+            j = np.searchsorted(m.jnt_qposadr, i, side="right") - 1 if qpos else m.dof_jntid[i]
+            return m.joint(int(j)).name
+
+        problems = []
+        for i in np.flatnonzero(new):
+            kind, info = W(int(i)), int(d.warning[i].lastinfo)  # lastinfo: the qpos, dof or actuator
+            at = {W.mjWARN_BADQPOS: "qpos", W.mjWARN_BADQVEL: "dof", W.mjWARN_BADQACC: "dof"}.get(kind)
+            where = f" at {joint(info, at == 'qpos')}" if at else ""
+            if kind == W.mjWARN_BADCTRL:
+                where = f" at {m.actuator(info).name}"
+            problems.append(f"MuJoCo warned {kind.name}{where} ({new[i]} time(s))")
+        for name, values in (("qpos", d.qpos), ("qvel", d.qvel)):
+            bad = np.flatnonzero(~np.isfinite(values))
+            if bad.size:
+                joints = sorted({joint(int(i), name == "qpos") for i in bad})
+                problems.append(f"{name} is not finite at {', '.join(joints)}")
+        raise SimulationError(
+            f"the simulation went unstable during step {index} (t={d.time:.2f} s): {'; '.join(problems)}; "
+            "reset the env to go on (MuJoCo may have reset the state already). If it recurs, check the "
+            "actions sent and the timestep and contact settings in the physics block of sim/scene.py"
+        )
 
     def render(self) -> np.ndarray | None:
         """The scene camera image (``render_mode="rgb_array"``)."""

@@ -10,8 +10,8 @@ from typing import Any
 import numpy as np
 
 from skillpoint.control import StepCallback
-from skillpoint.errors import CheckpointError
-from skillpoint.policy.view import policy_frame
+from skillpoint.errors import CheckpointError, PolicyError
+from skillpoint.policy.view import CAMERA_KEYS, policy_frame
 from skillpoint.skills.base import SkillRun, execute
 from skillpoint.skills.spec import get_skill_spec
 from skillpoint.types import Robot
@@ -46,16 +46,29 @@ class LearnedSkill:
         """Run the policy from the current state for the skill's step count.
 
         Each action is chosen from the observation the previous step returned (rendered once).
+
+        Raises:
+            CheckpointError: the checkpoint was trained at another policy-camera size than the robot's
+                cameras give (checked before the first action).
+            PolicyError: the policy output a NaN or Inf; that action is not sent to the robot.
         """
         spec = get_skill_spec(self.name)
         policy = self.policy
         policy.reset()
         latest = robot.policy_observation()
+        self._check_cameras(policy, latest)
         start = latest["ee_pose"].astype(np.float64)
 
         def actions() -> Iterator[np.ndarray]:
-            for _ in range(spec.steps):
+            for i in range(spec.steps):
                 action = np.asarray(policy.select_action(policy_frame(latest, start)), dtype=np.float32)
+                if not np.isfinite(action).all():
+                    raise PolicyError(
+                        f"the {self.name} policy ({self.checkpoint}) output the non-finite action "
+                        f"{action.tolist()} at step {i + 1} of {spec.steps}; it was not sent to the robot. "
+                        "Its weights or normalisation statistics hold a NaN or Inf (e.g. a diverged "
+                        "training: look for a NaN loss in its metrics.jsonl); retrain it"
+                    )
                 yield np.clip(action, -1.0, 1.0)
 
         def observed(step: dict[str, Any]) -> None:
@@ -65,6 +78,25 @@ class LearnedSkill:
                 on_step(step)
 
         return execute(robot, actions(), observed)
+
+    def _check_cameras(self, policy: Any, obs: dict[str, Any]) -> None:
+        """Refuse a checkpoint trained at another image size than the robot's policy cameras give.
+
+        The size is the policy's ``config.image_shape`` (H, W); a policy without one is not checked.
+        """
+        config = getattr(policy, "config", None)
+        shape = tuple(getattr(config, "image_shape", None) or ())
+        for key in getattr(config, "image_keys", CAMERA_KEYS) if shape else ():
+            got = tuple(np.shape(obs[key])[:2])
+            if got != shape:
+                (h, w), (gh, gw) = shape, got
+                raise CheckpointError(
+                    f"the {self.name} checkpoint {self.checkpoint} was trained on {w}x{h} camera images, "
+                    f"but the robot's {key} camera gives {gw}x{gh}; render the policy cameras at {w}x{h} "
+                    f"(EnvConfig.policy_size; `skillpoint run` and the benches take the size from the pick "
+                    f"checkpoint, so every skill's checkpoint must share it), or retrain this skill on "
+                    f"{gw}-px demonstrations (skillpoint collect --image-size {gw})"
+                )
 
 
 def learned_skills(
