@@ -36,3 +36,27 @@ def test_collect_refuses_to_mix_settings(tmp_path):
 def test_collect_config_validates():
     with pytest.raises(ConfigError, match="pick, place, insert, task"):
         CollectConfig(skill="grasp")  # type: ignore[arg-type]
+
+
+def test_an_episode_that_raises_ends_the_collection_and_keeps_the_episodes_before_it(tmp_path, monkeypatch):
+    from skillpoint.data import collect as module
+    from skillpoint.errors import SkillpointError
+
+    real, calls = module._episode, []
+
+    def episode(env, config, rng):
+        calls.append(1)
+        if len(calls) == 2:  # seed 1
+            raise ValueError("the expert fell over")
+        return real(env, config, rng)
+
+    monkeypatch.setattr(module, "_episode", episode)
+    out = tmp_path / "pick.zarr"
+    with pytest.raises(SkillpointError) as raised:
+        collect(out, CollectConfig(skill="pick", episodes=3, image_size=24))
+    assert str(raised.value) == (
+        f"the episode on seed 1 failed (ValueError: the expert fell over); the 1 episode(s) before it "
+        f"are in {out}, and a rerun tries seed 1 again"
+    )
+    assert len(calls) == 2  # nothing after the failed seed ran
+    assert DemoStore.open(out).episode_seeds.tolist() == [0]

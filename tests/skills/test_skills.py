@@ -109,3 +109,43 @@ def test_evaluation_noise_does_not_depend_on_the_rows_before(monkeypatch):
     evaluate.evaluate_skill("pick", {"b0": _NoiseRecorder(), "b": b}, episodes=2)
     assert a.draws == b.draws  # same seeds -> same sampling noise, whatever ran first
     assert a.draws[0] != a.draws[1]  # and each seed has its own
+
+
+class _Explodes:
+    """A stand-in skill that raises on the calls numbered in ``on`` (1-based)."""
+
+    def __init__(self, on: set[int]) -> None:
+        self.on, self.calls = on, 0
+
+    def run(self, env, on_step=None):
+        from skillpoint.skills.base import SkillRun
+
+        self.calls += 1
+        if self.calls in self.on:
+            raise RuntimeError("the policy gave NaN")
+        return SkillRun(steps=0)
+
+
+def test_a_trial_that_raises_is_a_failed_trial_and_a_row_of_only_errors_is_an_error(monkeypatch):
+    import skillpoint.skills.evaluate as evaluate
+    from skillpoint.errors import SkillpointError
+
+    monkeypatch.setattr(evaluate, "start_skill", lambda *args, **kwargs: SimpleNamespace(gear="small"))
+    monkeypatch.setattr(evaluate, "skill_outcome", lambda *args, **kwargs: SkillOutcome(True, "ok"))
+    results = evaluate.evaluate_skill("pick", {"flaky": _Explodes(on={2})}, episodes=3)
+    assert vars(results["flaky"]) == {
+        "name": "flaky",
+        "seeds": [100_000, 100_001, 100_002],
+        "success": [True, False, True],
+        "notes": ["ok", "error: RuntimeError: the policy gave NaN", "ok"],
+        "skipped": [],
+        "errors": [100_001],
+    }
+    with pytest.raises(SkillpointError) as raised:
+        evaluate.evaluate_skill(
+            "pick", {"ok": _Explodes(on=set()), "broken": _Explodes(on={1, 2})}, episodes=2
+        )
+    assert str(raised.value) == (
+        "every trial of 'broken' failed with an error; the first (seed 100000): "
+        "RuntimeError: the policy gave NaN"
+    )

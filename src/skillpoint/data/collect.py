@@ -240,8 +240,8 @@ def _commit(store: DemoStore, seed: int, result: dict[str, Any]) -> bool:
     """Write a successful candidate's steps to the store, step by step; False if it was not one."""
     if "error" in result:
         raise SkillpointError(
-            f"the episode on seed {seed} failed: {result['error']}; the store keeps the "
-            f"{store.n_episodes} episodes committed before it"
+            f"the episode on seed {seed} failed ({result['error']}); the {store.n_episodes} "
+            f"episode(s) before it are in {store.path}, and a rerun tries seed {seed} again"
         )
     if result["outcome"] != "success":
         return False

@@ -1,0 +1,144 @@
+"""Episodes, trials and candidate demonstrations on worker processes or Ray give the serial results.
+
+Each job seeds itself from its own seed, and the callers put the results back in seed order, so the
+comparisons here are exact: every logged field of `bench execute` but its wall time, every trial of
+`evaluate_skill`, every byte of a collected zarr store.
+"""
+
+import hashlib
+import json
+from pathlib import Path
+
+import pytest
+
+from skillpoint.agent import AgentConfig
+from skillpoint.bench.execute import ExecuteConfig, run_execute
+from skillpoint.bench.parallel import Job, run_jobs
+from skillpoint.data.collect import CollectConfig, collect
+from skillpoint.skills.evaluate import evaluate_skill
+from skillpoint.skills.handover import HandoverNoise
+from skillpoint.skills.scripted import ScriptedSkill
+
+# Points anywhere in the part's mask, 30 % of them missed, drawn per episode from its seed: the three
+# episodes go differently (iterations, how they end, invalid decisions), so a record put on the wrong
+# seed, or noise drawn from anything but the episode's seed, shows.
+SCRIPTED = "rule reasoner + scripted skills (upper bound) [oracle pointer, mask + miss 30%, segment locate]"
+EXECUTE = ExecuteConfig(
+    task="gear-1",
+    episodes=3,
+    scene_size=96,
+    noises=("mask+miss=0.3",),
+    agent=AgentConfig(max_iterations=5),
+)
+SEEDS = [100_000, 100_001, 100_002]
+
+
+def _episodes(out: Path) -> dict[tuple[str, int], dict]:
+    """(row, seed) -> the logged record without its wall time."""
+    records = map(json.loads, (out / "episodes.jsonl").read_text().splitlines())
+    return {(r["row"], r["seed"]): {k: v for k, v in r.items() if k != "wall_s"} for r in records}
+
+
+@pytest.fixture(scope="module")
+def serial_execute(tmp_path_factory) -> dict[tuple[str, int], dict]:
+    """The three scripted gear-1 episodes, run in this process (the reference)."""
+    out = tmp_path_factory.mktemp("serial")
+    run_execute(EXECUTE, out)
+    episodes = _episodes(out)
+    assert sorted(episodes) == [(SCRIPTED, s) for s in SEEDS]
+    outcomes = {
+        json.dumps({k: v for k, v in r.items() if k != "seed"}, sort_keys=True) for r in episodes.values()
+    }
+    assert len(outcomes) == 3  # no two episodes alike: the comparisons below can tell them apart
+    return episodes
+
+
+def test_bench_execute_on_two_workers_logs_what_a_serial_run_logs(tmp_path, serial_execute):
+    rows = run_execute(EXECUTE, tmp_path, workers=2)
+    assert _episodes(tmp_path) == serial_execute
+    assert [e["seed"] for e in rows[0].episodes] == SEEDS  # the table is in seed order, not finish order
+
+
+@pytest.mark.slow
+def test_bench_execute_on_a_local_ray_logs_what_a_serial_run_logs(tmp_path, serial_execute):
+    ray = pytest.importorskip("ray", reason="Ray is the optional extra: pip install 'skillpoint[ray]'")
+    try:
+        run_execute(EXECUTE, tmp_path, ray="local")  # starts a private local Ray instance
+        assert ray.is_initialized()
+    finally:
+        ray.shutdown()
+    assert _episodes(tmp_path) == serial_execute
+
+
+DIED = "its worker process died twice (killed, or out of memory); recorded as failed"
+
+
+def test_a_job_that_kills_its_worker_fails_after_one_retry_and_the_others_finish(tmp_path):
+    attempts = tmp_path / "attempts.txt"
+    jobs = [
+        Job("mocks.parallel_jobs:echo_or_die", {"key": k, "die": "b", "attempts": str(attempts)}, (k,))
+        for k in "abcd"
+    ]
+    results = {job.key[0]: result for job, result in run_jobs(jobs, workers=2)}
+    assert results == {"a": {"key": "a"}, "b": {"error": DIED}, "c": {"key": "c"}, "d": {"key": "d"}}
+    tried = attempts.read_text().split()
+    assert tried.count("b") == 2  # its first run and one retry, alone in a fresh worker
+    # a job in flight beside it when the pool broke runs once more (it cannot be told from the killer)
+    assert all(1 <= tried.count(k) <= 2 for k in "acd")
+
+
+def test_evaluate_skill_on_two_workers_gives_the_serial_trials():
+    # With +-3.5 cm of Move noise the scripted pick misses seed 100001 (no gear within its 3.5 cm
+    # reach) and grasps the small gear on seed 100002 (seen in a serial run): a result put back on
+    # the wrong seed, or a start state drawn from anything but the trial's seed, changes the rows.
+    kwargs = {"first_seed": 100_001, "noise": HandoverNoise(xy_m=0.035), "image_size": 32}
+    serial = evaluate_skill("pick", {"scripted": ScriptedSkill("pick")}, 2, **kwargs)
+    finished = []
+    parallel = evaluate_skill(
+        "pick",
+        {"scripted": ScriptedSkill("pick")},
+        2,
+        workers=2,
+        on_trial=lambda *trial: finished.append(trial),
+        **kwargs,
+    )
+    assert vars(serial["scripted"]) == {
+        "name": "scripted",
+        "seeds": [100_001, 100_002],
+        "success": [False, True],
+        "notes": ["the gripper closed on nothing: no part is held", "holding the small gear"],
+        "skipped": [],
+        "errors": [],
+    }
+    assert vars(parallel["scripted"]) == vars(serial["scripted"])
+    assert sorted(finished) == [("scripted", 100_001, False), ("scripted", 100_002, True)]
+
+
+def _files(store: Path) -> dict[str, str]:
+    """Every file of a store, relative path -> SHA-256 of its bytes."""
+    return {
+        str(p.relative_to(store)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(store.rglob("*"))
+        if p.is_file()
+    }
+
+
+def test_collect_on_two_workers_writes_the_serial_store_byte_for_byte_and_resumes(tmp_path):
+    # +-3.5 cm of Move noise: the expert's picks on seeds 0 and 1 fail (no gear within reach; seen in
+    # a serial run), seeds 2 and 3 succeed. The workers try seeds 0-1, then 2-3, and commit in order.
+    config = CollectConfig(skill="pick", episodes=2, image_size=32, noise=HandoverNoise(xy_m=0.035))
+    serial = collect(tmp_path / "serial.zarr", config)
+    assert serial.episode_seeds.tolist() == [2, 3]
+    progress = []
+    parallel = collect(
+        tmp_path / "parallel.zarr", config, workers=2, on_episode=lambda *p: progress.append(p)
+    )
+    assert parallel.episode_seeds.tolist() == [2, 3]
+    assert progress == [(1, 2), (2, 2)]
+    assert _files(tmp_path / "parallel.zarr") == _files(tmp_path / "serial.zarr")
+
+    # Resume: one episode serially (seed 2), then on workers up to two (seeds 3 and 4 tried, 3 kept).
+    collect(tmp_path / "resumed.zarr", CollectConfig(**{**vars(config), "episodes": 1}))
+    resumed = collect(tmp_path / "resumed.zarr", config, workers=2)
+    assert resumed.episode_seeds.tolist() == [2, 3]
+    assert _files(tmp_path / "resumed.zarr") == _files(tmp_path / "serial.zarr")
