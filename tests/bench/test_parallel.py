@@ -31,12 +31,24 @@ EXECUTE = ExecuteConfig(
     agent=AgentConfig(max_iterations=5),
 )
 SEEDS = [100_000, 100_001, 100_002]
+# +-3.5 cm of Move noise: the expert's picks on seeds 0 and 1 fail (no gear within its reach; seen in
+# a serial run), seeds 2 and 3 succeed.
+COLLECT = CollectConfig(skill="pick", episodes=2, image_size=32, noise=HandoverNoise(xy_m=0.035))
 
 
 def _episodes(out: Path) -> dict[tuple[str, int], dict]:
     """(row, seed) -> the logged record without its wall time."""
     records = map(json.loads, (out / "episodes.jsonl").read_text().splitlines())
     return {(r["row"], r["seed"]): {k: v for k, v in r.items() if k != "wall_s"} for r in records}
+
+
+def _files(store: Path) -> dict[str, str]:
+    """Every file of a store, relative path -> SHA-256 of its bytes."""
+    return {
+        str(p.relative_to(store)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(store.rglob("*"))
+        if p.is_file()
+    }
 
 
 @pytest.fixture(scope="module")
@@ -60,14 +72,19 @@ def test_bench_execute_on_two_workers_logs_what_a_serial_run_logs(tmp_path, seri
 
 
 @pytest.mark.slow
-def test_bench_execute_on_a_local_ray_logs_what_a_serial_run_logs(tmp_path, serial_execute):
+def test_bench_execute_and_collect_on_a_local_ray_give_the_serial_results(tmp_path, serial_execute):
     ray = pytest.importorskip("ray", reason="Ray is the optional extra: pip install 'skillpoint[ray]'")
+    serial = collect(tmp_path / "serial.zarr", COLLECT)
     try:
-        run_execute(EXECUTE, tmp_path, ray="local")  # starts a private local Ray instance
+        run_execute(EXECUTE, tmp_path / "execute", ray="local")  # starts a private local Ray instance
         assert ray.is_initialized()
+        # each candidate seed is a Ray task; Ray returns the steps, this process commits them
+        on_ray = collect(tmp_path / "ray.zarr", COLLECT, ray="local")
     finally:
         ray.shutdown()
-    assert _episodes(tmp_path) == serial_execute
+    assert _episodes(tmp_path / "execute") == serial_execute
+    assert on_ray.episode_seeds.tolist() == serial.episode_seeds.tolist() == [2, 3]
+    assert _files(tmp_path / "ray.zarr") == _files(tmp_path / "serial.zarr")
 
 
 DIED = "its worker process died twice (killed, or out of memory); recorded as failed"
@@ -114,19 +131,9 @@ def test_evaluate_skill_on_two_workers_gives_the_serial_trials():
     assert sorted(finished) == [("scripted", 100_001, False), ("scripted", 100_002, True)]
 
 
-def _files(store: Path) -> dict[str, str]:
-    """Every file of a store, relative path -> SHA-256 of its bytes."""
-    return {
-        str(p.relative_to(store)): hashlib.sha256(p.read_bytes()).hexdigest()
-        for p in sorted(store.rglob("*"))
-        if p.is_file()
-    }
-
-
 def test_collect_on_two_workers_writes_the_serial_store_byte_for_byte_and_resumes(tmp_path):
-    # +-3.5 cm of Move noise: the expert's picks on seeds 0 and 1 fail (no gear within reach; seen in
-    # a serial run), seeds 2 and 3 succeed. The workers try seeds 0-1, then 2-3, and commit in order.
-    config = CollectConfig(skill="pick", episodes=2, image_size=32, noise=HandoverNoise(xy_m=0.035))
+    # The workers try seeds 0-1 (both fail), then 2-3, and commit in seed order.
+    config = COLLECT
     serial = collect(tmp_path / "serial.zarr", config)
     assert serial.episode_seeds.tolist() == [2, 3]
     progress = []

@@ -10,11 +10,14 @@ jobs finish:
   flight. A worker that dies (killed, out of memory) breaks the pool; the jobs that were running
   are run again, one at a time, each in a fresh single-worker pool, so only the job that kills its
   worker again is recorded as failed (retried once), with the error.
-- ``ray="ADDRESS"`` (or ``"auto"``, or ``$RAY_ADDRESS``): Ray tasks on an existing cluster (the
-  optional extra ``skillpoint[ray]``); a task whose worker dies is retried once by Ray, then failed.
+- ``ray="ADDRESS"`` (or ``"auto"``, a cluster already running on this machine, or ``$RAY_ADDRESS``):
+  Ray tasks on that cluster; ``ray="local"`` starts a private Ray instance in this process (every
+  core) instead. Ray is the optional extra ``skillpoint[ray]``; a task whose worker dies is retried
+  once by Ray, then failed. A Ray already initialised in this process is used as it is.
 
 A job that raises returns ``{"error": "..."}`` instead of a result, so one bad episode never stops
-a bench.
+a bench. A caller that stops reading early (closes the generator) cancels the jobs not started; on a
+local pool the jobs already running finish in the background and are dropped.
 """
 
 from __future__ import annotations
@@ -125,17 +128,25 @@ def _ray(jobs: list[Job], address: str) -> Iterator[tuple[Job, dict[str, Any]]]:
         try:
             ray.init(address=address, include_dashboard=False, log_to_driver=False)
         except (ConnectionError, ValueError, RuntimeError) as exc:
-            raise ConfigError(f"cannot connect to the Ray cluster at {address!r} ({exc})") from None
+            raise ConfigError(
+                f"cannot connect to the Ray cluster at {address!r} ({exc}); start one with "
+                "'ray start --head' (then --ray auto), or use --ray local for a private one"
+            ) from None
     remote = ray.remote(num_cpus=1, max_retries=1)(_ray_call)
     pending = {remote.remote(job): job for job in jobs}
-    while pending:
-        done, _ = ray.wait(list(pending), num_returns=1)
-        for ref in done:
-            job = pending.pop(ref)
-            try:
-                yield job, ray.get(ref)
-            except Exception as exc:  # a worker that died twice: this job failed
-                yield job, {"error": f"Ray task failed after a retry: {type(exc).__name__}: {exc}"}
+    try:
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            for ref in done:
+                job = pending.pop(ref)
+                try:
+                    result = ray.get(ref)
+                except Exception as exc:  # a worker that died twice: this job failed
+                    result = {"error": f"Ray task failed after a retry: {type(exc).__name__}: {exc}"}
+                yield job, result
+    finally:  # the caller stopped early (or failed): the cluster need not finish the rest
+        for ref in pending:
+            ray.cancel(ref)
 
 
 def _ray_call(job: Job) -> dict[str, Any]:
@@ -151,7 +162,8 @@ def run_jobs(
     Args:
         jobs: the jobs.
         workers: local processes (1: in this process).
-        ray: a Ray cluster address (``auto`` for a local one); overrides ``workers``.
+        ray: a Ray cluster address (``auto``: the one running on this machine; ``local``: start a
+            private one here); overrides ``workers``.
 
     Raises:
         ConfigError: ``workers`` < 1, or the Ray cluster cannot be reached.
