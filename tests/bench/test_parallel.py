@@ -104,6 +104,21 @@ def test_a_job_that_kills_its_worker_fails_after_one_retry_and_the_others_finish
     assert all(1 <= tried.count(k) <= 2 for k in "acd")
 
 
+def test_a_job_runs_on_one_torch_thread_in_this_process_too_and_the_threads_come_back():
+    # A policy's actions differ in the last bits between 1 and 2 threads; serial and parallel runs
+    # agree only if every job, wherever it runs, has one.
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        results = [r for _, r in run_jobs([Job("mocks.parallel_jobs:torch_threads")] * 2, workers=1)]
+        assert results == [{"threads": 1}, {"threads": 1}]
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
+
+
 def test_evaluate_skill_on_two_workers_gives_the_serial_trials():
     # With +-3.5 cm of Move noise the scripted pick misses seed 100001 (no gear within its 3.5 cm
     # reach) and grasps the small gear on seed 100002 (seen in a serial run): a result put back on

@@ -15,3 +15,10 @@ def echo_or_die(key: str, die: str, attempts: str) -> dict[str, str]:
     if key == die:
         os._exit(1)
     return {"key": key}
+
+
+def torch_threads() -> dict[str, int]:
+    """The number of torch threads the job runs on."""
+    import torch
+
+    return {"threads": torch.get_num_threads()}

@@ -50,14 +50,27 @@ class Job:
 
 
 def _call(job: Job) -> dict[str, Any]:
-    """Run a job; an exception becomes ``{"error": ...}``."""
+    """Run a job on one torch thread, wherever it runs; an exception becomes ``{"error": ...}``.
+
+    One thread in this process too (``workers=1``), not only in the workers: a CPU convolution or
+    matrix product sums in another order on another number of threads, and a policy's actions then
+    differ in the last bits (measured: 1.4e-6 between 1 and 2 threads on the demo's pick policy),
+    which a contact-rich rollout can turn into another outcome. So a job's result depends on its
+    arguments only, not on the worker count or the machine's cores.
+    """
     module, _, name = job.fn.partition(":")
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
     try:
         return dict(getattr(importlib.import_module(module), name)(**job.args))
     except Exception as exc:  # one failed job must not stop the others
         from skillpoint.vlm.secrets import scrub_env
 
         return {"error": scrub_env(f"{type(exc).__name__}: {exc}")}
+    finally:
+        torch.set_num_threads(threads)
 
 
 def _init_worker() -> None:
