@@ -1,11 +1,12 @@
 """Learned vs scripted success per primitive, from the post-Move start distribution, on held-out seeds.
 
-    python benchmarks/skills.py --episodes 50 --out artifacts/bench-skills
+    python benchmarks/skills.py --episodes 50 --out artifacts/bench-skills [--workers 2 | --ray local]
 
 For each primitive: record demonstrations with the scripted expert (seeds 0..), train the default
 skill policy, and run it on held-out seeds (100000..) beside the scripted expert on the same seeds
 and start states. Rows: 10 demonstrations x 500 steps (the paper's budget) and 50 x 2000. Data and
 checkpoints are cached under --out, so a re-run only evaluates. Prints k/n with Wilson 95 % intervals.
+Collection and evaluation run on --workers local processes or on Ray (--ray), with the same results.
 """
 
 from __future__ import annotations
@@ -36,6 +37,8 @@ def main() -> None:
     parser.add_argument("--budgets", nargs="+", default=[f"{d}x{s}" for d, s in BUDGETS], help="DEMOSxSTEPS")
     parser.add_argument("--out", type=Path, default=Path("artifacts/bench-skills"))
     parser.add_argument("--threads", type=int, default=0, help="torch threads for training (0: all cores)")
+    parser.add_argument("--workers", type=int, default=1, help="episodes and trials run at once, locally")
+    parser.add_argument("--ray", default=None, help="Ray cluster for them: ADDRESS, auto, or local")
     args = parser.parse_args()
     console = Console()
     results: dict[str, dict] = {}
@@ -44,7 +47,10 @@ def main() -> None:
         for budget in args.budgets:
             demos, steps = (int(x) for x in budget.split("x"))
             data = collect(
-                args.out / "data" / f"{skill}-{demos}.zarr", CollectConfig(skill=skill, episodes=demos)
+                args.out / "data" / f"{skill}-{demos}.zarr",
+                CollectConfig(skill=skill, episodes=demos),
+                workers=args.workers,
+                ray=args.ray,
             )
             t = time.perf_counter()
             ckpt = train_policy(
@@ -54,7 +60,7 @@ def main() -> None:
             )
             console.print(f"{skill}: {demos} demos x {steps} steps ready ({time.perf_counter() - t:.0f} s)")
             rows[f"learned, {demos} demos x {steps} steps"] = LearnedSkill(skill, ckpt)
-        trials = evaluate_skill(skill, rows, args.episodes)  # type: ignore[arg-type]
+        trials = evaluate_skill(skill, rows, args.episodes, workers=args.workers, ray=args.ray)  # type: ignore[arg-type]
         results[skill] = {label: dataclasses.asdict(t) for label, t in trials.items()}
         title = f"{skill}: held-out seeds {HELD_OUT_SEED}..{HELD_OUT_SEED + args.episodes - 1}"
         console.print(trials_table(trials, title, first_column="skill"))
