@@ -176,3 +176,57 @@ def test_a_wrong_gear_grasp_is_a_failed_pick_that_names_the_gear_held():
         assert reasoner.contexts[1].history[0].note == first.error
     finally:
         env.close()
+
+
+def test_the_loop_notices_a_knocked_off_gear_from_the_images_and_redoes_it():
+    """After the medium gear is seated, a disturbance knocks it onto the table; nothing tells the
+    reasoner, yet the rule baseline (with 8 px pointing error) sees it and inserts it again."""
+    from skillpoint.sim.disturb import disturb
+
+    env = GearAssemblyEnv(EnvConfig(task="gear-1", scene_size=(512, 512), render_policy_cameras=False))
+    try:
+        env.reset(seed=3)
+        stages = build_stages(StageOptions(point_noise="8"), SimTruth(env), seed=3)
+        rng = np.random.default_rng(0)
+        notes = []
+
+        def events(iteration):
+            if iteration == 2 and not notes:  # after pick + insert
+                notes.append(disturb(env, rng))
+                return notes[-1]
+            return None
+
+        agent = AssemblyAgent(
+            env, stages.pointer, stages.reasoner, load_skills("scripted"), locate=stages.locate, events=events
+        )
+        result = agent.run()
+    finally:
+        env.close()
+    assert notes == [notes[0]] and notes[0].startswith("the medium gear was knocked off the middle shaft")
+    assert [(s.decision.skill, s.outcome) for s in result.steps] == [
+        ("pick", "success"),
+        ("insert", "success"),
+        ("pick", "success"),
+        ("insert", "success"),
+        ("done", "skipped"),
+    ]
+    assert "knocked off" in result.steps[2].decision.rationale
+    assert result.success
+
+
+def test_a_misplaced_gear_on_a_swapped_pair_is_put_down_on_a_table_spot_and_the_task_finishes():
+    env = GearAssemblyEnv(
+        EnvConfig(task="gear-3-misplaced", scene_size=(256, 256), render_policy_cameras=False)
+    )
+    try:
+        env.reset(seed=2)  # a swapped pair (small and large on each other's shafts)
+        assert len(env.layout.initial_shafts) == 2
+        stages = build_stages(StageOptions(), SimTruth(env), seed=2)
+        result = AssemblyAgent(
+            env, stages.pointer, stages.reasoner, load_skills("scripted"), locate=stages.locate
+        ).run()
+    finally:
+        env.close()
+    skills = [s.decision.skill for s in result.steps]
+    assert skills[:2] == ["pick", "place"] and result.steps[1].target_label.startswith("table spot")
+    assert result.success and skills[-1] == "done" and "place" not in skills[2:]

@@ -19,22 +19,21 @@ that a bench keeps the trials it finished.
 | many brace groups, then the answer | exit 0, the answer | as above | as above |
 | NaN in a point list (`--pointer openai`) | exit 0; only the NaN point is missing (`decision.json` `missing`); 3 pointing calls + 1 reasoning call | exit 0; the NaN part missing on each image, `done` | exit 0; 2 trials per column |
 | 400 echoing the Authorization header | exit 2, `error: ... rejected the request ... (400): ... Bearer [redacted]`; nothing written | exit 0, `[1] - invalid: model server unavailable: <message>`, ended by error, the trace kept | exit 1; the openai column "unavailable" with the message, its second trial skipped, the rule column's 2 trials kept |
-| connection closed after the headers | exit 2, "the reply was cut off mid-body ... after 3 attempt(s)" | exit 0, ended by error | exit 1, column unavailable, rule trials kept |
-| 401 | exit 2, "refused the credentials (401: ...); set SKILLPOINT_FAULT_KEY to a valid key", 1 request | exit 0, ended by error | exit 1, column unavailable |
-| 403 | exit 2, "denied access to 'gpt-5-mini' (403: ...)", 1 request | exit 0, ended by error | exit 1, column unavailable |
-| 404 model not found | exit 2, "has no model 'gpt-5-mini' ... check --model, and that --base-url ends in /v1" | exit 0, ended by error | exit 1, column unavailable |
-| 429 with retry-after | exit 2, "HTTP 429 (rate limited, retry-after 0.2 s: ...) after 3 attempt(s)" | exit 0, ended by error | exit 1, column unavailable |
-| 500 | exit 2, "HTTP 500 (...) after 3 attempt(s); the server keeps failing" | exit 0, ended by error | exit 1, column unavailable |
-| 502 with an HTML body | exit 2, "HTTP 502 (502 Bad Gateway) after 3 attempt(s); a gateway or proxy ..." | exit 0, ended by error | exit 1, column unavailable |
-| timeout | exit 2, "no answer within 0.3 s after 3 attempt(s); raise --timeout" | exit 0, ended by error | exit 1, column unavailable |
-| malformed JSON body | exit 2, "sent a body that is not JSON (it starts: ...)", 1 request | exit 0, ended by error | exit 1, column unavailable |
-| empty body | exit 2, "sent an empty body; is --base-url an OpenAI-compatible /v1 root?" | exit 0, ended by error | exit 1, column unavailable |
-| TLS error (https to a plain-HTTP server) | exit 2, "the TLS handshake failed (SSLError: ...)", no request | exit 0, ended by error | exit 1, column unavailable |
+| connection closed after the headers | exit 2, "the reply was cut off mid-body ... after 3 attempt(s)" | exit 1, ended by error | exit 1, column unavailable, rule trials kept |
+| 401 | exit 2, "refused the credentials (401: ...); set SKILLPOINT_FAULT_KEY to a valid key", 1 request | exit 1, ended by error | exit 1, column unavailable |
+| 403 | exit 2, "denied access to 'gpt-5-mini' (403: ...)", 1 request | exit 1, ended by error | exit 1, column unavailable |
+| 404 model not found | exit 2, "has no model 'gpt-5-mini' ... check --model, and that --base-url ends in /v1" | exit 1, ended by error | exit 1, column unavailable |
+| 429 with retry-after | exit 2, "HTTP 429 (rate limited, retry-after 0.2 s: ...) after 3 attempt(s)" | exit 1, ended by error | exit 1, column unavailable |
+| 500 | exit 2, "HTTP 500 (...) after 3 attempt(s); the server keeps failing" | exit 1, ended by error | exit 1, column unavailable |
+| 502 with an HTML body | exit 2, "HTTP 502 (502 Bad Gateway) after 3 attempt(s); a gateway or proxy ..." | exit 1, ended by error | exit 1, column unavailable |
+| timeout | exit 2, "no answer within 0.3 s after 3 attempt(s); raise --timeout" | exit 1, ended by error | exit 1, column unavailable |
+| malformed JSON body | exit 2, "sent a body that is not JSON (it starts: ...)", 1 request | exit 1, ended by error | exit 1, column unavailable |
+| empty body | exit 2, "sent an empty body; is --base-url an OpenAI-compatible /v1 root?" | exit 1, ended by error | exit 1, column unavailable |
+| TLS error (https to a plain-HTTP server) | exit 2, "the TLS handshake failed (SSLError: ...)", no request | exit 1, ended by error | exit 1, column unavailable |
 
-Retries: the commands have ``--timeout`` but no option for `VLMConfig.max_retries` (2) or
-`VLMConfig.backoff_s` (1 s, doubling): a retried fault waits 1 s and 2 s per decision through any
-command. These tests replace the client's ``time.sleep`` with a recorder and check the waits it asked
-for, so the file runs in seconds instead of ~45 s of sleeping.
+Retries: by default (``--max-retries 2 --backoff-s 1``) a retried fault waits 1 s and 2 s per
+decision through any command. These tests replace the client's ``time.sleep`` with a recorder and
+check the waits it asked for, so the file runs in seconds instead of ~45 s of sleeping.
 """
 
 import json
@@ -228,7 +227,8 @@ def _decide(name, fault, code, out, err, out_dir, message, requests, per_decisio
 
 def _run(name, fault, code, out, err, out_dir, message, requests, per_decision):
     assert requests == per_decision
-    assert code == 0, err  # the run itself finished: its trace says how the episode ended
+    # the run finished and its trace says how the episode ended; an episode the server ended exits 1
+    assert code == (1 if fault.error is BackendUnavailableError else 0), err
     step = json.loads((out_dir / "steps" / "000" / "decision.json").read_text())
     episode = json.loads((out_dir / "episode.json").read_text())
     rows = json.loads((out_dir / "steps" / "000" / "responses.json").read_text())

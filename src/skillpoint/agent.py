@@ -18,7 +18,7 @@ the reasoners' context and the ground-truth reasoner share one truth.
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol
@@ -79,8 +79,10 @@ class AgentConfig:
 class Judge(Protocol):
     """Says whether a skill worked and what the gripper holds (`skillpoint.skills.outcome.SimJudge`)."""
 
-    def skill_outcome(self, skill: str, intended: str | None, held_before: str | None) -> SkillOutcome:
-        """The outcome of ``skill`` that was meant to act on ``intended`` while holding ``held_before``."""
+    def skill_outcome(
+        self, skill: str, intended: str | None, held_before: str | None, target: str | None = None
+    ) -> SkillOutcome:
+        """The outcome of ``skill`` meant to act on ``intended`` (at ``target``), holding ``held_before``."""
         ...
 
     def task_status(self) -> tuple[bool, dict[str, bool]]:
@@ -101,6 +103,7 @@ class IterationTrace:
         decision: Stage 2's answer (None when it failed).
         attempts: raw model texts of a failed decision.
         failed_calls: the model calls of a failed decision.
+        event: what the world did to the scene before this iteration (a disturbance), if anything.
         record: the step record (outcome, target, timings, tokens).
         trajectory: (T, 4) tool-centre-point poses during Move and the skill.
     """
@@ -113,6 +116,7 @@ class IterationTrace:
     decision: Decision | None = None
     attempts: tuple[str, ...] = ()
     failed_calls: tuple[ModelCall, ...] = ()
+    event: str | None = None
     record: StepRecord | None = None
     trajectory: list[np.ndarray] = field(default_factory=list)
 
@@ -184,6 +188,9 @@ class AssemblyAgent:
         recorder: receives every artefact as it is produced.
         judge: skill outcomes and task status; None: the simulator's checks (the robot must be the
             simulator then).
+        events: called with the iteration index before each iteration; may change the world (a
+            disturbance: a seated gear knocked off) and returns what it did, which goes to the trace
+            (not to the reasoner: the loop has to notice it from the images).
     """
 
     def __init__(
@@ -196,6 +203,7 @@ class AssemblyAgent:
         locate: LocateFn | None = None,
         recorder: Recorder | None = None,
         judge: Judge | None = None,
+        events: Callable[[int], str | None] | None = None,
     ) -> None:
         from skillpoint.skills.outcome import sim_judge
 
@@ -208,6 +216,7 @@ class AssemblyAgent:
         self._surface = depth_locate(self.config.depth_window_px)
         self.recorder = recorder
         self.judge = judge or sim_judge(robot)
+        self.events = events
         self.history: list[HistoryEntry] = []
         self.holding: str | None = None
         self._steps: list[StepRecord] = []
@@ -249,10 +258,14 @@ class AssemblyAgent:
         for it in range(self.config.max_iterations):
             step = _Iteration(it)
             try:
+                if self.events is not None:
+                    step.trace.event = self.events(it) or None
                 ended = self._iteration(step)
             except BackendUnavailableError as exc:
                 # The model server is gone: stop, keeping everything recorded so far.
                 step.trace.failed_calls = tuple(exc.calls)
+                if step.trace.scene is not None and not step.trace.prompt:
+                    step.trace.prompt = render_prompt(step.trace.scene, self._context())
                 self._finish(step, "invalid", f"model server unavailable: {exc}")
                 ended = "error"
             except SkillpointError as exc:
@@ -278,6 +291,7 @@ class AssemblyAgent:
             locations=self.robot.location_labels(),
             holding=self.holding,
             history=tuple(self.history),
+            spots=self.robot.spot_labels(),
         )
 
     def _finish(
@@ -374,7 +388,8 @@ class AssemblyAgent:
             skill.run(self.robot, on_step=self._on_step(trace))
         intended = step.object_label if decision.skill == "pick" else self.holding
         moved = self.holding
-        outcome = self.judge.skill_outcome(decision.skill, intended, self.holding)
+        target = step.target_label if decision.skill == "place" else None
+        outcome = self.judge.skill_outcome(decision.skill, intended, self.holding, target)
         self.holding = outcome.holding
         if decision.skill != "pick":
             step.object_label = moved  # the part a place or insert moved is the one that was held

@@ -443,6 +443,13 @@ SkillsOpt = Annotated[
     str, typer.Option(help="scripted | learned:DIR (checkpoints DIR/pick, DIR/insert, DIR/place).")
 ]
 SceneSizeOpt = Annotated[int, typer.Option(help="Scene camera size (the VLM images), pixels.")]
+DisturbOpt = Annotated[
+    int,
+    typer.Option(
+        help="Seeded disturbances between iterations (a seated gear knocked off, a table gear moved): "
+        "how many per episode; the loop must notice them from the images and redo the work."
+    ),
+]
 
 
 @app.command()
@@ -457,6 +464,7 @@ def run(
     skills: SkillsOpt = "scripted",
     video_size: Annotated[int, typer.Option(help="Episode video size in pixels (0: no video).")] = 320,
     scene_size: SceneSizeOpt = 512,
+    disturb: DisturbOpt = 0,
 ) -> None:
     """Run the assembly loop once: trace, episode video and HTML report in --out."""
     from skillpoint.runs import RunConfig, run_episode
@@ -469,10 +477,13 @@ def run(
         agent=loop,
         video_size=video_size,
         scene_size=scene_size,
+        disturb=disturb,
     )
     result = run_episode(config, out, echo=typer.echo)
     verdict = "assembled" if result.success else "not assembled"
     typer.echo(f"{verdict} (ended by {result.ended_by}); report: {out / 'report.html'}")
+    if result.ended_by == "error":  # a model server, the simulator or a skill failed: not a clean run
+        raise typer.Exit(1)
 
 
 WorkersOpt = Annotated[
@@ -512,6 +523,7 @@ def bench_execute(
         ),
     ] = None,
     scene_size: SceneSizeOpt = 512,
+    disturb: DisturbOpt = 0,
     workers: WorkersOpt = 1,
     ray: RayOpt = None,
 ) -> None:
@@ -532,6 +544,7 @@ def bench_execute(
         scripted=scripted,
         agent=loop,
         scene_size=scene_size,
+        disturb=disturb,
     )
     total = episodes * len(config.rows())
     columns = (TextColumn("bench execute"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())

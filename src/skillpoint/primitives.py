@@ -14,6 +14,8 @@ MarkerKind = Literal["object", "location"]
 """What a marker points at: a part that can be grasped, or a place parts go to."""
 
 ArgUse = Literal["required", "optional", "unused"]
+PlaceClass = Literal["any", "spot", "fixture"]
+"""Which location markers a target may be: any, a free table spot only, or a fixture (a shaft) only."""
 
 
 @dataclass(frozen=True)
@@ -30,6 +32,8 @@ class Primitive:
         target_kind: the kind of marker ``target_id`` must name (when given).
         needs_empty_gripper: the skill only makes sense with nothing held (pick).
         needs_held_object: the skill only makes sense while holding something (place, insert).
+        target_place: which location markers ``target_id`` may name when the task has table spots:
+            ``spot`` (place: a free table spot), ``fixture`` (insert: a shaft), or ``any``.
     """
 
     name: str
@@ -41,6 +45,7 @@ class Primitive:
     target_kind: MarkerKind | None = None
     needs_empty_gripper: bool = False
     needs_held_object: bool = False
+    target_place: PlaceClass = "any"
 
     def __post_init__(self) -> None:
         for arg, kind in (("object_id", self.object_kind), ("target_id", self.target_kind)):
@@ -65,26 +70,29 @@ PRIMITIVES: dict[str, Primitive] = {
         name="place",
         signature="place(target_id)",
         description=(
-            "Put the part currently held down at the location marked target_id and release it (no insertion)."
+            "Put the part currently held down at the location marked target_id and release it (no "
+            "insertion); where the task has free table spots, target_id must be one of them."
         ),
         object_id="optional",
         target_id="required",
         object_kind="object",
         target_kind="location",
         needs_held_object=True,
+        target_place="spot",
     ),
     "insert": Primitive(
         name="insert",
         signature="insert(target_id)",
         description=(
             "Insert the part currently held onto the shaft or hole marked target_id until it is seated, "
-            "then release it."
+            "then release it (not onto a table spot)."
         ),
         object_id="optional",
         target_id="required",
         object_kind="object",
         target_kind="location",
         needs_held_object=True,
+        target_place="fixture",
     ),
     "done": Primitive(
         name="done",

@@ -32,6 +32,8 @@ class RunConfig:
         agent: loop settings.
         scene_size: scene camera size (square) for the VLM images.
         video_size: episode video size (square), 0 for no video.
+        disturb: disturbances between iterations (`skillpoint.sim.disturb.DisturbSchedule`, seeded
+            by the episode seed): a seated gear knocked off, or a table gear moved; 0: none.
     """
 
     task: str = "gear-3"
@@ -41,6 +43,7 @@ class RunConfig:
     agent: AgentConfig = field(default_factory=AgentConfig)
     scene_size: int = 512
     video_size: int = 320
+    disturb: int = 0
 
     def meta(self) -> dict[str, Any]:
         """What ``run.json`` records."""
@@ -51,6 +54,7 @@ class RunConfig:
             "skills": self.skills,
             "max_iterations": self.agent.max_iterations,
             "scene_size": self.scene_size,
+            "disturb": self.disturb,
             "skillpoint": __version__,
             "python": platform.python_version(),
         }
@@ -81,6 +85,16 @@ class _Echo:
 
     def on_end(self, result: EpisodeResult) -> None:
         self.writer.on_end(result)
+
+
+def disturbances(env: GearAssemblyEnv, seed: int, events: int) -> Callable[[int], str | None] | None:
+    """The agent's ``events`` hook: ``events`` seeded disturbances of ``env`` (None for none)."""
+    if events <= 0:
+        return None
+    from skillpoint.sim.disturb import DisturbSchedule
+
+    schedule = DisturbSchedule(seed, max_events=events)
+    return lambda iteration: schedule.maybe(env, iteration)
 
 
 def run_episode(
@@ -118,6 +132,7 @@ def run_episode(
             config.agent,
             locate=stages.locate,
             recorder=recorder,
+            events=disturbances(env, config.seed, config.disturb),
         )
         return agent.run()
     finally:

@@ -23,6 +23,7 @@ Layout of a pack directory::
       "images": {"object": "object.png", "current": "current.png", "goal": "goal.png"},
       "objects": ["small gear", "medium gear", "large gear"],    # asked on all three images
       "locations": ["left shaft", "middle shaft", "right shaft"], # asked on current and goal
+      "spots": [],                           # the locations that are free table spots (place targets)
       "holding": null,                       # the part in the gripper (an insert question)
       "question": "pick",                    # the decision point: a primitive name
       "accept": {"skill": ["pick"], "object": ["large gear"], "target": null},
@@ -122,6 +123,7 @@ class ScenePackSpec(_Strict):
     images: ImageFiles = ImageFiles()
     objects: list[str] = Field(min_length=1)
     locations: list[str] = Field(default_factory=list)
+    spots: list[str] = Field(default_factory=list)
     holding: str | None = None
     question: str
     accept: Accept = Accept()
@@ -141,6 +143,8 @@ class ScenePackSpec(_Strict):
             raise ValueError("object and location names must not be empty")
         if self.question not in PRIMITIVES:
             raise ValueError(f"question {self.question!r} is not a primitive; valid: {list(PRIMITIVES)}")
+        if any(s not in self.locations for s in self.spots):
+            raise ValueError(f"spots {self.spots} must be among the locations {self.locations}")
         if self.holding is not None and self.holding not in self.objects:
             raise ValueError(f"holding {self.holding!r} is not one of the objects {self.objects}")
         for field, allowed in (("object", self.objects), ("target", self.locations)):
@@ -169,6 +173,7 @@ class ScenePackSpec(_Strict):
             locations=tuple(self.locations),
             holding=self.holding,
             history=tuple(history),
+            spots=tuple(self.spots),
         )
 
     def camera_model(self) -> CameraModel | None:

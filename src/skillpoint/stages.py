@@ -87,6 +87,8 @@ class StageOptions:
         max_reasks: re-asks after an invalid answer (openai reasoner).
         reasoning_effort: minimal | low | medium | high (reasoning models only); None: the model's.
         timeout_s: per-request timeout, seconds.
+        max_retries: retries of a request after a timeout, a dropped connection, 429 or 5xx.
+        backoff_s: wait before the first retry, seconds (it doubles each retry, up to 30 s).
         max_output_tokens: the models' output budget; None: the model profile's (raise it when an
             answer is cut off at the token limit).
         cache_dir: response cache directory; None: no cache.
@@ -109,6 +111,8 @@ class StageOptions:
     max_reasks: int = 2
     reasoning_effort: ReasoningEffort | None = None
     timeout_s: float = 120.0
+    max_retries: int = 2
+    backoff_s: float = 1.0
     max_output_tokens: int | None = None
     cache_dir: Path | None = None
     cache_mode: CacheMode = "readwrite"
@@ -177,6 +181,8 @@ class StageOptions:
             base_url=base_url,
             api_key_env=self.api_key_env,
             timeout_s=self.timeout_s,
+            max_retries=self.max_retries,
+            backoff_s=self.backoff_s,
             max_output_tokens=self.max_output_tokens,
             reasoning_effort=effort,
             cache_dir=self.cache_dir,

@@ -113,7 +113,11 @@ class Robot(Protocol):
         ...
 
     def location_labels(self) -> tuple[str, ...]:
-        """The names of the places parts go."""
+        """The names of the places parts go (fixtures, then free table spots)."""
+        ...
+
+    def spot_labels(self) -> tuple[str, ...]:
+        """The locations that are free table spots (targets of ``place``)."""
         ...
 
 
@@ -329,6 +333,8 @@ class DecisionContext:
         locations: names of the places parts go.
         holding: the label of the part in the gripper, or None.
         history: earlier decisions and their outcomes, oldest first.
+        spots: the locations that are free table spots (where ``place`` puts a part down, out of the
+            way); the other locations are fixtures (shafts).
     """
 
     instruction: str
@@ -336,6 +342,7 @@ class DecisionContext:
     locations: tuple[str, ...]
     holding: str | None = None
     history: tuple[HistoryEntry, ...] = ()
+    spots: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)

@@ -233,3 +233,72 @@ def test_every_primitive_has_a_validation_path():
         tgt = marker_id(sc, "current", "left shaft") if p.target_id == "required" else None
         holding = "small gear" if p.needs_held_object else None
         assert check_decision(name, obj, tgt, sc, holding) == [], name
+
+
+SPOTS = {"table spot A": (80.0, 470.0), "table spot B": (440.0, 470.0)}
+
+
+def spot_scene(current_parts, goal=GOAL):
+    """`scene` plus two free table spots on the current image."""
+    base = scene(current_parts, goal)
+    extra = [Point("current", s, *uv) for s, uv in SPOTS.items()]
+    pts = [Point(m.image, m.label, m.u, m.v) for m in base.markers] + extra
+    img = base.images["current"]
+    return mark(
+        SceneImages({"object": img, "current": img, "goal": img}),
+        PointingResult(points=tuple(pts)),
+        OBJECTS,
+        (*LOCATIONS, *SPOTS),
+    )
+
+
+def spot_ctx(holding=None, history=()):
+    return DecisionContext("Assemble.", OBJECTS, (*LOCATIONS, *SPOTS), holding, tuple(history), tuple(SPOTS))
+
+
+def test_place_must_target_a_table_spot_and_insert_a_fixture():
+    sc = spot_scene(ON_TABLE)
+    shaft, spot = marker_id(sc, "current", "left shaft"), marker_id(sc, "current", "table spot A")
+    (err,) = check_decision("place", None, shaft, sc, "small gear", tuple(SPOTS))
+    assert err == (
+        f"target_id {shaft} marks 'left shaft', a fixture; place puts a part down on a free table spot "
+        "(table spot A, table spot B): give a spot marker, or insert it there"
+    )
+    (err,) = check_decision("insert", None, spot, sc, "small gear", tuple(SPOTS))
+    assert "marks 'table spot A', a table spot; insert needs a fixture (a shaft)" in err
+    assert check_decision("place", None, spot, sc, "small gear", tuple(SPOTS)) == []
+    assert check_decision("insert", None, shaft, sc, "small gear", tuple(SPOTS)) == []
+    # a task without spots places anywhere, as before
+    assert check_decision("place", None, shaft, sc, "small gear") == []
+
+
+def test_rule_puts_a_held_gear_down_on_a_free_spot_while_its_goal_is_taken():
+    # the medium gear sits on the small gear's goal (left); the small gear is held
+    parts = {"medium gear": SHAFTS["left shaft"], "large gear": ON_TABLE["large gear"]}
+    d = RuleReasoner().decide(spot_scene(parts), spot_ctx(holding="small gear"))
+    sc = spot_scene(parts)
+    assert (d.skill, d.target_id) == ("place", marker_id(sc, "current", "table spot A"))
+    assert "taken by the medium gear" in d.rationale
+    # once the left shaft is free, the held gear goes straight on
+    parts = {"medium gear": ON_TABLE["medium gear"], "large gear": ON_TABLE["large gear"]}
+    d = RuleReasoner().decide(spot_scene(parts), spot_ctx(holding="small gear"))
+    assert (d.skill, d.target_id) == ("insert", marker_id(spot_scene(parts), "current", "left shaft"))
+
+
+def test_rule_takes_a_swapped_pair_apart_in_an_order_that_finishes():
+    """Small and medium swapped on each other's shafts: pick one, put it down (its goal is taken),
+    insert the other, then the first; never insert onto a taken shaft."""
+    parts = {
+        "small gear": SHAFTS["middle shaft"],
+        "medium gear": SHAFTS["left shaft"],
+        "large gear": SHAFTS["right shaft"],
+    }
+    d = RuleReasoner().decide(spot_scene(parts), spot_ctx())
+    assert (d.skill, d.object_id) == ("pick", marker_id(spot_scene(parts), "current", "small gear"))
+    held = {k: v for k, v in parts.items() if k != "small gear"}
+    d = RuleReasoner().decide(spot_scene(held), spot_ctx(holding="small gear"))
+    assert d.skill == "place"
+    down = {**held, "small gear": SPOTS["table spot A"]}
+    d = RuleReasoner().decide(spot_scene(down), spot_ctx())
+    # the medium gear blocks the small gear's goal, and its own goal (middle) is free now
+    assert (d.skill, d.object_id) == ("pick", marker_id(spot_scene(down), "current", "medium gear"))

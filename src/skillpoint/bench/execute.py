@@ -31,6 +31,7 @@ from skillpoint.bench.parallel import Job, run_jobs
 from skillpoint.bench.trials import TrialLog, write_json
 from skillpoint.errors import ConfigError, SkillpointError
 from skillpoint.policy.view import checkpoint_image_size
+from skillpoint.runs import disturbances
 from skillpoint.sim import constants as C
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.oracle import SimTruth
@@ -96,6 +97,8 @@ class ExecuteConfig:
         agent: the loop's settings (iteration budget, ...).
         monolithic_max_steps: control-step budget of the monolithic policy.
         scene_size: scene camera size for the VLM images.
+        disturb: seeded disturbances per loop episode (a seated gear knocked off, a table gear
+            moved; `skillpoint.sim.disturb`); 0: none. The monolithic policy gets none.
     """
 
     task: str = "gear-3"
@@ -109,6 +112,7 @@ class ExecuteConfig:
     agent: AgentConfig = field(default_factory=AgentConfig)
     monolithic_max_steps: int = MONOLITHIC_MAX_STEPS
     scene_size: int = 256
+    disturb: int = 0
 
     def __post_init__(self) -> None:
         if self.episodes < 1:
@@ -140,6 +144,8 @@ class ExecuteConfig:
             for noise in self.noises:
                 stages = replace(o, point_noise=noise)
                 where = f"{o.pointer} pointer, {stages.noise.label()}, {LOCATE_LABELS[o.locate]}"
+                if self.disturb:
+                    where += f", {self.disturb} disturbance" + ("s" if self.disturb > 1 else "")
                 rows.append(RowSpec(system, f"{reasoner} + {what} [{where}]", stages))
             return rows
 
@@ -273,7 +279,13 @@ class _EpisodeRunner:
                 row.stages, SimTruth(env), depth_window_px=cfg.agent.depth_window_px, seed=seed
             )
             agent = AssemblyAgent(
-                env, stages.pointer, stages.reasoner, self.skills[spec], cfg.agent, locate=stages.locate
+                env,
+                stages.pointer,
+                stages.reasoner,
+                self.skills[spec],
+                cfg.agent,
+                locate=stages.locate,
+                events=disturbances(env, seed, cfg.disturb),
             )
             result = agent.run()
         except SkillpointError as exc:
@@ -409,7 +421,9 @@ def run_execute(
             runner.close()
         _RUNNERS.clear()
         # Only the requested seeds count, once each, in seed order (not the order they ran in).
-        rows = {r.label: Row(r.label, meta=r.meta(config.skills)) for r in specs}
+        rows = {
+            r.label: Row(r.label, meta={**r.meta(config.skills), "disturb": config.disturb}) for r in specs
+        }
         for seed in seeds:
             for label in labels:
                 if (label, seed) in episode_log:

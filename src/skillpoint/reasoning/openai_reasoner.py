@@ -118,7 +118,7 @@ class OpenAIReasoner:
                 out.errors.append(reply.problem or f"the model refused: {reply.refusal!r}")
                 return out
             try:
-                out.decision = parse_decision(reply.text, scene, context.holding)
+                out.decision = parse_decision(reply.text, scene, context.holding, spots=context.spots)
                 return out
             except ModelOutputError as exc:
                 self.client.forget(reply)

@@ -65,7 +65,7 @@ class OracleReasoner:
 
         object_id = find(obj_label, primitive.object_kind, primitive.object_id)
         target_id = find(tgt_label, primitive.target_kind, primitive.target_id)
-        errors = check_decision(skill, object_id, target_id, scene, context.holding)
+        errors = check_decision(skill, object_id, target_id, scene, context.holding, context.spots)
         if errors:
             raise DecisionError(f"{TAG} ground truth is not a valid decision here: {'; '.join(errors)}")
         args = ", ".join(a for a in (obj_label, tgt_label) if a)

@@ -19,7 +19,8 @@ from skillpoint.primitives import PRIMITIVES, Primitive
 from skillpoint.types import IMAGE_NAMES, DecisionContext, HistoryEntry, MarkedScene, Marker
 from skillpoint.vlm.messages import JsonSchema
 
-PROMPT_VERSIONS = ("v1",)
+PROMPT_VERSIONS = ("v1", "v2")
+"""v1: the seed's prompt; v2 (the default): table spots for place, order dependencies, disturbances."""
 _IMAGE_TITLE = {"object": "Image 1 (object)", "current": "Image 2 (current)", "goal": "Image 3 (goal)"}
 
 
@@ -34,7 +35,7 @@ class PromptConfig:
         show_pixels: add each marker's pixel coordinates.
     """
 
-    version: str = "v1"
+    version: str = "v2"
     show_labels: bool = True
     show_pixels: bool = False
 
@@ -75,8 +76,9 @@ def describe_primitives(primitives: Mapping[str, Primitive] = PRIMITIVES) -> str
     return "\n".join(f"- {p.signature}: {p.description} ({_arg_text(p)})" for p in primitives.values())
 
 
-def _marker_text(m: Marker, config: PromptConfig) -> str:
-    text = f"[{m.id}] {m.label} ({m.kind})" if config.show_labels else f"[{m.id}] ({m.kind})"
+def _marker_text(m: Marker, config: PromptConfig, spots: tuple[str, ...] = ()) -> str:
+    kind = "location, table spot" if m.label in spots else m.kind
+    text = f"[{m.id}] {m.label} ({kind})" if config.show_labels else f"[{m.id}] ({kind})"
     return text + (f" at pixel ({m.u:.0f}, {m.v:.0f})" if config.show_pixels else "")
 
 
@@ -85,7 +87,9 @@ def describe_markers(scene: MarkedScene, context: DecisionContext, config: Promp
     lines = []
     for image in IMAGE_NAMES:
         markers = scene.in_image(image)
-        listed = ", ".join(_marker_text(m, config) for m in markers) if markers else "no markers"
+        listed = (
+            ", ".join(_marker_text(m, config, context.spots) for m in markers) if markers else "no markers"
+        )
         lines.append(f"- {_IMAGE_TITLE[image]}: {listed}.")
     seen = {m.label for m in scene.in_image("current")}
     unseen = [n for n in (*context.objects, *context.locations) if n not in seen]
@@ -110,6 +114,7 @@ def render_prompt(scene: MarkedScene, context: DecisionContext, config: PromptCo
     """The Stage-2 prompt text for one decision."""
     config = config or PromptConfig()
     return load_template("stage2", config.version).substitute(
+        spots=", ".join(context.spots) or "none",
         instruction=context.instruction,
         objects=", ".join(context.objects),
         locations=", ".join(context.locations) or "none",

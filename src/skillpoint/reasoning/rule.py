@@ -153,10 +153,14 @@ class RuleReasoner:
             DecisionError: the markers do not allow a decision (a needed marker is missing).
         """
         cfg = self.config
+        spot_names = set(context.spots)
         current = _first_by_label(scene.in_image("current"), "object")
         goal = _first_by_label(scene.in_image("goal"), "object")
-        places = _first_by_label(scene.in_image("current"), "location")
-        goal_places = {**places, **_first_by_label(scene.in_image("goal"), "location")}
+        located = _first_by_label(scene.in_image("current"), "location")
+        places = {k: m for k, m in located.items() if k not in spot_names}  # the fixtures
+        spots = {k: m for k, m in located.items() if k in spot_names}
+        goal_located = _first_by_label(scene.in_image("goal"), "location")
+        goal_places = {**places, **{k: m for k, m in goal_located.items() if k not in spot_names}}
         if not places:
             raise DecisionError(f"{TAG} the current image has no location marker to act at")
         parts = list(context.objects)
@@ -170,36 +174,72 @@ class RuleReasoner:
             if o not in goal_of and aimed and put is not None and put.location:
                 goal_of[o] = put.location
 
-        if context.holding is not None:
-            held = context.holding
-            shaft = goal_of.get(held)
-            if shaft is None or shaft not in places:
-                raise DecisionError(
-                    f"{TAG} holding the {held}, but its goal "
-                    + ("has no marker on the goal image" if shaft is None else f"{shaft} has no marker now")
-                )
-            part = current.get(held)
-            return Decision(
-                skill=cfg.held_skill,
-                object_id=part.id if part is not None else None,
-                target_id=places[shaft].id,
-                rationale=(
-                    f"{TAG} holding the {held}; on the goal image it sits on the {shaft}: "
-                    f"{cfg.held_skill} it at [{places[shaft].id}]."
-                ),
-            )
-
         spacing = _spacing(places, scene)
-        seen = {o: current[o] for o in parts if o in current}
+        seen = {o: current[o] for o in parts if o in current and o != context.holding}
         where = match(seen, places, table_cost=cfg.table_frac * spacing)
-        state: dict[str, str] = {}  # part -> "finished" | why it is not | "unknown"
+        state = self._states(parts, seen, where, goal_of, last, places, spacing)
+        # what each shaft is taken by now (a part finished on it, or one sitting on it)
+        taken = {where[o]: o for o in seen if where[o] != TABLE}
+        taken.update({goal_of[o]: o for o in parts if state[o] == "finished" and o in goal_of})
+
+        if context.holding is not None:
+            return self._put(context.holding, current, goal_of, places, spots, taken, seen, spacing)
+
+        pending = [o for o in parts if state[o] not in ("finished", "unknown")]
+        if not pending:
+            unknown = [o for o in parts if state[o] == "unknown"]
+            if unknown:
+                raise DecisionError(
+                    f"{TAG} cannot tell whether the {', '.join(unknown)} is finished: its marker is missing "
+                    "on the current or the goal image"
+                )
+            return Decision(
+                skill="done",
+                object_id=None,
+                target_id=None,
+                rationale=f"{TAG} every part is on its goal shaft (and no insert of it failed since): done.",
+            )
+        blocking = {
+            o: next((p for p in parts if p != o and goal_of.get(p) == where.get(o)), None) for o in pending
+        }
+        # a part on another's goal comes off first; of those, one whose own goal is free goes straight home
+        order = sorted(
+            pending,
+            key=lambda o: (blocking[o] is None, taken.get(goal_of.get(o, ""), o) != o, parts.index(o)),
+        )
+        choice = order[0]
+        why = (
+            f"it sits on the {where[choice]}, the goal of the {blocking[choice]}"
+            if blocking[choice] is not None
+            else state[choice]
+        )
+        return Decision(
+            skill="pick",
+            object_id=current[choice].id,
+            target_id=None,
+            rationale=f"{TAG} the {choice} [{current[choice].id}] is not finished ({why}): pick it.",
+        )
+
+    def _states(
+        self,
+        parts: list[str],
+        seen: dict[str, Marker],
+        where: dict[str, str],
+        goal_of: dict[str, str],
+        last: dict[str, HistoryEntry],
+        places: dict[str, Marker],
+        spacing: float,
+    ) -> dict[str, str]:
+        """Each part's state: ``finished``, ``unknown``, or why it is not finished."""
+        state: dict[str, str] = {}
         for o in parts:
             put = last.get(o)
-            if put is not None and put.outcome == "success" and put.location is not None:
+            if put is not None and put.outcome == "success" and put.skill == "insert" and put.location:
                 # Where our own insert left it, as its outcome check saw it; the markers only say
                 # whether it has been knocked off since.
                 on = put.location
-                if o in seen and on in places and _dist(seen[o], places[on]) > cfg.knocked_frac * spacing:
+                far = self.config.knocked_frac * spacing
+                if o in seen and on in places and _dist(seen[o], places[on]) > far:
                     state[o] = f"its marker is far from the {on} it was seated on (knocked off?)"
                 elif o not in goal_of:
                     state[o] = "unknown"
@@ -219,32 +259,53 @@ class RuleReasoner:
                 state[o] = "it is on the table"
             else:
                 state[o] = f"it is at the {where[o]}, its goal is the {goal_of.get(o)}"
-        pending = [o for o in parts if state[o] not in ("finished", "unknown")]
-        if not pending:
-            unknown = [o for o in parts if state[o] == "unknown"]
-            if unknown:
-                raise DecisionError(
-                    f"{TAG} cannot tell whether the {', '.join(unknown)} is finished: its marker is missing "
-                    "on the current or the goal image"
-                )
-            return Decision(
-                skill="done",
-                object_id=None,
-                target_id=None,
-                rationale=f"{TAG} every part is on its goal shaft (and no insert of it failed since): done.",
+        return state
+
+    def _put(
+        self,
+        held: str,
+        current: dict[str, Marker],
+        goal_of: dict[str, str],
+        places: dict[str, Marker],
+        spots: dict[str, Marker],
+        taken: dict[str, str],
+        seen: dict[str, Marker],
+        spacing: float,
+    ) -> Decision:
+        """Holding ``held``: insert it on its goal shaft, or put it down on a free spot while it is taken."""
+        cfg = self.config
+        shaft = goal_of.get(held)
+        if shaft is None or shaft not in places:
+            raise DecisionError(
+                f"{TAG} holding the {held}, but its goal "
+                + ("has no marker on the goal image" if shaft is None else f"{shaft} has no marker now")
             )
-        blocking = {
-            o: next((p for p in parts if p != o and goal_of.get(p) == where.get(o)), None) for o in pending
-        }
-        choice = next((o for o in pending if blocking[o] is not None), pending[0])
-        why = (
-            f"it sits on the {where[choice]}, the goal of the {blocking[choice]}"
-            if blocking[choice] is not None
-            else state[choice]
-        )
+        part = current.get(held)
+        object_id = part.id if part is not None else None
+        other = taken.get(shaft)
+        if other is not None and other != held and spots:
+            free = [
+                k
+                for k, m in spots.items()
+                if all(_dist(m, p) > cfg.table_frac * spacing for p in seen.values())
+            ]
+            if free:
+                spot = spots[free[0]]
+                return Decision(
+                    skill="place",
+                    object_id=object_id,
+                    target_id=spot.id,
+                    rationale=(
+                        f"{TAG} holding the {held}; its goal, the {shaft}, is taken by the {other}: put it "
+                        f"down on the free {spot.label} [{spot.id}] first."
+                    ),
+                )
         return Decision(
-            skill="pick",
-            object_id=current[choice].id,
-            target_id=None,
-            rationale=f"{TAG} the {choice} [{current[choice].id}] is not finished ({why}): pick it.",
+            skill=cfg.held_skill,
+            object_id=object_id,
+            target_id=places[shaft].id,
+            rationale=(
+                f"{TAG} holding the {held}; on the goal image it sits on the {shaft}: "
+                f"{cfg.held_skill} it at [{places[shaft].id}]."
+            ),
         )

@@ -27,7 +27,12 @@ def _current_table(scene: MarkedScene) -> str:
 
 
 def check_decision(
-    skill: str, object_id: int | None, target_id: int | None, scene: MarkedScene, holding: str | None
+    skill: str,
+    object_id: int | None,
+    target_id: int | None,
+    scene: MarkedScene,
+    holding: str | None,
+    spots: tuple[str, ...] = (),
 ) -> list[str]:
     """Everything wrong with a decision (empty when it is valid).
 
@@ -37,6 +42,8 @@ def check_decision(
         target_id: the target marker id, or None.
         scene: the marker table the ids refer to.
         holding: the label of the part in the gripper, or None.
+        spots: the location labels that are free table spots; when there are some, ``place`` must
+            target one of them and ``insert`` must not.
     """
     primitive = PRIMITIVES.get(skill)
     if primitive is None:
@@ -68,6 +75,18 @@ def check_decision(
                 f"{arg} {value} marks {marker.label!r}, {with_article(marker.kind)}; "
                 f"{skill} needs {with_article(kind)} marker for {arg}"
             )
+        elif arg == "target_id" and spots and primitive.target_place != "any":
+            is_spot = marker.label in spots
+            if primitive.target_place == "spot" and not is_spot:
+                errors.append(
+                    f"target_id {value} marks {marker.label!r}, a fixture; {skill} puts a part down on a "
+                    f"free table spot ({', '.join(spots)}): give a spot marker, or insert it there"
+                )
+            elif primitive.target_place == "fixture" and is_spot:
+                errors.append(
+                    f"target_id {value} marks {marker.label!r}, a table spot; {skill} needs a fixture "
+                    "(a shaft): give its marker, or place the part on the spot"
+                )
     if primitive.needs_empty_gripper and holding is not None:
         errors.append(
             f"the gripper holds the {holding}; {skill} needs an empty gripper (insert or place it first)"
@@ -98,6 +117,7 @@ def decision_from_payload(
     holding: str | None,
     raw: str = "",
     calls: tuple[ModelCall, ...] = (),
+    spots: tuple[str, ...] = (),
 ) -> Decision:
     """A validated `Decision` from a decoded JSON answer.
 
@@ -110,7 +130,7 @@ def decision_from_payload(
     skill = skill.strip().lower()
     object_id = _as_id(payload.get("object_id"), "object_id")
     target_id = _as_id(payload.get("target_id"), "target_id")
-    errors = check_decision(skill, object_id, target_id, scene, holding)
+    errors = check_decision(skill, object_id, target_id, scene, holding, spots)
     if errors:
         raise ModelOutputError("; ".join(errors))
     reasoning = payload.get("reasoning")
@@ -125,7 +145,11 @@ def decision_from_payload(
 
 
 def parse_decision(
-    text: str, scene: MarkedScene, holding: str | None, calls: tuple[ModelCall, ...] = ()
+    text: str,
+    scene: MarkedScene,
+    holding: str | None,
+    calls: tuple[ModelCall, ...] = (),
+    spots: tuple[str, ...] = (),
 ) -> Decision:
     """A validated `Decision` from a model's reply text (JSON, possibly fenced or inside prose).
 
@@ -143,7 +167,7 @@ def parse_decision(
     errors: list[str] = []
     for payload in reversed(objects):
         try:
-            return decision_from_payload(payload, scene, holding, raw=text, calls=calls)
+            return decision_from_payload(payload, scene, holding, raw=text, calls=calls, spots=spots)
         except ModelOutputError as exc:
             errors.append(str(exc))
     if len(objects) == 1:

@@ -88,7 +88,12 @@ def _step_html(step_dir: Path) -> str:
         rationale = esc(str(decision.get("rationale") or ""))
     else:
         what, rationale = "<i>no valid decision</i>", ""
-    rows = [
+    rows = (
+        [("before this step, the world", esc(str(summary["disturbance"])))]
+        if summary.get("disturbance")
+        else []
+    )
+    rows += [
         ("decision", what),
         ("rationale", rationale),
         ("outcome", f'<span class="{_outcome_class(outcome)}">{esc(str(outcome))}</span>'),

@@ -96,6 +96,8 @@ class TraceWriter:
         summary = step_summary(trace.record) if trace.record is not None else {"iteration": trace.iteration}
         summary["attempts"] = list(trace.attempts)
         summary["missing"] = [list(m) for m in trace.pointing.missing] if trace.pointing else []
+        if trace.event:
+            summary["disturbance"] = trace.event
         if trace.pointing is not None and trace.pointing.perturbed:  # what the pointing-error model did
             summary["pointing_error"] = [dataclasses.asdict(p) for p in trace.pointing.perturbed]
         if trace.scene is not None:

@@ -590,6 +590,10 @@ class GearAssemblyEnv(gym.Env):
         spots = tuple(self.layout.table_spots) if self.layout is not None else ()
         return (*(C.shaft_label(s) for s in C.SHAFT_KEYS), *spots)
 
+    def spot_labels(self) -> tuple[str, ...]:
+        """Pointer names of the episode's free table spots (the targets of ``place``)."""
+        return tuple(self.layout.table_spots) if self.layout is not None else ()
+
     def table_spots(self) -> dict[str, np.ndarray]:
         """Spot label -> (3,) its point on the table top (z = 0); empty for variants without spots."""
         assert self.layout is not None, "call reset() first"

@@ -43,9 +43,22 @@ def skills_image_size(spec: str) -> int:
     _, root = parse_skills_spec(spec)
     if root is None:
         return 96
+    from skillpoint.errors import CheckpointError
     from skillpoint.policy.view import checkpoint_image_size
 
-    return checkpoint_image_size(root / "pick")
+    sizes = {
+        name: checkpoint_image_size(root / name)
+        for name in SKILL_SPECS
+        if (root / name / "config.json").is_file()
+    }
+    if not sizes:
+        return checkpoint_image_size(root / "pick")  # names what is missing
+    if len(set(sizes.values())) > 1:
+        raise CheckpointError(
+            f"the checkpoints in {root} were trained at different camera sizes ({sizes}); one robot has "
+            "one camera size: retrain them at one --image-size"
+        )
+    return next(iter(sizes.values()))
 
 
 def load_skills(spec: str) -> dict[str, Skill]:

@@ -10,6 +10,8 @@ pick whose note names the gear it took, and the agent then knows it holds that g
 
 from __future__ import annotations
 
+import numpy as np
+
 from skillpoint.sim import constants as C
 from skillpoint.sim import predicates as P
 from skillpoint.sim.oracle import SimTruth, gear_key
@@ -25,8 +27,16 @@ def _label(key: str | None) -> str | None:
     return None if key is None else C.GEARS[key].label
 
 
+PLACE_TOL_M = 0.02
+"""A placed part must lie within this of the place target (a table spot), horizontally."""
+
+
 def skill_outcome(
-    truth: SimTruth, skill: str, intended: str | None = None, held_before: str | None = None
+    truth: SimTruth,
+    skill: str,
+    intended: str | None = None,
+    held_before: str | None = None,
+    target: str | None = None,
 ) -> SkillOutcome:
     """Whether ``skill`` achieved its post-condition, a sentence saying what happened, and what is held.
 
@@ -35,6 +45,7 @@ def skill_outcome(
         skill: ``pick``, ``place`` or ``insert``.
         intended: the label of the part a pick was meant to grasp (None: any part counts).
         held_before: the label of the part held when a place or insert started.
+        target: the label of the place target (a table spot); a place must end on the table near it.
     """
     held = truth.held_part()
     holding = _label(held)
@@ -62,9 +73,25 @@ def skill_outcome(
             return SkillOutcome(False, f"the {label} rests on the {where} but is not seated", holding, where)
         return SkillOutcome(False, f"the {label} is not on a shaft", holding)
     if skill == "place":
-        if held != gear and P.tilt_rad(st) < 0.2:
-            return SkillOutcome(True, f"the {label} was put down", holding)
-        return SkillOutcome(False, f"the {label} was not released upright", holding)
+        if held == gear or P.tilt_rad(st) >= 0.2:
+            return SkillOutcome(False, f"the {label} was not released upright", holding)
+        if not P.on_table(st):
+            return SkillOutcome(
+                False, f"the {label} was released but is not lying flat on the table", holding
+            )
+        if target is not None:
+            try:
+                aim = truth.true_point(target)
+            except KeyError:
+                aim = None
+            if aim is not None and np.linalg.norm(st.pos[:2] - aim[:2]) > PLACE_TOL_M:
+                off = np.linalg.norm(st.pos[:2] - aim[:2]) * 100
+                return SkillOutcome(
+                    False, f"the {label} was put down {off:.0f} cm from the {target}", holding
+                )
+        return SkillOutcome(
+            True, f"the {label} was put down" + (f" on the {target}" if target else ""), holding
+        )
     raise ValueError(f"no outcome check for skill {skill!r}")
 
 
@@ -78,9 +105,11 @@ class SimJudge:
     def __init__(self, truth: SimTruth) -> None:
         self.truth = truth
 
-    def skill_outcome(self, skill: str, intended: str | None, held_before: str | None) -> SkillOutcome:
+    def skill_outcome(
+        self, skill: str, intended: str | None, held_before: str | None, target: str | None = None
+    ) -> SkillOutcome:
         """`skill_outcome` on the simulator now."""
-        return skill_outcome(self.truth, skill, intended, held_before)
+        return skill_outcome(self.truth, skill, intended, held_before, target)
 
     def task_status(self) -> tuple[bool, dict[str, bool]]:
         """(task success, part label -> seated on its goal)."""
