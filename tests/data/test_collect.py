@@ -60,3 +60,29 @@ def test_an_episode_that_raises_ends_the_collection_and_keeps_the_episodes_befor
     )
     assert len(calls) == 2  # nothing after the failed seed ran
     assert DemoStore.open(out).episode_seeds.tolist() == [0]
+
+
+def test_the_cli_passes_workers_and_ray_and_refuses_zero_workers_before_creating_the_store(
+    tmp_path, monkeypatch, capsys
+):
+    import skillpoint.data.collect as module
+    from skillpoint.cli import main
+
+    calls = []
+
+    def fake_collect(out, config, on_episode=None, workers=1, ray=None):
+        calls.append((workers, ray))
+        return DemoStore.create(out, task="t", skill="pick", cameras={"wrist": {}}, control_hz=10.0)
+
+    monkeypatch.setattr(module, "collect", fake_collect)
+    args = ["collect", "--skill", "pick", "--out", str(tmp_path / "a.zarr")]
+    with pytest.raises(SystemExit) as stop:
+        main([*args, "--workers", "3", "--ray", "auto"])
+    assert stop.value.code == 0 and calls == [(3, "auto")]
+
+    monkeypatch.undo()
+    with pytest.raises(SystemExit) as stop:
+        main(["collect", "--skill", "pick", "--out", str(tmp_path / "b.zarr"), "--workers", "0"])
+    assert stop.value.code == 2
+    assert capsys.readouterr().err.strip() == "error: workers must be >= 1, got 0"
+    assert not (tmp_path / "b.zarr").exists()

@@ -149,3 +149,33 @@ def test_a_trial_that_raises_is_a_failed_trial_and_a_row_of_only_errors_is_an_er
         "every trial of 'broken' failed with an error; the first (seed 100000): "
         "RuntimeError: the policy gave NaN"
     )
+
+
+def test_eval_skill_cli_passes_workers_and_ray(tmp_path, monkeypatch):
+    import json
+
+    import skillpoint.skills.evaluate as evaluate
+    from skillpoint.cli import main
+
+    ckpt = tmp_path / "ckpt"
+    ckpt.mkdir()
+    (ckpt / "config.json").write_text(json.dumps({"policy": {"image_shape": [32, 32, 3]}}))
+    calls = []
+
+    def fake_evaluate(skill_name, skills, episodes, **kwargs):
+        calls.append((kwargs["image_size"], kwargs["workers"], kwargs["ray"]))
+        return {}
+
+    monkeypatch.setattr(evaluate, "evaluate_skill", fake_evaluate)
+    args = ["eval-skill", "--skill", "pick", "--ckpt", str(ckpt), "--episodes", "1"]
+    with pytest.raises(SystemExit) as stop:
+        main([*args, "--workers", "2", "--ray", "10.0.0.1:6379"])
+    assert stop.value.code == 0 and calls == [(32, 2, "10.0.0.1:6379")]
+
+
+def test_evaluate_skill_refuses_zero_workers():
+    from skillpoint.errors import ConfigError
+    from skillpoint.skills.evaluate import evaluate_skill
+
+    with pytest.raises(ConfigError, match=r"^workers must be >= 1, got 0$"):
+        evaluate_skill("pick", {}, episodes=1, workers=0)

@@ -192,6 +192,8 @@ def collect(
             committed before it stay in the store.
         ConfigError: ``workers`` < 1, or the Ray cluster cannot be reached.
     """
+    if workers < 1:  # before anything is created (run_jobs checks only once it is iterated)
+        raise ConfigError(f"workers must be >= 1, got {workers}")
     run = uuid.uuid4().hex
     env = _ENVS[run] = _make_env(config)  # serial episodes run in this env, as they always did
     try:

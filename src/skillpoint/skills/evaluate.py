@@ -11,7 +11,7 @@ import numpy as np
 import torch
 
 from skillpoint.bench.parallel import Job, run_jobs
-from skillpoint.errors import SkillpointError
+from skillpoint.errors import ConfigError, SkillpointError
 from skillpoint.sim import constants as C
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.oracle import SimTruth
@@ -99,6 +99,8 @@ def evaluate_skill(
         ConfigError: ``workers`` < 1, or the Ray cluster cannot be reached.
     """
     noise = noise or HandoverNoise()
+    if workers < 1:  # before anything is created (run_jobs checks only once it is iterated)
+        raise ConfigError(f"workers must be >= 1, got {workers}")
     run = uuid.uuid4().hex
     # This process's env is the one the trials run in when they run here (workers=1).
     _TRIALS[run] = _TrialWorker(_make_env(task, image_size))
