@@ -267,7 +267,7 @@ def scenes_export(
     seed: Annotated[int, typer.Option(help="Seed of the first episode.")] = 0,
     image_size: Annotated[int, typer.Option(help="Scene camera size (square), pixels.")] = 512,
 ) -> None:
-    """Write scene packs (three images + scene.json) at the expert's pick and insert decision points."""
+    """Write scene packs (three images + scene.json + masks) at the expert's decision points."""
     from skillpoint.bench.packs import export_scene_packs
 
     packs = export_scene_packs(task, count, out, first_seed=seed, image_size=image_size)

@@ -44,3 +44,19 @@ def test_the_rule_baseline_stays_right_on_packs_whose_points_carry_pointing_erro
             decision = RuleReasoner().decide(scene, spec.context())
             results.append(score_decision(decision, scene, spec))
     assert len(results) == 30 and all(results), results
+
+
+def test_misplaced_packs_ask_every_question_and_the_baselines_answer_them_all(tmp_path):
+    """gear-3-misplaced: the take-off-first pick, place (a swapped pair's detour), insert and done."""
+    packs = export_scene_packs("gear-3-misplaced", 22, tmp_path, first_seed=0, image_size=160)
+    questions = [load_scene_pack(p)[0].question for p in packs]
+    assert {"pick", "place", "insert", "done"} <= set(questions)
+    for pack in packs:
+        spec, images = load_scene_pack(pack)
+        assert spec.spots == ["table spot A", "table spot B", "table spot C"]
+        result = OraclePointer(spec.points).point(images, spec.objects, spec.locations)
+        scene = mark(images, result, spec.objects, spec.locations)
+        decision = RuleReasoner().decide(scene, spec.context())
+        assert score_decision(decision, scene, spec), (pack.name, decision)
+        if spec.question == "place":
+            assert set(spec.accept.target) <= set(spec.spots) and spec.holding is not None

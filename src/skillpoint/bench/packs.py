@@ -1,4 +1,9 @@
-"""The scene packs of Experiment 1 from the simulator: the expert's pick and insert decision points.
+"""The scene packs of Experiment 1 from the simulator: the expert's decision points.
+
+On the plain tasks every gear goes from the table onto its shaft, and the points are the expert's pick
+and insert decisions. On tasks with misplaced gears (`gear-3-misplaced`) the expert re-plans before
+every skill, and the points are every question it meets: the take-off-first pick, the ``place`` of a
+gear whose goal is taken, the insert, and ``done`` at the end.
 
 Each pack is one decision point on disk (`skillpoint.scenepack`): the three images, the names, what
 the gripper holds, the accepted answers and the ground-truth points, so the ``oracle`` pointer and
@@ -15,6 +20,7 @@ import numpy as np
 from skillpoint.control import drive
 from skillpoint.scenepack import Accept, ScenePackSpec, write_scene_pack
 from skillpoint.sim import constants as C
+from skillpoint.sim import predicates as P
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.expert import CLOSE, OPEN, ScriptedExpert
 from skillpoint.sim.oracle import SimTruth
@@ -43,19 +49,66 @@ def _decision_points(env: GearAssemblyEnv) -> Iterator[tuple[str, str, str | Non
         drive(env, expert.init())
 
 
+def _accept_for(env: GearAssemblyEnv, question: str, held: str | None) -> Accept:
+    """What counts as a right answer at a planned decision point."""
+    assert env.layout is not None
+    states = env.gear_states()
+    assignment = env.layout.assignment
+    where = {k: P.gear_location(st) for k, st in states.items()}
+    taken = {w.shaft: k for k, w in where.items() if w.place == "shaft" and w.shaft is not None}
+    if question == "done":
+        return Accept(skill=["done"], object=None, target=None)
+    if question == "insert":
+        assert held is not None
+        return Accept(skill=["insert"], object=None, target=[C.shaft_label(assignment[held])])
+    if question == "place":
+        spots = P.free_spots(env.table_spots(), states, ignore=held)
+        return Accept(skill=["place"], object=None, target=list(spots))
+    # pick: any gear not on its goal, except one on the table whose goal another gear takes (it would
+    # only go down on a spot again)
+    ok = [
+        C.GEARS[k].label
+        for k, w in where.items()
+        if not (w.place == "shaft" and w.seated and w.shaft == assignment[k])
+        and not (w.place != "shaft" and taken.get(assignment[k], k) != k)
+    ]
+    return Accept(skill=["pick"], object=ok, target=None)
+
+
+def _planned_decision_points(env: GearAssemblyEnv) -> Iterator[tuple[str, str | None, str | None]]:
+    """The re-planning expert's decision points: (question, gear, held gear), gripper at home."""
+    expert = ScriptedExpert(env)
+    drive(env, expert.init())
+    for _ in range(16):
+        step = expert.plan()
+        held = SimTruth(env).held_part()
+        yield step.skill, step.gear, held
+        if step.skill == "done" or (step.skill == "place" and step.target is None):
+            return
+        drive(env, expert.run_step(step))
+        if step.skill == "pick":
+            drive(env, expert.move_to(np.asarray(C.HOME_POSE), grip=CLOSE))
+            if SimTruth(env).held_part() != step.gear:
+                return  # the expert dropped it: not a clean decision point any more
+        else:
+            drive(env, expert.init())
+
+
 def export_scene_packs(
     task: str,
     count: int,
     out: Path,
     first_seed: int = 0,
     image_size: int = 512,
-    questions: tuple[str, ...] = ("pick", "insert"),
+    questions: tuple[str, ...] = ("pick", "insert", "place", "done"),
 ) -> list[Path]:
-    """Write ``count`` scene packs at the expert's pick and insert decision points.
+    """Write ``count`` scene packs at the expert's decision points.
 
-    Episodes use seeds ``first_seed, first_seed + 1, ...``; each gives up to one pick and one insert
-    pack per gear. A pick question accepts every gear not yet seated on its goal shaft (any order
-    assembles the cell); an insert question accepts only the held gear's goal shaft.
+    Episodes use seeds ``first_seed, first_seed + 1, ...``. On the plain tasks each gives one pick and
+    one insert pack per gear: a pick accepts every gear not yet seated on its goal shaft (any order
+    assembles the cell), an insert only the held gear's goal shaft. On tasks with misplaced gears the
+    points follow the re-planning expert (`_accept_for` says what each accepts): pick, place (any
+    free table spot), insert and done.
 
     Returns:
         The pack directories, named ``<task>-s<seed>-<step>-<question>``.
@@ -71,16 +124,21 @@ def export_scene_packs(
         while len(packs) < count:
             env.reset(seed=seed)
             assert env.layout is not None
-            for step, (question, gear, held) in enumerate(_decision_points(env)):
+            planned = env.task.misplaced
+            points_of = _planned_decision_points(env) if planned else _decision_points(env)
+            for step, (question, gear, held) in enumerate(points_of):
                 if question not in questions:
                     continue
                 info = env.task_info()
-                if question == "pick":
+                if planned:
+                    accept = _accept_for(env, question, held)
+                elif question == "pick":
                     open_gears = [k for k, g in info["gears"].items() if not g["seated"]]
                     accept = Accept(
                         skill=["pick"], object=[C.GEARS[k].label for k in open_gears], target=None
                     )
                 else:
+                    assert gear is not None
                     accept = Accept(
                         skill=["insert"], object=None, target=[C.shaft_label(env.layout.assignment[gear])]
                     )
@@ -90,6 +148,7 @@ def export_scene_packs(
                     instruction=env.instruction(),
                     objects=list(env.object_labels()),
                     locations=list(env.location_labels()),
+                    spots=list(env.spot_labels()),
                     holding=C.GEARS[held].label if held else None,
                     question=question,
                     accept=accept,

@@ -298,8 +298,12 @@ def discover_packs(roots: Iterable[str | Path]) -> list[PackRef]:
 
 
 def question_order(questions: Iterable[str]) -> tuple[str, ...]:
-    """Pick and insert first (the paper's columns), then any other primitive in registry order."""
-    order = ["pick", "insert", *(p for p in PRIMITIVES if p not in ("pick", "insert"))]
+    """The table's question columns: pick, place, insert, done, then any other primitive.
+
+    The paper's Pick and Insert, with the questions the richer tasks add, in the order they come.
+    """
+    first = ("pick", "place", "insert", "done")
+    order = [*first, *(p for p in PRIMITIVES if p not in first)]
     present = set(questions)
     return tuple(q for q in order if q in present)
 
