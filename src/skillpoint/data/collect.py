@@ -7,9 +7,11 @@ reset, for the monolithic baseline. Each control step stores the observation *be
 ``wrist``/``front``/``side`` images, ``ee_pose``, ``ee_pose_rel`` (pose minus the episode's first
 pose), ``gripper``, ``wrench`` and ``action``.
 
-Episode ``i`` uses env seed ``seed + i`` (skipping seeds whose set-up the expert could not do).
-Collection resumes: an existing store with the same settings is continued after its last seed, and an
-interrupted run loses no finished episode (the store commits whole episodes only).
+Episodes are tried on consecutive env seeds from ``seed``, skipping seeds whose set-up the expert
+could not do and dropping demonstrations that failed. Collection resumes: an existing store with the
+same settings is continued after its last seed, and an interrupted run loses no finished episode
+(the store commits whole episodes only). Candidate episodes may be recorded on worker processes or
+Ray (``workers``, ``ray``); they are committed in seed order, so the store is the serial one.
 """
 
 from __future__ import annotations
