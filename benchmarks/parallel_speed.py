@@ -6,7 +6,7 @@ Runs the same `bench execute` on the same held-out seeds once per mode, each int
 temporary directory: the learned row with ``learned:artifacts/demo/ckpt`` when that checkpoint
 exists, else the scripted row (``--skills learned:DIR`` or ``scripted`` chooses); ``--workers N``
 local processes (1: this process) and, unless ``--ray-cpus 0``, a private local Ray instance with
-that many CPUs. Every job runs on one torch thread in every mode (`skillpoint.bench.parallel`), so
+that many CPUs. Every job runs on one torch thread in every mode (`skillpoint.parallel`), so
 the speed-up is that of running episodes side by side. Prints each mode's wall time (Ray's start-up
 apart), the speed-up over the first mode, and whether every logged field but ``wall_s`` equals the
 first mode's. Measure on a quiet machine (the load average is printed first).

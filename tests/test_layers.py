@@ -13,8 +13,8 @@ SRC = Path(skillpoint.__file__).parent
 LAYERS: list[tuple[str, ...]] = [
     # the vocabulary every stage shares
     ("skillpoint", "errors", "geometry", "primitives", "stats", "types", "control"),
-    # one model client
-    ("vlm",),
+    # one model client; running seeded jobs in worker processes or on Ray
+    ("vlm", "parallel"),
     # the stages and the world, side by side
     ("sim", "perception", "reasoning", "policy", "data.store", "data.dataset", "data.lerobot", "data"),
     # skills (Move, learned and scripted), demonstrations, scene packs

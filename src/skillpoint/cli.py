@@ -492,7 +492,8 @@ WorkersOpt = Annotated[
 RayOpt = Annotated[
     str | None,
     typer.Option(
-        help="Run the episodes on a Ray cluster: ADDRESS, or auto (also $RAY_ADDRESS); extra 'ray'."
+        help="Run on Ray: a cluster ADDRESS, auto (a cluster already running), local (a private one here); "
+        "also $RAY_ADDRESS; extra 'ray'."
     ),
 ]
 

@@ -13,8 +13,8 @@ import pytest
 
 from skillpoint.agent import AgentConfig
 from skillpoint.bench.execute import ExecuteConfig, run_execute
-from skillpoint.bench.parallel import Job, run_jobs
 from skillpoint.data.collect import CollectConfig, collect
+from skillpoint.parallel import Job, run_jobs
 from skillpoint.skills.evaluate import evaluate_skill
 from skillpoint.skills.handover import HandoverNoise
 from skillpoint.skills.scripted import ScriptedSkill

@@ -27,9 +27,9 @@ import torch
 
 from skillpoint.agent import AgentConfig, AssemblyAgent
 from skillpoint.bench.monolithic import MONOLITHIC_MAX_STEPS, MonolithicPolicy
-from skillpoint.bench.parallel import Job, run_jobs
 from skillpoint.bench.trials import TrialLog, write_json
 from skillpoint.errors import ConfigError, SkillpointError
+from skillpoint.parallel import Job, run_jobs
 from skillpoint.policy.view import checkpoint_image_size
 from skillpoint.runs import disturbances
 from skillpoint.sim import constants as C
@@ -314,7 +314,7 @@ _RUNNERS: dict[str, _EpisodeRunner] = {}
 
 
 def run_episode_job(config: ExecuteConfig, row: str, seed: int) -> dict[str, Any]:
-    """One episode, in whichever process runs it (`skillpoint.bench.parallel.Job` target)."""
+    """One episode, in whichever process runs it (`skillpoint.parallel.Job` target)."""
     key = json.dumps(config.to_json(), sort_keys=True, default=str)
     if key not in _RUNNERS:
         _RUNNERS[key] = _EpisodeRunner(config)
@@ -386,7 +386,8 @@ def run_execute(
         out: the output directory.
         on_episode: called with (row, seed, record) after each episode is logged.
         workers: episodes run at once in local worker processes (1: in this process).
-        ray: a Ray cluster address (``auto``: a local one, or ``$RAY_ADDRESS``) to run them on.
+        ray: Ray to run them on: a cluster address, ``auto`` (one already running), ``local`` (a
+            private one here), or ``$RAY_ADDRESS``.
 
     Raises:
         ConfigError: ``out`` holds a bench run with other settings.

@@ -24,10 +24,10 @@ from typing import Any, Literal
 
 import numpy as np
 
-from skillpoint.bench.parallel import Job, run_jobs
 from skillpoint.control import drive
 from skillpoint.data.store import DemoStore
 from skillpoint.errors import ConfigError, SkillpointError
+from skillpoint.parallel import Job, run_jobs
 from skillpoint.policy.view import policy_frame
 from skillpoint.sim import constants as C
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
@@ -172,7 +172,7 @@ def collect(
 ) -> DemoStore:
     """Record ``config.episodes`` successful episodes into the store at ``out`` (resuming it).
 
-    Candidate episodes are jobs (`skillpoint.bench.parallel`), one per seed, on consecutive seeds
+    Candidate episodes are jobs (`skillpoint.parallel`), one per seed, on consecutive seeds
     after the store's last one; the results are committed in seed order (a seed that was skipped or
     failed is passed over) until the store holds ``config.episodes``, so a parallel collection writes
     the same store, bit for bit, as a serial one. With ``workers`` > 1 or Ray, seeds are tried in

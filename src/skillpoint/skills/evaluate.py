@@ -10,8 +10,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from skillpoint.bench.parallel import Job, run_jobs
 from skillpoint.errors import ConfigError, SkillpointError
+from skillpoint.parallel import Job, run_jobs
 from skillpoint.sim import constants as C
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.oracle import SimTruth
@@ -72,7 +72,7 @@ def evaluate_skill(
     Every row sees the same seeds and the same handover noise: the start state is rebuilt from the
     seed for each row, and torch's global RNG (a policy's sampling noise) is seeded from the env seed
     before each trial, so a row's outcomes do not depend on which rows ran before it, nor on which
-    process ran it: each (row, seed) trial is one job (`skillpoint.bench.parallel`), and the rows
+    process ran it: each (row, seed) trial is one job (`skillpoint.parallel`), and the rows
     are filled in seed order whatever order the trials finish in.
 
     A trial that raises (or whose worker process dies twice) is a failed trial whose note starts
