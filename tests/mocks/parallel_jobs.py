@@ -1,4 +1,4 @@
-"""Job targets for `skillpoint.bench.parallel` tests: instant jobs, one of which can kill its worker."""
+"""Job targets for `skillpoint.parallel` tests: instant jobs, one of which can kill its worker."""
 
 from __future__ import annotations
 
