@@ -18,7 +18,7 @@ that a bench keeps the trials it finished.
 | a placeholder, then the answer | exit 0, the answer at the first request | as above | as above |
 | many brace groups, then the answer | exit 0, the answer | as above | as above |
 | NaN in a point list (`--pointer openai`) | exit 0; only the NaN point is missing (`decision.json` `missing`); 3 pointing calls + 1 reasoning call | exit 0; the NaN part missing on each image, `done` | exit 0; 2 trials per column |
-| 400 echoing the Authorization header | exit 2, `error: ... rejected the request ... (400): ... Bearer [redacted]`; nothing written | exit 0, `[1] - invalid: model server unavailable: <message>`, ended by error, the trace kept | exit 1; the openai column "unavailable" with the message, its second trial skipped, the rule column's 2 trials kept |
+| 400 echoing the Authorization header | exit 2, `error: ... rejected the request ... (400): ... Bearer [redacted]`; nothing written | exit 1, `[1] - invalid: model server unavailable: <message>`, ended by error, the trace kept | exit 1; the openai column "unavailable" with the message, its second trial skipped, the rule column's 2 trials kept |
 | connection closed after the headers | exit 2, "the reply was cut off mid-body ... after 3 attempt(s)" | exit 1, ended by error | exit 1, column unavailable, rule trials kept |
 | 401 | exit 2, "refused the credentials (401: ...); set SKILLPOINT_FAULT_KEY to a valid key", 1 request | exit 1, ended by error | exit 1, column unavailable |
 | 403 | exit 2, "denied access to 'gpt-5-mini' (403: ...)", 1 request | exit 1, ended by error | exit 1, column unavailable |
