@@ -14,12 +14,20 @@ def test_demo_fast_runs_every_stage_and_reuses_its_artefacts(tmp_path):
     for skill in ("pick", "insert"):
         assert f"collect {skill}: 2 demonstrations" in result.output
         assert (out / "ckpt" / skill / "model.safetensors").is_file()
-    assert "oracle pointer + rule reasoner (baselines)" in result.output
-    assert f"report: {out / 'run' / 'report.html'}" in result.output
-    episode = json.loads((out / "run" / "episode.json").read_text())
-    assert 1 <= episode["iterations"] <= 4
-    meta = json.loads((out / "run" / "run.json").read_text())
-    assert meta["skills"] == f"learned:{out / 'ckpt'}"
+    # The loop runs twice on the same seed: perfect points, then under the pointing-error model.
+    assert "oracle pointer (perfect points, segment locate) + rule reasoner (baselines)" in result.output
+    assert "oracle pointer (mask + miss 10%, segment locate) + rule reasoner (baselines)" in result.output
+    for run, noise in (("run", "perfect"), ("run-mask-miss0.1", "mask+miss=0.1")):
+        assert f"report: {out / run / 'report.html'}" in result.output
+        episode = json.loads((out / run / "episode.json").read_text())
+        assert 1 <= episode["iterations"] <= 4
+        meta = json.loads((out / run / "run.json").read_text())
+        assert meta["skills"] == f"learned:{out / 'ckpt'}"
+        assert meta["point_noise"] == noise
+        decisions = [json.loads(f.read_text()) for f in sorted((out / run / "steps").glob("*/decision.json"))]
+        moved = [p for d in decisions for p in d.get("pointing_error", [])]
+        # perfect points perturb nothing; the mask mode redraws every point (and records each one)
+        assert (len(moved) > 0) == (noise != "perfect"), moved[:3]
 
     # A second run collects and trains nothing new. Training is bit-repeatable, so equal weights (or
     # losses) cannot tell a reuse from a retrain; what can: a retrain rewrites the periodic training

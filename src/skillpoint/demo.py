@@ -4,7 +4,9 @@
    starting where the loop hands over after Move (gripper near the target with noise).
 2. Train one Diffusion Policy per primitive for the paper's 500 steps.
 3. Run the loop on a 3-gear task with the ``oracle`` pointer, the ``rule`` reasoner (both offline
-   baselines, not VLMs) and the learned skills; write the trace, video and HTML report.
+   baselines, not VLMs) and the learned skills, once with perfect points and once under the
+   pointing-error model (points anywhere inside each part's mask, 10 % of names missed: what a real
+   pointing VLM does); write each run's trace, video and HTML report.
 
 Every stage is cached under the output directory: a second run reuses the demonstrations and
 checkpoints and only runs the loop again. ``fast`` is a smoke version (2 demonstrations, 20 training
@@ -48,6 +50,8 @@ class DemoConfig:
         scene_size: scene camera size of the loop's VLM images.
         max_iterations: the loop's iteration budget.
         policy: the primitives' policy architecture.
+        point_noise: the pointing-error conditions the loop runs under, one episode each (on the
+            same seed): the first writes ``run/``, each other one ``run-<condition>/``.
     """
 
     out: Path = Path("artifacts/demo")
@@ -61,6 +65,13 @@ class DemoConfig:
     scene_size: int = 512
     max_iterations: int = 12
     policy: DiffusionPolicyConfig = SKILL_POLICY
+    point_noise: tuple[str, ...] = ("perfect", "mask+miss=0.1")
+
+    def run_dir(self, point_noise: str) -> Path:
+        """Where the loop's episode under ``point_noise`` is written."""
+        if point_noise == self.point_noise[0]:
+            return Path(self.out) / "run"
+        return Path(self.out) / f"run-{point_noise.replace('=', '').replace('+', '-')}"
 
     @classmethod
     def fast(cls, out: Path = Path("artifacts/demo-fast")) -> DemoConfig:
@@ -80,8 +91,8 @@ class DemoConfig:
         )
 
 
-def run_demo(config: DemoConfig, echo: Callable[[str], None] = print) -> EpisodeResult:
-    """Run (or resume) the demo; returns the loop's episode result."""
+def run_demo(config: DemoConfig, echo: Callable[[str], None] = print) -> list[EpisodeResult]:
+    """Run (or resume) the demo; returns the loop's episode results, one per pointing-error condition."""
     out = Path(config.out)
     for skill in config.skills:
         store = collect(
@@ -99,17 +110,22 @@ def run_demo(config: DemoConfig, echo: Callable[[str], None] = print) -> Episode
             TrainConfig(policy=config.policy, steps=config.train_steps, batch_size=config.batch_size),
         )
         echo(f"train {skill}: checkpoint {ckpt}")
-    run_cfg = RunConfig(
-        task=config.task,
-        seed=config.seed,
-        stages=StageOptions(pointer="oracle", reasoner="rule"),
-        skills=f"learned:{out / 'ckpt'}",
-        agent=AgentConfig(max_iterations=config.max_iterations),
-        scene_size=config.scene_size,
-    )
-    echo(f"run: {config.task} seed {config.seed}, oracle pointer + rule reasoner (baselines), learned skills")
-    result = run_episode(run_cfg, out / "run", echo=echo)
-    verdict = "assembled" if result.success else "not assembled"
-    parts = ", ".join(f"{k} {'seated' if v else 'not seated'}" for k, v in result.part_status.items())
-    echo(f"{verdict} ({parts}); report: {out / 'run' / 'report.html'}")
-    return result
+    results = []
+    for point_noise in config.point_noise:
+        stages = StageOptions(pointer="oracle", reasoner="rule", point_noise=point_noise)
+        run_cfg = RunConfig(
+            task=config.task,
+            seed=config.seed,
+            stages=stages,
+            skills=f"learned:{out / 'ckpt'}",
+            agent=AgentConfig(max_iterations=config.max_iterations),
+            scene_size=config.scene_size,
+        )
+        echo(f"run: {config.task} seed {config.seed}, {stages.label()} (baselines), learned skills")
+        run_dir = config.run_dir(point_noise)
+        result = run_episode(run_cfg, run_dir, echo=echo)
+        verdict = "assembled" if result.success else "not assembled"
+        parts = ", ".join(f"{k} {'seated' if v else 'not seated'}" for k, v in result.part_status.items())
+        echo(f"{verdict} ({parts}); report: {run_dir / 'report.html'}")
+        results.append(result)
+    return results
