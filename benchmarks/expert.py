@@ -7,7 +7,9 @@ task on ``gear-3-misplaced`` (one gear on another's goal shaft, or a swapped pai
 off and inserts it, or puts it down on a table spot first), and ``gear-3`` with one disturbance
 (`skillpoint.sim.disturb.DisturbSchedule`, seeded per episode: a gear knocked off its shaft or moved
 on the table before a skill between the 3rd and the 7th) after which the expert re-plans from the
-state it finds. Prints k/n with Wilson 95 % intervals. Seeds 0..N-1; the same seeds for every row.
+state it finds; ``gear-3-stacked`` (a spacer ring onto one gear's shaft before that gear), from its
+start and with that gear already put on its shaft without the spacer (the expert must take it off
+again). Prints k/n with Wilson 95 % intervals. Seeds 0..N-1; the same seeds for every row.
 """
 
 from __future__ import annotations
@@ -69,12 +71,17 @@ def _case(layout_starts: dict[str, str], schedule: DisturbSchedule | None) -> st
 
 
 def task_trials(
-    seeds: range, task: str, disturbed: bool = False, cases: dict[str, list[bool]] | None = None
+    seeds: range,
+    task: str,
+    disturbed: bool = False,
+    cases: dict[str, list[bool]] | None = None,
+    gear_first: bool = False,
 ) -> tuple[int, int, list[float], list[str]]:
     """The expert's whole task per seed; ``disturbed``: one scheduled disturbance mid-task.
 
     ``cases`` collects, per kind of episode (the misplaced case, or the disturbance's kind), the
-    successes.
+    successes. ``gear_first`` (stacked tasks): the gear that goes on the spacer starts seated on its
+    goal shaft, on the plate, with the spacer still on the table.
     """
     env = GearAssemblyEnv(EnvConfig(task=task, render_policy_cameras=False))
     ok, times, failures = 0, [], []
@@ -82,6 +89,9 @@ def task_trials(
         for seed in seeds:
             env.reset(seed=seed)
             assert env.layout is not None
+            for upper in env.layout.under.values() if gear_first else ():
+                x, y = C.SHAFT_X[C.SHAFT_KEYS.index(env.layout.assignment[upper])], C.SHAFT_Y
+                env.set_gear_pose(upper, (x, y, C.PLATE_TOP_Z), 0.0)
             expert = ScriptedExpert(env)
             schedule = DisturbSchedule(seed) if disturbed else None
             between = None if schedule is None else (lambda i, s=schedule: s.maybe(env, i))
@@ -91,7 +101,7 @@ def task_trials(
             info = env.task_info()
             success = info["is_success"]
             ok += success
-            what = f"starts with {dict(env.layout.initial_shafts)} on shafts"
+            what = f"starts with {dict(env.layout.initial_shafts)} on shafts, under {env.layout.under}"
             if schedule is not None:
                 what = (
                     "; ".join(f"before skill {e.iteration}: {e.note}" for e in schedule.events) or "no event"
@@ -120,6 +130,10 @@ def main() -> None:
         "full task (gear-3-misplaced)": task_trials(seeds, "gear-3-misplaced", cases=cases),
         "full task (gear-3, one disturbance, re-planned)": task_trials(
             seeds, "gear-3", disturbed=True, cases=cases
+        ),
+        "full task (gear-3-stacked)": task_trials(seeds, "gear-3-stacked"),
+        "full task (gear-3-stacked, its gear put on first)": task_trials(
+            seeds, "gear-3-stacked", gear_first=True
         ),
     }
     table = Table(title=f"Scripted expert, seeds 0..{args.seeds - 1}, noise {noise}")

@@ -3,6 +3,7 @@ import pytest
 
 from skillpoint.agent import AgentConfig, AssemblyAgent
 from skillpoint.errors import BackendUnavailableError, DecisionError
+from skillpoint.sim import constants as C
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.oracle import SimTruth
 from skillpoint.skills import load_skills
@@ -230,3 +231,30 @@ def test_a_misplaced_gear_on_a_swapped_pair_is_put_down_on_a_table_spot_and_the_
     skills = [s.decision.skill for s in result.steps]
     assert skills[:2] == ["pick", "place"] and result.steps[1].target_label.startswith("table spot")
     assert result.success and skills[-1] == "done" and "place" not in skills[2:]
+
+
+def test_the_loop_puts_the_spacer_ring_on_before_its_gear_and_finishes_the_stack():
+    """gear-3-stacked through Stage 1 (oracle points, segment locate), the rule reasoner and the
+    scripted skills: the spacer is inserted before its gear, the gear then seats on top of it."""
+    env = GearAssemblyEnv(
+        EnvConfig(task="gear-3-stacked", scene_size=(256, 256), render_policy_cameras=False)
+    )
+    try:
+        env.reset(seed=100003)
+        upper = C.PARTS[env.layout.under["spacer"]].label
+        stages = build_stages(StageOptions(), SimTruth(env), seed=100003)
+        result = AssemblyAgent(
+            env, stages.pointer, stages.reasoner, load_skills("scripted"), locate=stages.locate
+        ).run()
+    finally:
+        env.close()
+    done = [(s.decision.skill, s.object_label, s.outcome) for s in result.steps]
+    assert result.success and done[-1][0] == "done", done
+    inserts = [label for skill, label, outcome in done if skill == "insert" and outcome == "success"]
+    assert inserts.index("spacer ring") < inserts.index(upper)
+    assert result.part_status == {
+        "small gear": True,
+        "medium gear": True,
+        "large gear": True,
+        "spacer ring": True,
+    }

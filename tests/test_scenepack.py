@@ -92,6 +92,7 @@ def test_round_trip(tmp_path):
         ({"surprise": 1}, "surprise"),
         ({"images": {"object": "../x.png", "current": "c.png", "goal": "g.png"}}, "images.object"),
         ({"camera": {"name": "x"}}, "camera"),
+        ({"under": [["spacer ring", "small gear"]]}, "under"),
     ],
 )
 def test_invalid_fields_are_named(tmp_path, change, field):

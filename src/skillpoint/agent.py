@@ -292,6 +292,7 @@ class AssemblyAgent:
             holding=self.holding,
             history=tuple(self.history),
             spots=self.robot.spot_labels(),
+            under=self.robot.stack_order(),
         )
 
     def _finish(

@@ -24,6 +24,7 @@ Layout of a pack directory::
       "objects": ["small gear", "medium gear", "large gear"],    # asked on all three images
       "locations": ["left shaft", "middle shaft", "right shaft"], # asked on current and goal
       "spots": [],                           # the locations that are free table spots (place targets)
+      "under": [],                           # [lower, upper] part pairs: lower goes on that shaft first
       "holding": null,                       # the part in the gripper (an insert question)
       "question": "pick",                    # the decision point: a primitive name
       "accept": {"skill": ["pick"], "object": ["large gear"], "target": null},
@@ -124,6 +125,7 @@ class ScenePackSpec(_Strict):
     objects: list[str] = Field(min_length=1)
     locations: list[str] = Field(default_factory=list)
     spots: list[str] = Field(default_factory=list)
+    under: list[tuple[str, str]] = Field(default_factory=list)
     holding: str | None = None
     question: str
     accept: Accept = Accept()
@@ -145,6 +147,8 @@ class ScenePackSpec(_Strict):
             raise ValueError(f"question {self.question!r} is not a primitive; valid: {list(PRIMITIVES)}")
         if any(s not in self.locations for s in self.spots):
             raise ValueError(f"spots {self.spots} must be among the locations {self.locations}")
+        if any(p not in self.objects for pair in self.under for p in pair):
+            raise ValueError(f"under {self.under} must name objects, from {self.objects}")
         if self.holding is not None and self.holding not in self.objects:
             raise ValueError(f"holding {self.holding!r} is not one of the objects {self.objects}")
         for field, allowed in (("object", self.objects), ("target", self.locations)):
@@ -174,6 +178,7 @@ class ScenePackSpec(_Strict):
             holding=self.holding,
             history=tuple(history),
             spots=tuple(self.spots),
+            under=tuple((lo, up) for lo, up in self.under),
         )
 
     def camera_model(self) -> CameraModel | None:

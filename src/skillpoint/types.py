@@ -120,6 +120,10 @@ class Robot(Protocol):
         """The locations that are free table spots (targets of ``place``)."""
         ...
 
+    def stack_order(self) -> tuple[tuple[str, str], ...]:
+        """(lower part, the part on top of it) label pairs: the lower one goes onto that shaft first."""
+        ...
+
 
 @dataclass(frozen=True, eq=False)
 class CameraView:
@@ -335,6 +339,9 @@ class DecisionContext:
         history: earlier decisions and their outcomes, oldest first.
         spots: the locations that are free table spots (where ``place`` puts a part down, out of the
             way); the other locations are fixtures (shafts).
+        under: (lower part, the part on top of it) pairs: the lower part goes onto the upper part's
+            goal shaft first (a spacer ring under its gear, which the goal image hides); the
+            instruction says the same in words.
     """
 
     instruction: str
@@ -343,6 +350,7 @@ class DecisionContext:
     holding: str | None = None
     history: tuple[HistoryEntry, ...] = ()
     spots: tuple[str, ...] = ()
+    under: tuple[tuple[str, str], ...] = ()
 
 
 @dataclass(frozen=True)

@@ -60,3 +60,27 @@ def test_misplaced_packs_ask_every_question_and_the_baselines_answer_them_all(tm
         assert score_decision(decision, scene, spec), (pack.name, decision)
         if spec.question == "place":
             assert set(spec.accept.target) <= set(spec.spots) and spec.holding is not None
+
+
+def test_stacked_packs_carry_the_order_and_the_baselines_answer_them_all(tmp_path):
+    """gear-3-stacked: the spacer ring is hidden on the goal image, so the pack says the order (`under`)
+    and the rule baseline takes it from there: every pick, insert and done is accepted, and no pick
+    question accepts the gear that waits for its spacer while the spacer is not on."""
+    packs = export_scene_packs("gear-3-stacked", 18, tmp_path, first_seed=0, image_size=160)
+    assert len(packs) == 18
+    questions = [load_scene_pack(p)[0].question for p in packs]
+    assert questions.count("done") == 2 and questions.count("insert") == 8
+    saw_spacer_pick = False
+    for pack in packs:
+        spec, images = load_scene_pack(pack)
+        ((lower, upper),) = spec.under
+        assert lower == "spacer ring" and "spacer ring goes onto the shaft of the" in spec.instruction
+        assert lower not in spec.points["goal"]
+        if spec.question == "pick" and lower in spec.accept.object:
+            saw_spacer_pick = True
+            assert upper not in spec.accept.object
+        result = OraclePointer(spec.points).point(images, spec.objects, spec.locations)
+        scene = mark(images, result, spec.objects, spec.locations)
+        decision = RuleReasoner().decide(scene, spec.context())
+        assert score_decision(decision, scene, spec), (pack.name, decision)
+    assert saw_spacer_pick

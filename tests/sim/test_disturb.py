@@ -3,6 +3,7 @@
 import dataclasses
 import re
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -120,3 +121,24 @@ def test_the_schedule_rejects_impossible_settings():
         DisturbSchedule(0, first_iteration=5, last_iteration=4)
     with pytest.raises(ValueError, match=r"max_events must be in \[0, 2\]"):
         DisturbSchedule(0, max_events=3, first_iteration=2, last_iteration=3)
+
+
+def test_a_spacer_under_its_gear_is_never_knocked_out_from_under_it():
+    """gear-3-stacked with every part assembled: only the uncovered parts can be knocked off."""
+    env = GearAssemblyEnv(EnvConfig(task="gear-3-stacked", scene_size=(64, 64), render_policy_cameras=False))
+    try:
+        env.reset(seed=1)
+        drive(env, ScriptedExpert(env).task())
+        assert env.task_info()["is_success"]
+        qpos, qvel = env.data.qpos.copy(), env.data.qvel.copy()
+        spacer_at = env.gear_states()["spacer"].pos.copy()
+        knocked = set()
+        for draw in range(16):  # each draw from the assembled state
+            env.data.qpos[:], env.data.qvel[:] = qpos, qvel
+            mujoco.mj_forward(env.model, env.data)
+            note = disturb(env, np.random.default_rng(draw))
+            knocked.add(note.split(" was ")[0])
+            np.testing.assert_allclose(env.gear_states()["spacer"].pos, spacer_at, atol=0.0005)
+        assert knocked == {"the small gear", "the medium gear", "the large gear"}
+    finally:
+        env.close()

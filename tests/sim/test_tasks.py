@@ -14,16 +14,18 @@ def test_layouts_are_valid_for_every_task(name):
         layout = sample_layout(task, np.random.default_rng(seed))
         assert set(layout.gear_poses) == set(task.gears)
         assert set(layout.assignment) == set(task.gears)
-        assert len(set(layout.assignment.values())) == len(task.gears)  # one gear per shaft
+        gears = task.gear_keys  # one gear per shaft (a spacer shares its gear's)
+        assert len({layout.assignment[g] for g in gears}) == len(gears)
+        assert all(layout.assignment[lo] == layout.assignment[up] for lo, up in layout.under.items())
         for key, shaft in layout.initial_shafts.items():  # a gear starting on a shaft is centred on it
             assert layout.gear_poses[key][:2] == (C.SHAFT_X[C.SHAFT_KEYS.index(shaft)], C.SHAFT_Y)
         items = [(k, pose) for k, pose in layout.gear_poses.items() if k not in layout.initial_shafts]
         for i, (a, (xa, ya, _)) in enumerate(items):
-            r = C.GEARS[a].tip_radius
+            r = C.PARTS[a].tip_radius
             assert C.SPAWN_LOW[0] + r <= xa <= C.SPAWN_HIGH[0] - r
             assert C.SPAWN_LOW[1] + r <= ya <= C.SPAWN_HIGH[1] - r
             for b, (xb, yb, _) in items[i + 1 :]:
-                assert math.hypot(xa - xb, ya - yb) > r + C.GEARS[b].tip_radius
+                assert math.hypot(xa - xb, ya - yb) > r + C.PARTS[b].tip_radius
         assert (layout.distractor_pose is not None) == task.distractor
 
 

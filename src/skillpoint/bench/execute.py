@@ -255,7 +255,7 @@ class _EpisodeRunner:
         """
         cfg, row = self.config, self.rows[label]
         t = time.perf_counter()
-        parts = {C.GEARS[g].label: False for g in get_task(cfg.task).gears}
+        parts = {C.PARTS[g].label: False for g in get_task(cfg.task).gears}
         try:
             if row.system == "monolithic":
                 assert row.checkpoint is not None
@@ -397,7 +397,7 @@ def run_execute(
     seeds = range(config.first_seed, config.first_seed + config.episodes)
     specs = config.row_specs()
     labels = [r.label for r in specs]
-    parts = [C.GEARS[g].label for g in get_task(config.task).gears]
+    parts = [C.PARTS[g].label for g in get_task(config.task).gears]
     jobs = [
         Job(
             "skillpoint.bench.execute:run_episode_job",

@@ -1,9 +1,10 @@
 """The scene packs of Experiment 1 from the simulator: the expert's decision points.
 
 On the plain tasks every gear goes from the table onto its shaft, and the points are the expert's pick
-and insert decisions. On tasks with misplaced gears (`gear-3-misplaced`) the expert re-plans before
-every skill, and the points are every question it meets: the take-off-first pick, the ``place`` of a
-gear whose goal is taken, the insert, and ``done`` at the end.
+and insert decisions. On tasks with misplaced gears (`gear-3-misplaced`) or a spacer ring
+(`gear-3-stacked`) the expert re-plans before every skill, and the points are every question it meets:
+the take-off-first pick, the spacer-first pick, the ``place`` of a part whose goal is taken, the
+insert, and ``done`` at the end.
 
 Each pack is one decision point on disk (`skillpoint.scenepack`): the three images, the names, what
 the gripper holds, the accepted answers and the ground-truth points, so the ``oracle`` pointer and
@@ -23,7 +24,7 @@ from skillpoint.sim import constants as C
 from skillpoint.sim import predicates as P
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.expert import CLOSE, OPEN, ScriptedExpert
-from skillpoint.sim.oracle import SimTruth
+from skillpoint.sim.oracle import SimTruth, sensible_picks
 
 
 def _decision_points(env: GearAssemblyEnv) -> Iterator[tuple[str, str, str | None]]:
@@ -35,7 +36,7 @@ def _decision_points(env: GearAssemblyEnv) -> Iterator[tuple[str, str, str | Non
     assert env.layout is not None
     expert = ScriptedExpert(env)
     drive(env, expert.init())
-    for gear in sorted(env.layout.assignment, key=lambda k: -C.GEARS[k].tip_radius):
+    for gear in sorted(env.layout.assignment, key=lambda k: -C.PARTS[k].tip_radius):
         shaft = env.layout.assignment[gear]
         yield "pick", gear, None
         drive(env, expert.move_to(expert.pick_hover(gear), grip=OPEN))
@@ -54,8 +55,6 @@ def _accept_for(env: GearAssemblyEnv, question: str, held: str | None) -> Accept
     assert env.layout is not None
     states = env.gear_states()
     assignment = env.layout.assignment
-    where = {k: P.gear_location(st) for k, st in states.items()}
-    taken = {w.shaft: k for k, w in where.items() if w.place == "shaft" and w.shaft is not None}
     if question == "done":
         return Accept(skill=["done"], object=None, target=None)
     if question == "insert":
@@ -64,14 +63,9 @@ def _accept_for(env: GearAssemblyEnv, question: str, held: str | None) -> Accept
     if question == "place":
         spots = P.free_spots(env.table_spots(), states, ignore=held)
         return Accept(skill=["place"], object=None, target=list(spots))
-    # pick: any gear not on its goal, except one on the table whose goal another gear takes (it would
-    # only go down on a spot again)
-    ok = [
-        C.GEARS[k].label
-        for k, w in where.items()
-        if not (w.place == "shaft" and w.seated and w.shaft == assignment[k])
-        and not (w.place != "shaft" and taken.get(assignment[k], k) != k)
-    ]
+    # pick: any part not on its goal (at its goal level), except one on the table whose goal is taken
+    # or waits for the part under it (it would only go down on a spot again), or one under another
+    ok = [C.PARTS[k].label for k in sensible_picks(states, assignment, env.layout.under)]
     return Accept(skill=["pick"], object=ok, target=None)
 
 
@@ -124,7 +118,7 @@ def export_scene_packs(
         while len(packs) < count:
             env.reset(seed=seed)
             assert env.layout is not None
-            planned = env.task.misplaced
+            planned = env.task.misplaced or env.task.stacked
             points_of = _planned_decision_points(env) if planned else _decision_points(env)
             for step, (question, gear, held) in enumerate(points_of):
                 if question not in questions:
@@ -135,7 +129,7 @@ def export_scene_packs(
                 elif question == "pick":
                     open_gears = [k for k, g in info["gears"].items() if not g["seated"]]
                     accept = Accept(
-                        skill=["pick"], object=[C.GEARS[k].label for k in open_gears], target=None
+                        skill=["pick"], object=[C.PARTS[k].label for k in open_gears], target=None
                     )
                 else:
                     assert gear is not None
@@ -149,7 +143,8 @@ def export_scene_packs(
                     objects=list(env.object_labels()),
                     locations=list(env.location_labels()),
                     spots=list(env.spot_labels()),
-                    holding=C.GEARS[held].label if held else None,
+                    under=[list(pair) for pair in env.stack_order()],
+                    holding=C.PARTS[held].label if held else None,
                     question=question,
                     accept=accept,
                     points={k: {label: tuple(uv) for label, uv in v.items()} for k, v in points.items()},

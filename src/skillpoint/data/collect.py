@@ -96,7 +96,7 @@ def _episode(
 def _succeeded(env: GearAssemblyEnv, config: CollectConfig, gear: str | None) -> bool:
     if config.skill == "task":
         return bool(env.task_info()["is_success"])
-    part = C.GEARS[gear].label if gear is not None else None
+    part = C.PARTS[gear].label if gear is not None else None
     return skill_outcome(SimTruth(env), config.skill, intended=part, held_before=part).success
 
 

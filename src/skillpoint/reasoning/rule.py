@@ -15,12 +15,21 @@ whether a part is finished it trusts the history of its own inserts over the 2-D
   insert failed is not finished, however seated it looks in 2-D (a gear resting on a shaft tip). A
   part with no insert in the history is finished when it is matched to its goal shaft.
 
+Order dependencies (`DecisionContext.under`: a spacer ring goes onto its gear's shaft first, and the
+goal image hides it): the lower part's goal is the upper part's goal shaft; the upper part is not
+finished while the lower one is not, and a lower part under its upper one counts as nobody's block. A
+lower part with no marker and no history, whose upper part sits on its goal, is taken to be hidden
+under it (finished).
+
 Then:
 
-1. Holding a part: insert (or place) it at its goal shaft's location marker on the current image.
+1. Holding a part: insert (or place) it at its goal shaft's location marker on the current image;
+   put it down on a free table spot first while its goal is taken, or while a part that goes under
+   it is not finished.
 2. Gripper empty, every part finished: ``done``.
 3. Otherwise pick an unfinished part that has a marker on the current image: first one that sits on
-   another part's goal shaft (it blocks that part), else the first in the task's order.
+   another part's goal shaft (it blocks that part), then one that waits for no part under it, else
+   the first in the task's order.
 
 It cannot judge what it cannot see: no goal for a held part, no unfinished part it can see while
 some part's state is unknown, are `DecisionError`s (the loop looks again). Every rationale starts
@@ -166,24 +175,49 @@ class RuleReasoner:
         parts = list(context.objects)
         if not any(o in goal for o in parts):
             raise DecisionError(f"{TAG} no part has a marker on the goal image; nothing to compare")
-        goal_of = match({o: goal[o] for o in parts if o in goal}, goal_places)
+        under = dict(context.under)  # lower part -> the part on top of it
+        below = {upper: lower for lower, upper in under.items()}
+        goal_of = match({o: goal[o] for o in parts if o in goal and o not in under}, goal_places)
         last = _last_put(context.history)
         for o in parts:  # a goal the pointer missed this time: where our own insert of it was aimed
             put = last.get(o)
             aimed = put is not None and put.outcome == "success" and put.location == put.target_label
             if o not in goal_of and aimed and put is not None and put.location:
                 goal_of[o] = put.location
+        for lower, upper in under.items():  # a hidden lower part's goal: its upper part's shaft
+            if upper in goal_of:
+                goal_of[lower] = goal_of[upper]
 
         spacing = _spacing(places, scene)
         seen = {o: current[o] for o in parts if o in current and o != context.holding}
         where = match(seen, places, table_cost=cfg.table_frac * spacing)
         state = self._states(parts, seen, where, goal_of, last, places, spacing)
+        for lower, upper in under.items():
+            hidden = lower not in current and lower not in last and where.get(upper) == goal_of.get(upper)
+            if state.get(lower) == "unknown" and hidden and upper in seen:
+                # no marker anywhere and nothing in the history: it can only be under its upper part,
+                # which sits on its goal (a single frame, e.g. a scene pack, has no history to say so)
+                state[lower] = "finished"
+            if state.get(upper) == "finished" and state.get(lower) != "finished":
+                state[upper] = f"the {lower} must go under it first"
         # what each shaft is taken by now (a part finished on it, or one sitting on it)
         taken = {where[o]: o for o in seen if where[o] != TABLE}
         taken.update({goal_of[o]: o for o in parts if state[o] == "finished" and o in goal_of})
 
+        def taken_by_other(o: str) -> bool:  # a part under it on its shaft does not take its goal
+            return taken.get(goal_of.get(o, ""), o) not in (o, below.get(o))
+
+        def waits(o: str) -> bool:
+            return o in below and state.get(below[o]) != "finished"
+
         if context.holding is not None:
-            return self._put(context.holding, current, goal_of, places, spots, taken, seen, spacing)
+            held = context.holding
+            reason = None
+            if taken_by_other(held):
+                reason = f"is taken by the {taken[goal_of[held]]}"
+            elif waits(held):
+                reason = f"waits for the {below[held]}, which goes on first"
+            return self._put(held, current, goal_of, places, spots, seen, spacing, reason)
 
         pending = [o for o in parts if state[o] not in ("finished", "unknown")]
         if not pending:
@@ -204,8 +238,7 @@ class RuleReasoner:
         }
         # a part on another's goal comes off first; of those, one whose own goal is free goes straight home
         order = sorted(
-            pending,
-            key=lambda o: (blocking[o] is None, taken.get(goal_of.get(o, ""), o) != o, parts.index(o)),
+            pending, key=lambda o: (blocking[o] is None, waits(o), taken_by_other(o), parts.index(o))
         )
         choice = order[0]
         why = (
@@ -268,11 +301,15 @@ class RuleReasoner:
         goal_of: dict[str, str],
         places: dict[str, Marker],
         spots: dict[str, Marker],
-        taken: dict[str, str],
         seen: dict[str, Marker],
         spacing: float,
+        blocked: str | None,
     ) -> Decision:
-        """Holding ``held``: insert it on its goal shaft, or put it down on a free spot while it is taken."""
+        """Holding ``held``: insert it on its goal shaft, or put it down on a free spot while blocked.
+
+        ``blocked`` says why it cannot go on yet (its goal is taken, or a part that goes under it is not
+        finished); None: it can.
+        """
         cfg = self.config
         shaft = goal_of.get(held)
         if shaft is None or shaft not in places:
@@ -282,8 +319,7 @@ class RuleReasoner:
             )
         part = current.get(held)
         object_id = part.id if part is not None else None
-        other = taken.get(shaft)
-        if other is not None and other != held and spots:
+        if blocked is not None and spots:
             free = [
                 k
                 for k, m in spots.items()
@@ -296,8 +332,8 @@ class RuleReasoner:
                     object_id=object_id,
                     target_id=spot.id,
                     rationale=(
-                        f"{TAG} holding the {held}; its goal, the {shaft}, is taken by the {other}: put it "
-                        f"down on the free {spot.label} [{spot.id}] first."
+                        f"{TAG} holding the {held}; its goal, the {shaft}, {blocked}: put it down on the "
+                        f"free {spot.label} [{spot.id}] first."
                     ),
                 )
         return Decision(

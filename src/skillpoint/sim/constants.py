@@ -31,15 +31,19 @@ GRASP_HEIGHT = 0.016  # tool centre point above the gear's bottom face when gras
 
 @dataclass(frozen=True)
 class GearSpec:
-    """One gear type.
+    """One part type that goes onto a shaft: a gear, or the plain spacer ring (``teeth == 0``).
 
     Attributes:
         key: short name used in MJCF names (``gear_<key>``).
         label: the name the pointer is asked for.
-        tip_radius: radius to the tooth tips.
-        teeth: number of teeth.
+        tip_radius: radius to the tooth tips (a spacer: its outer radius).
+        teeth: number of teeth (0: a plain ring, the spacer).
         rgba: base colour (jittered per episode).
         mass: kilograms.
+        height: bottom face to top face, m (a gear: disc + hub).
+        grasp_height: tool centre point above the bottom face when grasping it, m.
+        keep_clear: other parts on the table stay this far plus 15 mm from its axis, rim to rim
+            (`footprint`); 0: its tip radius.
     """
 
     key: str
@@ -48,6 +52,14 @@ class GearSpec:
     teeth: int
     rgba: tuple[float, float, float, float]
     mass: float
+    height: float = GEAR_HEIGHT
+    grasp_height: float = GRASP_HEIGHT
+    keep_clear: float = 0.0
+
+    @property
+    def footprint(self) -> float:
+        """Radius other parts on the table keep 15 mm clear of, m (the tip radius, or ``keep_clear``)."""
+        return max(self.tip_radius, self.keep_clear)
 
     @property
     def root_radius(self) -> float:
@@ -60,6 +72,29 @@ GEARS: dict[str, GearSpec] = {
     "medium": GearSpec("medium", "medium gear", 0.023, 20, (0.16, 0.62, 0.26, 1.0), 0.022),
     "large": GearSpec("large", "large gear", 0.030, 26, (0.16, 0.36, 0.86, 1.0), 0.036),
 }
+
+# --- spacer ring (gear-3-stacked) ---------------------------------------------------------------
+SPACER_HEIGHT = 0.010
+"""Height of the spacer ring, m: a gear on it still has 10 mm of shaft in its bore (the shaft stands 20 mm
+above the plate), and the fingers closing on it (tips 7 mm below the tool centre point) stay 1.5 mm
+above the table."""
+SPACER = GearSpec(
+    "spacer",
+    "spacer ring",
+    HUB_RADIUS,  # the fingers hold it like a gear's hub
+    0,
+    (0.62, 0.30, 0.72, 1.0),
+    0.006,
+    height=SPACER_HEIGHT,
+    grasp_height=0.0085,
+    # The open fingers reach 38 mm from the axis and close with their tips 1.5 mm above the table,
+    # below a neighbour's disc (8 mm): neighbours keep the clearance a large gear would need.
+    keep_clear=0.030,
+)
+"""The spacer ring of ``gear-3-stacked``: a plain tube with the gears' bore that must go onto a shaft
+before that shaft's gear."""
+PARTS: dict[str, GearSpec] = {**GEARS, "spacer": SPACER}
+"""Every part type that goes onto a shaft: the gears, then the spacer ring."""
 
 # --- distractor --------------------------------------------------------------------------------
 DISTRACTOR_HALF = (0.014, 0.014, 0.01)  # a square spacer block

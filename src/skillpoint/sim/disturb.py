@@ -48,9 +48,9 @@ def free_table_pose(
         max_tries: candidates to draw before giving up.
     """
     assert env.layout is not None, "call reset() first"
-    r = C.GEARS[gear].tip_radius
+    r = C.PARTS[gear].footprint
     states = env.gear_states()
-    others = [(st.pos, C.GEARS[k].tip_radius) for k, st in states.items() if k != gear]
+    others = [(st.pos, C.PARTS[k].footprint) for k, st in states.items() if k != gear]
     if env._ids.distractor_qpos is not None:
         adr = env._ids.distractor_qpos
         others.append((env.data.qpos[adr : adr + 3].copy(), math.hypot(*C.DISTRACTOR_HALF[:2])))
@@ -86,8 +86,10 @@ def disturb(env: GearAssemblyEnv, rng: np.random.Generator) -> str:
         One line, e.g. ``"the large gear was knocked off the right shaft onto the table at (0.052,
         -0.101) m"``; an empty string when there was nothing to disturb (or no free place for it).
     """
-    where = {k: P.gear_location(st) for k, st in env.gear_states().items()}
-    on_shafts = [k for k in env.task.gears if where[k].place == "shaft"]
+    states = env.gear_states()
+    where = {k: P.gear_location(st) for k, st in states.items()}
+    hidden = P.covered(states)  # a part under another one (a spacer under its gear) is not knocked off
+    on_shafts = [k for k in env.task.gears if where[k].place == "shaft" and k not in hidden]
     on_table = [k for k in env.task.gears if where[k].place == "table"]
     kinds = [kind for kind, gears in (("knock", on_shafts), ("move", on_table)) if gears]
     if not kinds:
@@ -101,7 +103,7 @@ def disturb(env: GearAssemblyEnv, rng: np.random.Generator) -> str:
     x, y, yaw = pose
     before = env.gear_states()[gear].pos
     env.set_gear_pose(gear, (x, y, 0.0), yaw)
-    label = C.GEARS[gear].label
+    label = C.PARTS[gear].label
     if kind == "knock":
         shaft = C.shaft_label(str(where[gear].shaft))
         return f"the {label} was knocked off the {shaft} onto the table at ({x:.3f}, {y:.3f}) m"

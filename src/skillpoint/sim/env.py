@@ -18,7 +18,7 @@ from skillpoint.sim import constants as C
 from skillpoint.sim import predicates as P
 from skillpoint.sim import views
 from skillpoint.sim.scene import CLEARANCE_M, SceneConfig, build_model
-from skillpoint.sim.tasks import INSTRUCTION, EpisodeLayout, TaskSpec, get_task, sample_layout
+from skillpoint.sim.tasks import EpisodeLayout, TaskSpec, get_task, instruction, sample_layout
 from skillpoint.types import CameraView, ImageName, Observation, SceneImages
 
 
@@ -460,18 +460,20 @@ class GearAssemblyEnv(gym.Env):
         """``info`` of the current state: ``is_success`` and, per gear, its goal, shaft, seated, held."""
         assert self.layout is not None, "call reset() first"
         states = self.gear_states()
+        under = self.layout.under
+        seated = P.seated_on_goal(states, self.layout.assignment, under)
         gears = {}
         for key, st in states.items():
             goal = self.layout.assignment[key]
             gears[key] = {
-                "label": C.GEARS[key].label,
+                "label": C.PARTS[key].label,
                 "goal_shaft": goal,
                 "on_shaft": P.on_shaft(st),
-                "seated": P.is_seated(st, goal),
+                "seated": seated[key],
                 "held": P.is_held(st),
                 "pos": st.pos.tolist(),
             }
-        return {"is_success": P.task_success(states, self.layout.assignment), "gears": gears}
+        return {"is_success": P.task_success(states, self.layout.assignment, under), "gears": gears}
 
     # ------------------------------------------------------------------ observations
     def policy_observation(self) -> dict[str, np.ndarray]:
@@ -578,12 +580,18 @@ class GearAssemblyEnv(gym.Env):
         return self.render_camera(C.SCENE_CAMERA, size, shadows=False)
 
     def instruction(self) -> str:
-        """The task in words."""
-        return INSTRUCTION
+        """The task in words (with the stacking order the goal image hides, on ``gear-3-stacked``)."""
+        return instruction(self.task, self.layout)
+
+    def stack_order(self) -> tuple[tuple[str, str], ...]:
+        """(lower part, the part on top of it) label pairs: the lower one goes onto that shaft first."""
+        if self.layout is None:
+            return ()
+        return tuple((C.PARTS[lo].label, C.PARTS[up].label) for lo, up in self.layout.under.items())
 
     def object_labels(self) -> tuple[str, ...]:
         """Pointer names of the task's parts."""
-        return tuple(C.GEARS[k].label for k in self.task.gears)
+        return tuple(C.PARTS[k].label for k in self.task.gears)
 
     def location_labels(self) -> tuple[str, ...]:
         """Pointer names of the shafts, then of the episode's table spots (variants that have them)."""

@@ -6,8 +6,10 @@ every step, so it reacts to what really happens (a grasp that shifted the gear, 
 
 Skills: `init`, `move_to` (the loop's Move), `pick(gear)`, `place(gear, xy)`, `insert(gear, shaft)`,
 and `task()` (the whole assembly, re-planned after every skill with `skillpoint.sim.oracle.plan_next_step`
-from where the gears really are: a gear on a wrong shaft is taken off first, and put down on a free
-table spot while its own goal is taken). `control.drive` steps the env through any of them.
+from where the parts really are: a gear on a wrong shaft is taken off first, and put down on a free
+table spot while its own goal is taken; a spacer ring goes on before its gear). Every skill works on
+any part of `constants.PARTS` (a gear or the spacer ring) by its own height and grasp height.
+`control.drive` steps the env through any of them.
 """
 
 from __future__ import annotations
@@ -128,11 +130,10 @@ class ScriptedExpert:
         yield from self.move_to(np.asarray(C.HOME_POSE), grip=OPEN)
 
     def pick_hover(self, gear: str, z_offset_m: float = 0.05) -> np.ndarray:
-        """The pose Move goes to before pick: above the gear's hub top by ``z_offset_m``."""
+        """The pose Move goes to before pick: above the part's top (a gear's hub top) by ``z_offset_m``."""
         st = self.env.gear_states()[gear]
-        return np.array(
-            [st.pos[0], st.pos[1], st.pos[2] + C.GEAR_HEIGHT + z_offset_m, self.env.tcp_pose()[3]]
-        )
+        top = st.pos[2] + C.PARTS[gear].height
+        return np.array([st.pos[0], st.pos[1], top + z_offset_m, self.env.tcp_pose()[3]])
 
     def pick(self, gear: str, grasp_dz_m: float = 0.0) -> Iterator[Action]:
         """Grasp ``gear`` by its hub from wherever the gripper is above it, and lift it.
@@ -141,13 +142,13 @@ class ScriptedExpert:
             gear: the gear key.
             grasp_dz_m: close this much higher (or lower) on the hub than the nominal grasp height.
         """
-        cfg = self.config
+        cfg, part = self.config, C.PARTS[gear]
         st = self.env.gear_states()[gear]
-        grasp_z = st.pos[2] + C.GRASP_HEIGHT + grasp_dz_m
+        grasp_z = st.pos[2] + part.grasp_height + grasp_dz_m
         # Descend at a steady 8 mm/step while correcting xy: the height (and so when to close) never
         # depends on how well the gripper is centred, unless it is so far off (> 6 mm) that a finger
         # would land on the hub; then the fingertips wait 5 mm above the hub top.
-        guard_z = st.pos[2] + C.GEAR_HEIGHT + 0.012
+        guard_z = st.pos[2] + part.height + 0.012
         yield from self._servo(
             lambda: self.env.gear_states()[gear].pos[:2],
             grasp_z,
@@ -223,7 +224,9 @@ class ScriptedExpert:
         """The next step from the current state (`plan_next_step`; held: what both pads touch)."""
         env = self.env
         assert env.layout is not None, "call env.reset() first"
-        return plan_next_step(env.gear_states(), env.layout.assignment, env.held_gear(), env.table_spots())
+        return plan_next_step(
+            env.gear_states(), env.layout.assignment, env.held_gear(), env.table_spots(), env.layout.under
+        )
 
     def run_step(self, step: PlannedStep) -> Iterator[Action]:
         """One planned skill with the Move before it: pick, insert on a shaft, or place on a table spot."""

@@ -32,7 +32,7 @@ from skillpoint.types import DecisionContext, ImageName
 
 def gear_key(label: str) -> str | None:
     """The gear key of a part label (``"large gear"`` -> ``"large"``), or None."""
-    return next((k for k, g in C.GEARS.items() if g.label == label), None)
+    return next((k for k, g in C.PARTS.items() if g.label == label), None)
 
 
 @dataclass(frozen=True)
@@ -55,45 +55,108 @@ def plan_next_step(
     assignment: Mapping[str, str],
     held: str | None,
     spots: Mapping[str, Sequence[float]] | None = None,
+    under: Mapping[str, str] | None = None,
 ) -> PlannedStep:
-    """The next step towards every gear seated on its goal, from where the gears are now (pure).
+    """The next step towards every part seated on its goal, from where the parts are now (pure).
 
-    Holding a gear: insert it on its goal shaft if no other gear is on that shaft, else put it down on
-    the first free table spot (`predicates.free_spots`). Holding nothing, pick, largest first within
-    the first non-empty group of the gears not seated on their goal:
+    A part's goal is *ready* when what is on its goal shaft now is exactly the parts that go under it
+    (``under``: lower part -> the part on top of it), each seated at its goal level: a gear waits for
+    its spacer ring, and a shaft with anything else on it is taken. Holding a part: insert it on its
+    goal shaft when that is ready, else put it down on the first free table spot
+    (`predicates.free_spots`). Holding nothing, pick, largest first within the first non-empty group
+    of the parts not seated on their goal at their goal level, leaving out any part another part covers:
 
-    1. gears on a wrong shaft whose own goal is free (taken off, they go straight home);
-    2. gears on a wrong shaft (their goal is taken, as in a swapped pair: they go to the table);
-    3. gears whose goal shaft is free (no other gear on it);
+    1. parts on a wrong shaft whose own goal is ready (taken off, they go straight home);
+    2. parts on a wrong shaft, or on their own while it is not ready (a swapped pair, a gear put on
+       before its spacer, a spacer on top of its gear: they go to the table);
+    3. parts whose goal is ready;
     4. the rest.
 
-    Nothing left to do: done. On a scene where nothing is on a wrong shaft this is the order the
-    scripted expert always used: the largest gear not seated, then its insert.
+    Nothing left to do: done. On a scene where nothing is on a wrong shaft and nothing stacks, this is
+    the order the scripted expert always used: the largest gear not seated, then its insert.
 
     Args:
-        gears: gear key -> state.
-        assignment: gear key -> goal shaft key.
-        held: the gear key in the gripper (the caller's definition of holding), or None.
+        gears: part key -> state.
+        assignment: part key -> goal shaft key.
+        held: the part key in the gripper (the caller's definition of holding), or None.
         spots: table spot label -> (x, y[, z]); None or empty: the task has none.
+        under: lower part -> the part that goes on top of it (None: nothing stacks).
     """
-    where = {k: P.gear_location(st) for k, st in gears.items()}
-
-    def goal_free(key: str) -> bool:
-        goal = assignment[key]
-        return not any(w.place == "shaft" and w.shaft == goal for k, w in where.items() if k != key)
-
+    state = _Stacks(gears, assignment, under)
     if held is not None:
-        if goal_free(held):
+        if state.goal_ready(held):
             return PlannedStep("insert", held, assignment[held])
         free = P.free_spots(spots or {}, gears, ignore=held)
         return PlannedStep("place", held, free[0] if free else None)
-    todo = [k for k in assignment if not P.is_seated(gears[k], assignment[k])]
-    wrong = [k for k in todo if where[k].place == "shaft" and where[k].shaft != assignment[k]]
-    groups = ([k for k in wrong if goal_free(k)], wrong, [k for k in todo if goal_free(k)], todo)
+    todo, on_shafts = state.todo(), state.on_shafts()
+    groups = (
+        [k for k in on_shafts if state.goal_ready(k)],
+        on_shafts,
+        [k for k in todo if state.goal_ready(k)],
+        todo,
+    )
     for group in groups:
         if group:
-            return PlannedStep("pick", max(group, key=lambda k: C.GEARS[k].tip_radius))
+            return PlannedStep("pick", max(group, key=lambda k: C.PARTS[k].tip_radius))
     return PlannedStep("done")
+
+
+def sensible_picks(
+    gears: Mapping[str, P.GearState], assignment: Mapping[str, str], under: Mapping[str, str] | None = None
+) -> list[str]:
+    """The parts a pick may sensibly take now (the accepted answers of a pick question).
+
+    Every part not seated on its goal at its goal level and not covered by another part, that sits on
+    a shaft it must come off (groups 1-2 of `plan_next_step`) or whose goal is ready (group 3); not a
+    part on the table whose goal is taken or waits for a part under it (it would only go down again).
+    """
+    state = _Stacks(gears, assignment, under)
+    on_shafts = state.on_shafts()
+    return [k for k in state.todo() if k in on_shafts or state.goal_ready(k)]
+
+
+class _Stacks:
+    """Where the parts are, which are done, and whose goal shaft is ready (`plan_next_step`)."""
+
+    def __init__(
+        self,
+        gears: Mapping[str, P.GearState],
+        assignment: Mapping[str, str],
+        under: Mapping[str, str] | None,
+    ) -> None:
+        self.gears, self.assignment = gears, assignment
+        self.under = dict(under or {})
+        self.where = {k: P.gear_location(st) for k, st in gears.items()}
+        self.done = P.seated_on_goal(gears, assignment, self.under)
+        self.below = {upper: lower for lower, upper in self.under.items()}
+
+    def stack_below(self, key: str) -> set[str]:
+        """Every part that goes under ``key`` on its goal shaft."""
+        out, lower = set(), self.below.get(key)
+        while lower is not None and lower not in out:
+            out.add(lower)
+            lower = self.below.get(lower)
+        return out
+
+    def goal_ready(self, key: str) -> bool:
+        """On ``key``'s goal shaft are exactly the parts that go under it, each done."""
+        goal, needed = self.assignment[key], self.stack_below(key)
+        there = {k for k, w in self.where.items() if k != key and w.place == "shaft" and w.shaft == goal}
+        return there == needed and all(self.done[k] for k in needed)
+
+    def todo(self) -> list[str]:
+        """Parts not seated on their goal at their goal level, and not covered by another part."""
+        hidden = P.covered(self.gears)
+        return [k for k in self.assignment if not self.done[k] and k not in hidden]
+
+    def on_shafts(self) -> list[str]:
+        """Of `todo`, those on a wrong shaft, or on their own while it is not ready (a stack out of order)."""
+        where, goal = self.where, self.assignment
+        return [
+            k
+            for k in self.todo()
+            if where[k].place == "shaft" and (where[k].shaft != goal[k] or not self.goal_ready(k))
+        ]
 
 
 class SimTruth:
@@ -120,7 +183,7 @@ class SimTruth:
     def held_label(self) -> str | None:
         """The label of the held gear (see `held_part`), or None."""
         key = self.held_part()
-        return None if key is None else C.GEARS[key].label
+        return None if key is None else C.PARTS[key].label
 
     def task_info(self) -> dict[str, Any]:
         """``is_success`` and per gear: goal shaft, shaft it is on, seated, held, position."""
@@ -141,11 +204,11 @@ class SimTruth:
         return part_masks(self.env, image, tuple(labels) or None)
 
     def true_point(self, label: str) -> np.ndarray:
-        """(3,) where a named thing really is now: a gear's hub top, a shaft's tip, a table spot (z = 0)."""
+        """(3,) where a named thing really is now: a part's top, a shaft's tip, a table spot (z = 0)."""
         key = gear_key(label)
         if key is not None and key in self.env.task.gears:
             st = self.env.gear_states()[key]
-            return st.pos + st.axis * C.GEAR_HEIGHT
+            return st.pos + st.axis * C.PARTS[key].height
         for shaft in C.SHAFT_KEYS:
             if C.shaft_label(shaft) == label:
                 return self.env.shaft_tip(shaft)
@@ -172,10 +235,12 @@ class SimTruth:
         env = self.env
         assert env.layout is not None, "call reset() first"
         held = gear_key(holding) if holding is not None else None
-        step = plan_next_step(env.gear_states(), env.layout.assignment, held, env.table_spots())
+        step = plan_next_step(
+            env.gear_states(), env.layout.assignment, held, env.table_spots(), env.layout.under
+        )
         if step.skill == "done" or step.gear is None:
             return "done", None, None
-        label = C.GEARS[step.gear].label
+        label = C.PARTS[step.gear].label
         if step.skill == "pick":
             return "pick", label, None
         if step.skill == "place" and step.target is not None:

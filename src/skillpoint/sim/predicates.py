@@ -7,6 +7,11 @@ tip, or on the wrong shaft, is not seated on its goal. Thresholds follow Isaac L
 
 `gear_location` says where a gear is (held, on which shaft, on the table, or loose somewhere else);
 `wrong_shafts` lists the gears left on a shaft that is not their goal, which `task_success` refuses.
+
+Parts can stack (``gear-3-stacked``: a spacer ring under a gear). A part's goal *level* is the plate top
+plus the heights of the parts under it in the goal (`goal_levels`); it is seated on its goal only at
+that level. `seated_on` says which shaft a part is fully down on, on the plate or on the part below it,
+and `covered` which parts have another part above them on a shaft.
 """
 
 from __future__ import annotations
@@ -60,11 +65,91 @@ def on_shaft(gear: GearState, xy_tol_m: float = XY_TOL_M) -> str | None:
     return None
 
 
-def is_seated(gear: GearState, shaft: str, xy_tol_m: float = XY_TOL_M, z_tol_m: float = Z_TOL_M) -> bool:
-    """The gear is fully down on ``shaft``: centred, bottom face on the plate, upright."""
+def is_seated(
+    gear: GearState,
+    shaft: str,
+    xy_tol_m: float = XY_TOL_M,
+    z_tol_m: float = Z_TOL_M,
+    base_z: float = C.PLATE_TOP_Z,
+) -> bool:
+    """The gear is fully down on ``shaft``: centred, bottom face at ``base_z`` (the plate top), upright."""
     centred = np.linalg.norm(gear.pos[:2] - shaft_xy(shaft)) <= xy_tol_m
-    down = abs(gear.pos[2] - C.PLATE_TOP_Z) <= z_tol_m
+    down = abs(gear.pos[2] - base_z) <= z_tol_m
     return bool(centred and down and tilt_rad(gear) <= TILT_TOL_RAD)
+
+
+def goal_levels(assignment: Mapping[str, str], under: Mapping[str, str] | None = None) -> dict[str, float]:
+    """Part key -> the height of its bottom face when seated on its goal, m.
+
+    The plate top, plus the height of every part that goes under it (``under``: lower part -> the part
+    that goes on top of it, on the same shaft).
+    """
+    above = {upper: lower for lower, upper in (under or {}).items()}
+    levels = {}
+    for key in assignment:
+        z, below = C.PLATE_TOP_Z, above.get(key)
+        for _ in range(len(assignment)):  # a chain is at most every part long
+            if below is None:
+                break
+            z += C.PARTS[below].height
+            below = above.get(below)
+        levels[key] = z
+    return levels
+
+
+def seated_on_goal(
+    gears: Mapping[str, GearState], assignment: Mapping[str, str], under: Mapping[str, str] | None = None
+) -> dict[str, bool]:
+    """Part key -> seated on its goal shaft at its goal level (`goal_levels`)."""
+    levels = goal_levels(assignment, under)
+    return {k: is_seated(gears[k], s, base_z=levels[k]) for k, s in assignment.items()}
+
+
+def _stack_near(gear: GearState, shaft: str) -> bool:
+    return bool(np.linalg.norm(gear.pos[:2] - shaft_xy(shaft)) <= C.GEARS["large"].tip_radius)
+
+
+def seated_on(gears: Mapping[str, GearState], key: str) -> str | None:
+    """The shaft ``key`` is fully down on: on the plate, or on the top face of a spacer seated below it.
+
+    Centred and upright as in `is_seated`; the bottom face within the height tolerance of the plate top
+    or of the top of a spacer ring (a part without teeth) that is itself seated on the same shaft. A
+    gear on top of another gear is not seated: it rests on it.
+    """
+    shaft = on_shaft(gears[key])
+    if shaft is None:
+        return None
+    bases = [C.PLATE_TOP_Z]
+    seen = {key}
+    frontier = [C.PLATE_TOP_Z]
+    while frontier:  # the tops of the parts seated on this shaft, bottom up
+        z = frontier.pop()
+        for other, st in gears.items():
+            if other not in seen and C.PARTS[other].teeth == 0 and is_seated(st, shaft, base_z=z):
+                seen.add(other)
+                top = z + C.PARTS[other].height
+                bases.append(top)
+                frontier.append(top)
+    return shaft if any(is_seated(gears[key], shaft, base_z=z) for z in bases) else None
+
+
+def covered(gears: Mapping[str, GearState]) -> set[str]:
+    """The parts with another part above them on the same shaft (a stack's lower parts).
+
+    A part is covered when another part that is not held sits over the same shaft (within the largest
+    gear's radius of its axis) with its bottom face above this part's bottom face.
+    """
+    out = set()
+    for key, st in gears.items():
+        shaft = on_shaft(st, xy_tol_m=C.GEARS["large"].tip_radius)
+        if shaft is None:
+            continue
+        if any(
+            other != key and not is_held(o) and _stack_near(o, shaft) and o.pos[2] > st.pos[2] + Z_TOL_M
+            for other, o in gears.items()
+        ):
+            out.add(key)
+    return out
 
 
 def rests_on_top(gear: GearState, shaft: str, z_tol_m: float = Z_TOL_M) -> bool:
@@ -138,14 +223,19 @@ def wrong_shafts(gears: Mapping[str, GearState], assignment: Mapping[str, str]) 
     return out
 
 
-def task_success(gears: Mapping[str, GearState], assignment: Mapping[str, str]) -> bool:
-    """Every assigned gear is seated on its goal shaft and released, and no gear is on a wrong shaft.
+def task_success(
+    gears: Mapping[str, GearState], assignment: Mapping[str, str], under: Mapping[str, str] | None = None
+) -> bool:
+    """Every assigned part is seated on its goal at its goal level and released; none on a wrong shaft.
 
-    With every gear of the scene assigned (all registered tasks), the second half follows from the first;
-    it is spelled out so that a gear without a goal left on a shaft is a failure too.
+    ``under`` (lower part -> the part on top of it) sets the goal levels (`goal_levels`): a gear whose
+    spacer is missing, or a spacer on top of its gear, is not seated on its goal. With every part of
+    the scene assigned (all registered tasks), the second half follows from the first; it is spelled
+    out so that a part without a goal left on a shaft is a failure too.
     """
-    seated = all(is_seated(gears[g], s) and not is_held(gears[g]) for g, s in assignment.items())
-    return seated and not wrong_shafts(gears, assignment)
+    seated = seated_on_goal(gears, assignment, under)
+    done = all(seated[g] and not is_held(gears[g]) for g in assignment)
+    return done and not wrong_shafts(gears, assignment)
 
 
 def free_spots(
@@ -170,7 +260,7 @@ def free_spots(
     for label, xy in spots.items():
         centre = np.asarray(xy, float)[:2]
         if all(
-            np.linalg.norm(st.pos[:2] - centre) >= C.GEARS[key].tip_radius + clearance_m
+            np.linalg.norm(st.pos[:2] - centre) >= C.PARTS[key].footprint + clearance_m
             for key, st in gears.items()
             if key != ignore and not is_held(st)
         ):

@@ -81,9 +81,9 @@ class SceneConfig:
     policy_size: tuple[int, int] = (96, 96)
 
     def __post_init__(self) -> None:
-        unknown = [g for g in self.gears if g not in C.GEARS]
+        unknown = [g for g in self.gears if g not in C.PARTS]
         if unknown or not self.gears:
-            raise ValueError(f"gears must be a non-empty subset of {list(C.GEARS)}, got {list(self.gears)}")
+            raise ValueError(f"gears must be a non-empty subset of {list(C.PARTS)}, got {list(self.gears)}")
         if len(set(self.gears)) != len(self.gears):
             raise ValueError(f"gears must not repeat, got {list(self.gears)}")
         if not 0.0001 <= self.clearance_m <= 0.004:
@@ -165,8 +165,8 @@ def _assets(spec: mujoco.MjSpec) -> None:
     spec.add_material(name="gripper_dark", rgba=[0.15, 0.15, 0.17, 1], specular=0.3)
     spec.add_material(name="gripper_light", rgba=[0.70, 0.71, 0.73, 1], specular=0.5)
     spec.add_material(name="backdrop", rgba=[0.62, 0.63, 0.64, 1], specular=0.0)
-    for key in C.GEARS:
-        spec.add_material(name=f"gear_{key}", rgba=list(C.GEARS[key].rgba), specular=0.4, shininess=0.4)
+    for key in C.PARTS:
+        spec.add_material(name=f"gear_{key}", rgba=list(C.PARTS[key].rgba), specular=0.4, shininess=0.4)
 
 
 def _add_fixture(spec: mujoco.MjSpec) -> None:
@@ -239,15 +239,19 @@ def _annulus_inertia(mass: float, r_in: float, r_out: float, height: float) -> t
 
 
 def _add_gear(spec: mujoco.MjSpec, gear: C.GearSpec, bore_radius: float, index: int) -> None:
-    # Parked off the table until reset() places it; a free joint per gear.
+    """A part with a bore on a free joint: a toothed gear with its hub, or (``teeth == 0``) a plain ring."""
+    # Parked off the table until reset() places it; a free joint per part.
     body = spec.worldbody.add_body(name=C.gear_body(gear.key), pos=[0.5 + 0.1 * index, 0.5, 0.05])
     body.add_freejoint(name=f"{C.gear_body(gear.key)}_free")
     body.explicitinertial = True
     body.mass = gear.mass
-    body.ipos = [0, 0, C.GEAR_HEIGHT * 0.35]
-    body.inertia = list(_annulus_inertia(gear.mass, bore_radius, gear.root_radius, C.GEAR_HEIGHT))
+    if gear.teeth == 0:
+        _add_ring(spec, body, gear, bore_radius)
+        return
+    body.ipos = [0, 0, gear.height * 0.35]
+    body.inertia = list(_annulus_inertia(gear.mass, bore_radius, gear.root_radius, gear.height))
 
-    for i, piece in enumerate(ring_of_boxes(bore_radius, C.HUB_RADIUS, 16, 0.0005, C.GEAR_HEIGHT)):
+    for i, piece in enumerate(ring_of_boxes(bore_radius, C.HUB_RADIUS, 16, 0.0005, gear.height)):
         g = body.add_geom(name=f"{body.name}_bore{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(piece.half))
         g.pos, g.quat = list(piece.pos), list(piece.quat)
         _contact(g, friction=FRICTION["gear"])
@@ -271,7 +275,7 @@ def _add_gear(spec: mujoco.MjSpec, gear: C.GearSpec, bore_radius: float, index: 
         name=f"{body.name}_visual", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"{body.name}_mesh"
     )
     _visual(vis, C.GROUP_PARTS, material=f"gear_{gear.key}")
-    hv, hf = tube_mesh(C.HUB_RADIUS, bore_radius, C.GEAR_THICKNESS - 0.0005, C.GEAR_HEIGHT)
+    hv, hf = tube_mesh(C.HUB_RADIUS, bore_radius, C.GEAR_THICKNESS - 0.0005, gear.height)
     spec.add_mesh(
         name=f"{body.name}_hub_mesh", uservert=hv.reshape(-1).tolist(), userface=hf.reshape(-1).tolist()
     )
@@ -279,7 +283,26 @@ def _add_gear(spec: mujoco.MjSpec, gear: C.GearSpec, bore_radius: float, index: 
         name=f"{body.name}_hub", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"{body.name}_hub_mesh"
     )
     _visual(hub, C.GROUP_PARTS, material=f"gear_{gear.key}")
-    body.add_site(name=f"{body.name}_top", pos=[0, 0, C.GEAR_HEIGHT], size=[0.002, 0, 0])
+    body.add_site(name=f"{body.name}_top", pos=[0, 0, gear.height], size=[0.002, 0, 0])
+
+
+def _add_ring(spec: mujoco.MjSpec, body: mujoco.MjsBody, part: C.GearSpec, bore_radius: float) -> None:
+    """The spacer ring: a tube from the bore to its outer radius, colliding as one ring of boxes."""
+    body.ipos = [0, 0, part.height / 2]
+    body.inertia = list(_annulus_inertia(part.mass, bore_radius, part.tip_radius, part.height))
+    for i, piece in enumerate(ring_of_boxes(bore_radius, part.tip_radius, 16, 0.0, part.height)):
+        g = body.add_geom(name=f"{body.name}_bore{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(piece.half))
+        g.pos, g.quat = list(piece.pos), list(piece.quat)
+        _contact(g, friction=FRICTION["gear"])
+    verts, faces = tube_mesh(part.tip_radius, bore_radius, 0.0, part.height)
+    spec.add_mesh(
+        name=f"{body.name}_mesh", uservert=verts.reshape(-1).tolist(), userface=faces.reshape(-1).tolist()
+    )
+    vis = body.add_geom(
+        name=f"{body.name}_visual", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"{body.name}_mesh"
+    )
+    _visual(vis, C.GROUP_PARTS, material=f"gear_{part.key}")
+    body.add_site(name=f"{body.name}_top", pos=[0, 0, part.height], size=[0.002, 0, 0])
 
 
 def _add_distractor(spec: mujoco.MjSpec) -> None:
@@ -483,7 +506,7 @@ def build_spec(config: SceneConfig) -> mujoco.MjSpec:
     _add_fixture(spec)
     bore = C.SHAFT_RADIUS + config.clearance_m
     for i, key in enumerate(config.gears):
-        _add_gear(spec, C.GEARS[key], bore, i)
+        _add_gear(spec, C.PARTS[key], bore, i)
     if config.distractor:
         _add_distractor(spec)
     _add_gripper(spec)

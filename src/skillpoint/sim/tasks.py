@@ -4,7 +4,8 @@ A task variant fixes what the model contains (which gears, a distractor or not),
 assigned and how the episode starts; `sample_layout` draws one episode: initial gear poses on the table
 (no overlap, reachable), the goal assignment (which gear goes on which shaft), colour and lighting
 jitter, the distractor's pose, and for the variants that need them gears that start seated on another
-gear's goal shaft (``misplaced``) and named free table spots to put a gear down on (``table_spots``).
+gear's goal shaft (``misplaced``), named free table spots to put a gear down on (``table_spots``), and
+for ``stacked`` which gear's shaft takes the spacer ring first (`EpisodeLayout.under`).
 """
 
 from __future__ import annotations
@@ -26,7 +27,8 @@ class TaskSpec:
     Attributes:
         name: registry name, e.g. ``gear-3``.
         description: one line for `skillpoint tasks`.
-        gears: gear keys in the scene (all of them are to be assembled).
+        gears: part keys in the scene, all of them to be assembled: gears, and for ``stacked`` the
+            spacer ring (``"spacer"``, last).
         shuffled: draw the gear -> shaft assignment from the seed; otherwise the canonical one.
         distractor: put a spacer block on the table that is not part of the task.
         misplaced: start with gears seated on other gears' goal shafts, drawn per episode, about half
@@ -34,6 +36,8 @@ class TaskSpec:
             goal shafts (one must be put down on the table before the other can go home).
         table_spots: how many named free table spots (``table spot A``, ...) each episode offers as
             places to put a gear down (0: none; at most ``len(SPOT_NAMES)``).
+        stacked: the spacer ring must go onto one gear's goal shaft (drawn per episode) before that
+            gear: the order is a real dependency (a gear inserted first blocks the spacer).
     """
 
     name: str
@@ -43,18 +47,26 @@ class TaskSpec:
     distractor: bool = False
     misplaced: bool = False
     table_spots: int = 0
+    stacked: bool = False
 
     def __post_init__(self) -> None:
         if not 0 <= self.table_spots <= len(SPOT_NAMES):
             raise ValueError(f"table_spots must be in [0, {len(SPOT_NAMES)}], got {self.table_spots}")
         if self.misplaced and len(self.gears) < 2:
             raise ValueError("a misplaced variant needs at least two gears (one on another's shaft)")
+        if self.stacked != ("spacer" in self.gears) or (self.stacked and self.gears[-1] != "spacer"):
+            raise ValueError("a stacked variant lists the spacer last in gears, and only it has one")
+
+    @property
+    def gear_keys(self) -> tuple[str, ...]:
+        """The gears alone (``gears`` without the spacer ring)."""
+        return tuple(k for k in self.gears if k != "spacer")
 
     def canonical_assignment(self) -> dict[str, str]:
         """Gear key -> shaft key: small/medium/large on left/middle/right; a single gear on the middle."""
         if len(self.gears) == 1:
             return {self.gears[0]: "middle"}
-        order = [k for k in C.GEARS if k in self.gears]
+        order = [k for k in C.GEARS if k in self.gear_keys]
         shafts = C.SHAFT_KEYS if len(order) == 3 else ("left", "right")
         return dict(zip(order, shafts, strict=True))
 
@@ -96,6 +108,15 @@ TASKS: dict[str, TaskSpec] = {
         misplaced=True,
         table_spots=3,
     ),
+    "gear-3-stacked": TaskSpec(
+        "gear-3-stacked",
+        "gear-3-shuffled with a spacer ring that must go onto one gear's shaft before that gear (drawn "
+        "per episode); two named table spots",
+        ("small", "medium", "large", "spacer"),
+        shuffled=True,
+        table_spots=2,
+        stacked=True,
+    ),
 }
 
 
@@ -124,6 +145,8 @@ class EpisodeLayout:
             empty for every variant but ``misplaced``).
         table_spots: spot label (``table spot A``, ...) -> (x, y) of a free place on the table, in
             `SPOT_NAMES` order (empty unless the variant has ``table_spots``).
+        under: lower part key -> the part that goes on top of it on the same shaft (``stacked``:
+            ``{"spacer": gear}``; the spacer's goal shaft is that gear's).
     """
 
     gear_poses: dict[str, tuple[float, float, float]]
@@ -135,6 +158,19 @@ class EpisodeLayout:
     object_order: tuple[str, ...]
     initial_shafts: dict[str, str] = field(default_factory=dict)
     table_spots: dict[str, tuple[float, float]] = field(default_factory=dict)
+    under: dict[str, str] = field(default_factory=dict)
+
+
+def instruction(task: TaskSpec, layout: EpisodeLayout | None) -> str:
+    """The task in words: `INSTRUCTION`, plus the order the goal image cannot show (a hidden spacer)."""
+    if layout is None or not layout.under:
+        return INSTRUCTION
+    notes = [
+        f"The {C.PARTS[lower].label} goes onto the shaft of the {C.PARTS[upper].label} first, under it "
+        f"(the goal image does not show it): put the {C.PARTS[upper].label} on only after it."
+        for lower, upper in layout.under.items()
+    ]
+    return " ".join([INSTRUCTION, *notes])
 
 
 def spot_area() -> tuple[np.ndarray, np.ndarray]:
@@ -148,10 +184,28 @@ def spot_area() -> tuple[np.ndarray, np.ndarray]:
 
 
 def _footprint(key: str) -> float:
-    return C.GEARS[key].tip_radius if key in C.GEARS else math.hypot(*C.DISTRACTOR_HALF[:2])
+    return C.PARTS[key].footprint if key in C.PARTS else math.hypot(*C.DISTRACTOR_HALF[:2])
+
+
+class _NoRoomError(RuntimeError):
+    """No free place was found for a part or a table spot in a layout draw."""
 
 
 def sample_layout(task: TaskSpec, rng: np.random.Generator, max_tries: int = 1000) -> EpisodeLayout:
+    """Draw one episode's variation (`_sample_once`), again from the same generator if it is crowded.
+
+    A draw that leaves no room for a table spot is drawn again, deterministic per seed; a draw that
+    fits at once is the same as before this retry existed.
+    """
+    for _ in range(20):
+        try:
+            return _sample_once(task, rng, max_tries)
+        except _NoRoomError:
+            continue
+    raise RuntimeError(f"no layout of {task.name} with room for every part and spot in 20 draws")
+
+
+def _sample_once(task: TaskSpec, rng: np.random.Generator, max_tries: int) -> EpisodeLayout:
     """Draw one episode's variation.
 
     Gears (and the distractor) are placed by rejection sampling in the spawn area in front of the base
@@ -175,14 +229,14 @@ def sample_layout(task: TaskSpec, rng: np.random.Generator, max_tries: int = 100
             raise RuntimeError(f"could not place {key} without overlap in {max_tries} tries")
 
     if task.shuffled:
-        shafts = list(rng.permutation(C.SHAFT_KEYS))[: len(task.gears)]
-        assignment = dict(zip(task.gears, shafts, strict=True))
+        shafts = list(rng.permutation(C.SHAFT_KEYS))[: len(task.gear_keys)]
+        assignment = dict(zip(task.gear_keys, shafts, strict=True))
     else:
         assignment = task.canonical_assignment()
 
     colours = {}
     for key in task.gears:
-        base = np.asarray(C.GEARS[key].rgba[:3])
+        base = np.asarray(C.PARTS[key].rgba[:3])
         rgb = np.clip(base + rng.uniform(-0.06, 0.06, 3), 0.0, 1.0)
         colours[key] = (*map(float, rgb), 1.0)
     d = np.array([-0.1, 0.15, -1.0]) + rng.uniform(-0.12, 0.12, 3) * np.array([1, 1, 0])
@@ -192,6 +246,11 @@ def sample_layout(task: TaskSpec, rng: np.random.Generator, max_tries: int = 100
 
     gear_poses = {k: placed[k] for k in task.gears}
     initial_shafts = _misplace(task, assignment, rng) if task.misplaced else {}
+    under = {}
+    if task.stacked:  # the spacer goes under one gear, on that gear's goal shaft
+        upper = str(rng.choice(task.gear_keys))
+        under = {"spacer": upper}
+        assignment["spacer"] = assignment[upper]
     for key, shaft in initial_shafts.items():
         x, y = C.SHAFT_X[C.SHAFT_KEYS.index(shaft)], C.SHAFT_Y
         gear_poses[key] = (x, y, gear_poses[key][2])
@@ -209,13 +268,14 @@ def sample_layout(task: TaskSpec, rng: np.random.Generator, max_tries: int = 100
         object_order=object_order,
         initial_shafts=initial_shafts,
         table_spots=spots,
+        under=under,
     )
 
 
 def _misplace(task: TaskSpec, assignment: dict[str, str], rng: np.random.Generator) -> dict[str, str]:
     """Which gears start seated on another gear's goal shaft: one (its own goal free) or a swapped pair."""
     swapped = bool(rng.random() < 0.5)
-    first, second = (str(k) for k in rng.permutation(task.gears)[:2])
+    first, second = (str(k) for k in rng.permutation(task.gear_keys)[:2])
     if swapped:
         return {first: str(assignment[second]), second: str(assignment[first])}
     return {first: str(assignment[second])}
@@ -242,5 +302,5 @@ def _table_spots(
                 spots[spot_label(name)] = (float(x), float(y))
                 break
         else:
-            raise RuntimeError(f"could not find a free table spot {name} in {max_tries} tries")
+            raise _NoRoomError(f"could not find a free table spot {name} in {max_tries} tries")
     return spots

@@ -24,13 +24,14 @@ if TYPE_CHECKING:
 
 
 def goal_state(env: GearAssemblyEnv) -> mujoco.MjData:
-    """Scratch data with every gear seated on its goal shaft and the gripper at home."""
+    """Scratch data with every part seated on its goal shaft at its goal level and the gripper at home."""
     assert env.layout is not None, "call reset() first"
     g = env._goal_data
     g.qpos[:] = env.data.qpos
+    levels = P.goal_levels(env.layout.assignment, env.layout.under)
     for key, shaft in env.layout.assignment.items():
         x, y = P.shaft_xy(shaft)
-        env._set_free(g, env._ids.gear_qpos[key], (x, y, C.PLATE_TOP_Z), env.layout.gear_poses[key][2])
+        env._set_free(g, env._ids.gear_qpos[key], (x, y, levels[key]), env.layout.gear_poses[key][2])
     env._set_gripper(g, np.asarray(C.HOME_POSE), opening=2 * C.FINGER_MAX)
     mujoco.mj_kinematics(env.model, g)
     mujoco.mj_camlight(env.model, g)
@@ -75,27 +76,38 @@ def scene_images(env: GearAssemblyEnv) -> SceneImages:
 
 
 def ground_truth_points(env: GearAssemblyEnv) -> dict[ImageName, dict[str, tuple[float, float]]]:
-    """Pixel of every named part and place in each Stage-1 image (gear: hub top; shaft: tip; spot: table).
+    """Pixel of every named part and place in each Stage-1 image (part: its top; shaft: tip; spot: table).
 
-    Projections of the true 3-D positions; occlusion is not checked. Shafts and table spots are on the
-    current and goal images, gears on all three.
+    Projections of the true 3-D positions. Occlusion is not checked, except that a part under another
+    one on a shaft (a spacer ring under its gear: `predicates.covered`, and in the goal image every part
+    that goes under another) has no point there, as a pointer could not see it. Shafts and table spots
+    are on the current and goal images, parts on all three.
     """
     assert env.layout is not None, "call reset() first"
     cam = env.camera_model(C.SCENE_CAMERA)
-    lift = np.array([0.0, 0.0, C.GEAR_HEIGHT])
     states = env.gear_states()
+    hidden = P.covered(states)
+
+    def lift(key: str) -> np.ndarray:
+        return np.array([0.0, 0.0, C.PARTS[key].height])
 
     def project(points: dict[str, np.ndarray]) -> dict[str, tuple[float, float]]:
+        if not points:
+            return {}
         uv, _ = cam.world_to_pixel(np.stack(list(points.values())))
         return {k: (float(u), float(v)) for k, (u, v) in zip(points, uv, strict=True)}
 
     shafts = {C.shaft_label(s): env.shaft_tip(s) for s in C.SHAFT_KEYS} | env.table_spots()
-    current = {C.GEARS[k].label: st.pos + st.axis * C.GEAR_HEIGHT for k, st in states.items()}
-    goal = {
-        C.GEARS[k].label: np.array([*P.shaft_xy(s), C.PLATE_TOP_Z]) + lift
-        for k, s in env.layout.assignment.items()
+    current = {
+        C.PARTS[k].label: st.pos + st.axis * C.PARTS[k].height for k, st in states.items() if k not in hidden
     }
-    objects = {C.GEARS[k].label: p + lift for k, p in object_positions(env).items()}
+    levels = P.goal_levels(env.layout.assignment, env.layout.under)
+    goal = {
+        C.PARTS[k].label: np.array([*P.shaft_xy(s), levels[k]]) + lift(k)
+        for k, s in env.layout.assignment.items()
+        if k not in env.layout.under
+    }
+    objects = {C.PARTS[k].label: p + lift(k) for k, p in object_positions(env).items()}
     return {
         "object": project(objects),
         "current": {**project(current), **project(shafts)},
@@ -110,7 +122,7 @@ def _label_of_geom(env: GearAssemblyEnv) -> dict[int, str]:
     for key, body in env._ids.gear_body.items():
         for g in range(m.ngeom):
             if m.geom_bodyid[g] == body and m.geom_group[g] == C.GROUP_PARTS:
-                out[g] = C.GEARS[key].label
+                out[g] = C.PARTS[key].label
     for shaft in C.SHAFT_KEYS:
         out[m.geom(C.shaft_visual(shaft)).id] = C.shaft_label(shaft)
     return out

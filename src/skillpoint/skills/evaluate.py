@@ -210,7 +210,7 @@ def run_trial_job(
         return {"skipped": True}
     torch.manual_seed(seed)
     skill.run(env)
-    part = C.GEARS[start.gear].label
+    part = C.PARTS[start.gear].label
     result = skill_outcome(SimTruth(env), skill_name, intended=part, held_before=part)
     return {"success": bool(result.success), "note": result.note}
 

@@ -92,7 +92,7 @@ def _free_table_point(env: GearAssemblyEnv, rng: np.random.Generator, radius: fl
     for _ in range(500):
         xy = rng.uniform(lo, hi)
         if all(
-            np.linalg.norm(st.pos[:2] - xy) > radius + C.GEARS[k].tip_radius + 0.01
+            np.linalg.norm(st.pos[:2] - xy) > radius + C.PARTS[k].tip_radius + 0.01
             for k, st in states.items()
         ):
             return np.array([*xy, 0.0])
@@ -139,7 +139,7 @@ def start_skill(
             if skill == "insert":
                 target = env.shaft_tip(env.layout.assignment[gear])
             elif skill == "place":
-                target = _free_table_point(env, rng, C.GEARS[gear].tip_radius)
+                target = _free_table_point(env, rng, C.PARTS[gear].tip_radius)
             else:
                 raise ValueError(f"no handover for skill {skill!r}; valid: pick, place, insert")
         pose = approach_pose(skill, target, yaw) + noise.sample(rng)

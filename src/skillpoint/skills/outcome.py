@@ -24,7 +24,7 @@ def nearest_shaft(xy: tuple[float, float]) -> str:
 
 
 def _label(key: str | None) -> str | None:
-    return None if key is None else C.GEARS[key].label
+    return None if key is None else C.PARTS[key].label
 
 
 PLACE_TOL_M = 0.02
@@ -60,12 +60,14 @@ def skill_outcome(
     gear = gear_key(held_before) if held_before is not None else None
     if gear is None:
         return SkillOutcome(False, f"{skill} started with nothing in the gripper", holding)
-    label = C.GEARS[gear].label
-    st = truth.gear_states()[gear]
+    label = C.PARTS[gear].label
+    states = truth.gear_states()
+    st = states[gear]
     if skill == "insert":
         shaft = nearest_shaft(st.pos[:2])
         where = C.shaft_label(shaft)
-        if P.is_seated(st, shaft) and held != gear:
+        # fully down: on the plate, or on the part below it (a gear on its spacer ring)
+        if P.seated_on(states, gear) == shaft and held != gear:
             return SkillOutcome(True, f"the {label} is seated on the {where}", holding, where)
         if held == gear:
             return SkillOutcome(False, f"the {label} is still in the gripper", holding)

@@ -36,7 +36,12 @@ def expert_actions(env: GearAssemblyEnv, skill: str) -> Iterator[np.ndarray]:
     held = env.held_gear()
     if skill == "pick":
         states = env.gear_states()
-        near = [k for k, st in states.items() if np.linalg.norm(st.pos[:2] - tcp[:2]) < REACH_M]
+        hidden = P.covered(states)  # a spacer ring under its gear cannot be grasped
+        near = [
+            k
+            for k, st in states.items()
+            if k not in hidden and np.linalg.norm(st.pos[:2] - tcp[:2]) < REACH_M
+        ]
         if not near:
             return expert.hold(8, CLOSE)
         gear = min(near, key=lambda k: np.linalg.norm(states[k].pos[:2] - tcp[:2]))
