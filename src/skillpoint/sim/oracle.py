@@ -129,6 +129,8 @@ class _Stacks:
         self.where = {k: P.gear_location(st) for k, st in gears.items()}
         self.done = P.seated_on_goal(gears, assignment, self.under)
         self.below = {upper: lower for lower, upper in self.under.items()}
+        hidden = P.covered(gears)
+        self._todo = [k for k in assignment if not self.done[k] and k not in hidden]
 
     def stack_below(self, key: str) -> set[str]:
         """Every part that goes under ``key`` on its goal shaft."""
@@ -146,8 +148,7 @@ class _Stacks:
 
     def todo(self) -> list[str]:
         """Parts not seated on their goal at their goal level, and not covered by another part."""
-        hidden = P.covered(self.gears)
-        return [k for k in self.assignment if not self.done[k] and k not in hidden]
+        return list(self._todo)
 
     def on_shafts(self) -> list[str]:
         """Of `todo`, those on a wrong shaft, or on their own while it is not ready (a stack out of order)."""

@@ -238,71 +238,64 @@ def _annulus_inertia(mass: float, r_in: float, r_out: float, height: float) -> t
     return ixx, ixx, izz
 
 
+def _box_ring(body: mujoco.MjsBody, name: str, pieces: list) -> None:
+    """Collision boxes ``<body>_<name><i>`` of a part, one per `gears.BoxPiece`."""
+    for i, piece in enumerate(pieces):
+        g = body.add_geom(
+            name=f"{body.name}_{name}{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(piece.half)
+        )
+        g.pos, g.quat = list(piece.pos), list(piece.quat)
+        _contact(g, friction=FRICTION["gear"])
+
+
+def _mesh_visual(
+    spec: mujoco.MjSpec, body: mujoco.MjsBody, name: str, mesh: tuple[np.ndarray, np.ndarray], material: str
+) -> None:
+    """A visual mesh geom ``<body>_<name>`` of a part.
+
+    Its mesh asset is ``<body>_mesh`` for the main visual (``name == "visual"``), else
+    ``<body>_<name>_mesh``: the names the model always had.
+    """
+    verts, faces = mesh
+    mesh_name = f"{body.name}_{name}_mesh" if name != "visual" else f"{body.name}_mesh"
+    spec.add_mesh(name=mesh_name, uservert=verts.reshape(-1).tolist(), userface=faces.reshape(-1).tolist())
+    geom = body.add_geom(name=f"{body.name}_{name}", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mesh_name)
+    _visual(geom, C.GROUP_PARTS, material=material)
+
+
 def _add_gear(spec: mujoco.MjSpec, gear: C.GearSpec, bore_radius: float, index: int) -> None:
-    """A part with a bore on a free joint: a toothed gear with its hub, or (``teeth == 0``) a plain ring."""
+    """A part with a bore on a free joint: a toothed gear with its hub, or (``teeth == 0``) a plain ring.
+
+    A gear collides through its bore ring and disc ring of boxes; the spacer ring through one ring of
+    boxes from the bore to its outer radius.
+    """
     # Parked off the table until reset() places it; a free joint per part.
     body = spec.worldbody.add_body(name=C.gear_body(gear.key), pos=[0.5 + 0.1 * index, 0.5, 0.05])
     body.add_freejoint(name=f"{C.gear_body(gear.key)}_free")
     body.explicitinertial = True
     body.mass = gear.mass
+    material = f"gear_{gear.key}"
     if gear.teeth == 0:
-        _add_ring(spec, body, gear, bore_radius)
-        return
-    body.ipos = [0, 0, gear.height * 0.35]
-    body.inertia = list(_annulus_inertia(gear.mass, bore_radius, gear.root_radius, gear.height))
-
-    for i, piece in enumerate(ring_of_boxes(bore_radius, C.HUB_RADIUS, 16, 0.0005, gear.height)):
-        g = body.add_geom(name=f"{body.name}_bore{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(piece.half))
-        g.pos, g.quat = list(piece.pos), list(piece.quat)
-        _contact(g, friction=FRICTION["gear"])
-    n_disc = 10 if gear.root_radius > 0.02 else 8
-    for i, piece in enumerate(
-        ring_of_boxes(
+        body.ipos = [0, 0, gear.height / 2]
+        body.inertia = list(_annulus_inertia(gear.mass, bore_radius, gear.tip_radius, gear.height))
+        _box_ring(body, "bore", ring_of_boxes(bore_radius, gear.tip_radius, 16, 0.0, gear.height))
+        _mesh_visual(
+            spec, body, "visual", tube_mesh(gear.tip_radius, bore_radius, 0.0, gear.height), material
+        )
+    else:
+        body.ipos = [0, 0, gear.height * 0.35]
+        body.inertia = list(_annulus_inertia(gear.mass, bore_radius, gear.root_radius, gear.height))
+        _box_ring(body, "bore", ring_of_boxes(bore_radius, C.HUB_RADIUS, 16, 0.0005, gear.height))
+        n_disc = 10 if gear.root_radius > 0.02 else 8
+        disc = ring_of_boxes(
             C.HUB_RADIUS - 0.001, gear.root_radius, n_disc, 0.0, C.GEAR_THICKNESS, phase=math.pi / n_disc
         )
-    ):
-        g = body.add_geom(name=f"{body.name}_disc{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(piece.half))
-        g.pos, g.quat = list(piece.pos), list(piece.quat)
-        _contact(g, friction=FRICTION["gear"])
-
-    verts, faces = gear_visual_mesh(
-        gear.tip_radius, gear.root_radius, gear.teeth, bore_radius, C.GEAR_THICKNESS
-    )
-    spec.add_mesh(
-        name=f"{body.name}_mesh", uservert=verts.reshape(-1).tolist(), userface=faces.reshape(-1).tolist()
-    )
-    vis = body.add_geom(
-        name=f"{body.name}_visual", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"{body.name}_mesh"
-    )
-    _visual(vis, C.GROUP_PARTS, material=f"gear_{gear.key}")
-    hv, hf = tube_mesh(C.HUB_RADIUS, bore_radius, C.GEAR_THICKNESS - 0.0005, gear.height)
-    spec.add_mesh(
-        name=f"{body.name}_hub_mesh", uservert=hv.reshape(-1).tolist(), userface=hf.reshape(-1).tolist()
-    )
-    hub = body.add_geom(
-        name=f"{body.name}_hub", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"{body.name}_hub_mesh"
-    )
-    _visual(hub, C.GROUP_PARTS, material=f"gear_{gear.key}")
+        _box_ring(body, "disc", disc)
+        teeth = gear_visual_mesh(gear.tip_radius, gear.root_radius, gear.teeth, bore_radius, C.GEAR_THICKNESS)
+        _mesh_visual(spec, body, "visual", teeth, material)
+        hub = tube_mesh(C.HUB_RADIUS, bore_radius, C.GEAR_THICKNESS - 0.0005, gear.height)
+        _mesh_visual(spec, body, "hub", hub, material)
     body.add_site(name=f"{body.name}_top", pos=[0, 0, gear.height], size=[0.002, 0, 0])
-
-
-def _add_ring(spec: mujoco.MjSpec, body: mujoco.MjsBody, part: C.GearSpec, bore_radius: float) -> None:
-    """The spacer ring: a tube from the bore to its outer radius, colliding as one ring of boxes."""
-    body.ipos = [0, 0, part.height / 2]
-    body.inertia = list(_annulus_inertia(part.mass, bore_radius, part.tip_radius, part.height))
-    for i, piece in enumerate(ring_of_boxes(bore_radius, part.tip_radius, 16, 0.0, part.height)):
-        g = body.add_geom(name=f"{body.name}_bore{i}", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(piece.half))
-        g.pos, g.quat = list(piece.pos), list(piece.quat)
-        _contact(g, friction=FRICTION["gear"])
-    verts, faces = tube_mesh(part.tip_radius, bore_radius, 0.0, part.height)
-    spec.add_mesh(
-        name=f"{body.name}_mesh", uservert=verts.reshape(-1).tolist(), userface=faces.reshape(-1).tolist()
-    )
-    vis = body.add_geom(
-        name=f"{body.name}_visual", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"{body.name}_mesh"
-    )
-    _visual(vis, C.GROUP_PARTS, material=f"gear_{part.key}")
-    body.add_site(name=f"{body.name}_top", pos=[0, 0, part.height], size=[0.002, 0, 0])
 
 
 def _add_distractor(spec: mujoco.MjSpec) -> None:
