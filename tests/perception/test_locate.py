@@ -103,21 +103,29 @@ def test_the_objects_of_a_scene_are_the_parts_and_shafts(cell):
         assert min(np.linalg.norm(p - true) for p in objects.points) < 0.0015
 
 
-def test_a_gear_seated_on_a_shaft_is_one_object_with_the_hub_on_top():
+@pytest.mark.parametrize("gear", ["medium", "large"])
+def test_a_gear_seated_on_a_shaft_is_one_object_with_the_hub_on_top(gear):
+    """The large gear goes on the right shaft, under the gripper's home pose: the parked robot (left
+    out of the height map) neither hides it nor joins it, and no other object (the plate's front
+    face) is found beside the parts and shafts."""
     env = GearAssemblyEnv(EnvConfig(task="gear-3", render_policy_cameras=False))
     try:
         env.reset(seed=2)
         expert = ScriptedExpert(env)
-        shaft = env.layout.assignment["medium"]
-        drive(env, expert.move_to(expert.pick_hover("medium"), grip=OPEN))
-        drive(env, expert.pick("medium"))
+        shaft = env.layout.assignment[gear]
+        drive(env, expert.move_to(expert.pick_hover(gear), grip=OPEN))
+        drive(env, expert.pick(gear))
         drive(env, expert.move_to(expert.insert_hover(shaft), grip=CLOSE))
-        drive(env, expert.insert("medium", shaft))
+        drive(env, expert.insert(gear, shaft))
         drive(env, expert.init())
+        np.testing.assert_allclose(env.tcp_pose()[:3], C.HOME_POSE[:3], atol=0.005)
         truth = SimTruth(env)
-        scene = scene_with(env.scene_images(), truth, {"medium gear": (7, 5)})
-        got = segment_locate()(by_label(scene, "medium gear"), scene)
+        images = env.scene_images()
+        scene = scene_with(images, truth, {f"{gear} gear": (7, 5)})
+        got = segment_locate()(by_label(scene, f"{gear} gear"), scene)
         hub_top = np.array([*env.shaft_tip(shaft)[:2], C.PLATE_TOP_Z + C.GEAR_HEIGHT])
         assert np.linalg.norm(got - hub_top) < 0.0015
+        # the three gears and the two free shafts, nothing else
+        assert len(find_objects(images.depth, images.camera).points) == 5
     finally:
         env.close()

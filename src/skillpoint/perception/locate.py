@@ -65,8 +65,9 @@ class SegmentConfig:
             the camera sees.
         snap_px: how far (image pixels at 512 px wide, scaled) a marker may be from the object it is
             matched to; a marker farther than that from every object is located by its depth alone.
-        max_height_m: objects whose top is higher than this are not parts on the cell (the robot's
-            own gripper, parked above the plate, and what it holds).
+        max_height_m: points higher than this are not parts on the cell (the robot's own gripper,
+            parked above the plate, and what it holds): they are left out of the height map, so the
+            robot neither hides nor joins the parts below it.
     """
 
     cell_m: float = 0.001
@@ -117,7 +118,8 @@ def find_objects(depth: np.ndarray, camera: CameraModel, config: SegmentConfig |
     ok = np.isfinite(d) & (d > 0) & (d < 10.0)
     uv = np.stack([uu.ravel()[ok], vv.ravel()[ok]], axis=1).astype(np.float64)  # (N, 2)
     pts = camera.pixel_to_world(uv, d[ok])  # (N, 3) world points
-    near = (np.abs(pts[:, 0]) < 1.0) & (np.abs(pts[:, 1]) < 1.0) & (pts[:, 2] > -0.2)
+    near = (np.abs(pts[:, 0]) < 1.0) & (np.abs(pts[:, 1]) < 1.0)
+    near &= (pts[:, 2] > -0.2) & (pts[:, 2] <= cfg.max_height_m)
     uv, pts = uv[near], pts[near]
     if len(pts) == 0:
         return SceneObjects()
@@ -136,16 +138,19 @@ def find_objects(depth: np.ndarray, camera: CameraModel, config: SegmentConfig |
     # a part's own hub can hide a strip of its disc: close small gaps before splitting into objects
     joined = ndimage.binary_closing(raised, structure=np.ones((5, 5))) | raised
     labels, count = ndimage.label(joined, structure=np.ones((3, 3)))
+    # the plate's front face, seen edge-on, raises a strip a cell or two wide in front of it; every
+    # part holds a 5 mm square (a shaft is 9 mm across), so an object without one is dropped
+    solid = ndimage.binary_erosion(joined, structure=np.ones((5, 5)))
+    keep = np.zeros(count + 1, bool)
+    keep[np.unique(labels[solid])] = True
     pixel_label = np.where(raised[ij[:, 0], ij[:, 1]], labels[ij[:, 0], ij[:, 1]], 0)  # (N,)
     out = SceneObjects()
     for obj in range(1, count + 1):
         region = (labels == obj) & raised
         mine = pixel_label == obj
-        if region.sum() < 4 or not mine.any():
+        if not keep[obj] or region.sum() < 4 or not mine.any():
             continue
         top = float(np.percentile(height[region], 98))
-        if top > cfg.max_height_m:
-            continue
         band = np.argwhere(region & (height >= top - cfg.top_band_m)) + 0.5  # (K, 2) cell centres
         try:
             hull = ConvexHull(band)
