@@ -3,27 +3,40 @@ import json
 from typer.testing import CliRunner
 
 from skillpoint.cli import app
+from skillpoint.demo import DemoConfig
 
 runner = CliRunner()
 
 
-def test_demo_fast_runs_every_stage_and_reuses_its_artefacts(tmp_path):
+RUNS = (
+    ("run", "gear-3", "perfect"),
+    ("run-mask-miss0.1", "gear-3", "mask+miss=0.1"),
+    ("run-gear-3-misplaced", "gear-3-misplaced", "perfect"),
+    ("run-gear-3-misplaced-mask-miss0.1", "gear-3-misplaced", "mask+miss=0.1"),
+)
+
+
+def test_demo_fast_with_place_runs_every_stage_and_reuses_its_artefacts(tmp_path):
     out = tmp_path / "demo"
-    result = runner.invoke(app, ["demo", "--fast", "--out", str(out)])
+    result = runner.invoke(app, ["demo", "--fast", "--place", "--out", str(out)])
     assert result.exit_code == 0, result.output
-    for skill in ("pick", "insert"):
+    for skill in ("pick", "insert", "place"):
         assert f"collect {skill}: 2 demonstrations" in result.output
         assert (out / "ckpt" / skill / "model.safetensors").is_file()
-    # The loop runs twice on the same seed: perfect points, then under the pointing-error model.
+    # The loop runs each task twice on the same seed: perfect points, then under the pointing-error
+    # model; place's task (a gear on another's shaft) after the main one.
     assert "oracle pointer (perfect points, segment locate) + rule reasoner (baselines)" in result.output
     assert "oracle pointer (mask + miss 10%, segment locate) + rule reasoner (baselines)" in result.output
-    for run, noise in (("run", "perfect"), ("run-mask-miss0.1", "mask+miss=0.1")):
+    assert [line.split(" seed")[0] for line in result.output.splitlines() if line.startswith("run: ")] == [
+        f"run: {task}" for _, task, _ in RUNS
+    ]
+    for run, task, noise in RUNS:
         assert f"report: {out / run / 'report.html'}" in result.output
         episode = json.loads((out / run / "episode.json").read_text())
         assert 1 <= episode["iterations"] <= 4
         meta = json.loads((out / run / "run.json").read_text())
         assert meta["skills"] == f"learned:{out / 'ckpt'}"
-        assert meta["point_noise"] == noise
+        assert (meta["task"], meta["point_noise"]) == (task, noise)
         decisions = [json.loads(f.read_text()) for f in sorted((out / run / "steps").glob("*/decision.json"))]
         moved = [p for d in decisions for p in d.get("pointing_error", [])]
         # perfect points perturb nothing; the mask mode redraws every point (and records each one)
@@ -33,17 +46,27 @@ def test_demo_fast_runs_every_stage_and_reuses_its_artefacts(tmp_path):
     # losses) cannot tell a reuse from a retrain; what can: a retrain rewrites the periodic training
     # checkpoints and logs its steps again (with new it/s), a reuse only reads them. (Reuse does
     # re-save the top-level model.safetensors from the latest checkpoint, so that copy is not checked.)
-    metrics = {s: (out / "ckpt" / s / "metrics.jsonl").read_text() for s in ("pick", "insert")}
+    metrics = {s: (out / "ckpt" / s / "metrics.jsonl").read_text() for s in ("pick", "insert", "place")}
     assert all(m.count("\n") == 2 for m in metrics.values())  # 20 steps, logged every 10
     kept = [out / "data", *(out / "ckpt" / s / "checkpoints" for s in metrics)]
     before = _stat_tree(*kept)
     assert any("training_state" in f for f in before)
-    again = runner.invoke(app, ["demo", "--fast", "--out", str(out)])
+    again = runner.invoke(app, ["demo", "--fast", "--place", "--out", str(out)])
     assert again.exit_code == 0, again.output
     assert "1/2 demonstrations" not in again.output
     after = _stat_tree(*kept)
     assert after == before, sorted(set(after.items()) ^ set(before.items()))
     assert {s: (out / "ckpt" / s / "metrics.jsonl").read_text() for s in metrics} == metrics
+
+
+def test_the_default_demo_trains_pick_and_insert_and_runs_gear_3_only():
+    config = DemoConfig()
+    assert config.skills == ("pick", "insert") and config.tasks == ("gear-3",)
+    placed = config.with_place()
+    assert placed.skills == ("pick", "insert", "place") and placed.tasks == ("gear-3", "gear-3-misplaced")
+    assert placed.with_place().skills == placed.skills
+    assert config.run_dir("perfect") == config.out / "run"
+    assert placed.run_dir("mask+miss=0.1", "gear-3") == config.out / "run-mask-miss0.1"
 
 
 def _stat_tree(*roots):

@@ -572,11 +572,20 @@ def demo(
     out: Annotated[
         Path | None, typer.Option(help="Artefact directory (default artifacts/demo[-fast]).")
     ] = None,
+    place: Annotated[
+        bool,
+        typer.Option(
+            help="Also record, train and run `place` (on gear-3-misplaced): a third training, "
+            "~10 more minutes on a 2-core CPU without bf16."
+        ),
+    ] = False,
 ) -> None:
     """Collect demonstrations, train the primitives, run the loop offline; prints where the report is."""
     from skillpoint.demo import DemoConfig, run_demo
 
     config = DemoConfig.fast() if fast else DemoConfig()
+    if place:
+        config = config.with_place()
     if out is not None:
         import dataclasses
 

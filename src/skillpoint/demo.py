@@ -8,6 +8,12 @@
    pointing-error model (points anywhere inside each part's mask, 10 % of names missed: what a real
    pointing VLM does); write each run's trace, video and HTML report.
 
+With ``place`` among the skills (``skillpoint demo --place``) the third primitive is recorded and
+trained the same way, and the loop also runs ``gear-3-misplaced`` (a gear starts on another gear's
+shaft and is taken off, put down on a table spot when its own shaft is taken) under the same
+conditions. It is not in the default set for time: a third 500-step training is another ~10 minutes
+on a 2-core CPU without bf16 (README, "What `make demo` does").
+
 Every stage is cached under the output directory: a second run reuses the demonstrations and
 checkpoints and only runs the loop again. ``fast`` is a smoke version (2 demonstrations, 20 training
 steps, small images) that exercises every stage in about a minute; its policies are not expected to
@@ -45,8 +51,9 @@ class DemoConfig:
         image_size: policy camera size (square).
         task: the task the loop runs.
         seed: the loop's episode seed (a held-out seed, not one the demonstrations used).
-        skills: the primitives recorded and trained: the ones the gear tasks use (``place`` is
-            trained the same way with ``skillpoint collect --skill place`` and ``skillpoint train``).
+        skills: the primitives recorded and trained: pick and insert (what ``task`` uses); with
+            ``place`` the loop also runs ``place_task``.
+        place_task: the task run besides ``task`` when ``place`` is trained (one that needs it).
         scene_size: scene camera size of the loop's VLM images.
         max_iterations: the loop's iteration budget.
         policy: the primitives' policy architecture.
@@ -62,16 +69,31 @@ class DemoConfig:
     task: str = "gear-3"
     seed: int = 100_000
     skills: tuple[str, ...] = ("pick", "insert")
+    place_task: str = "gear-3-misplaced"
     scene_size: int = 512
     max_iterations: int = 12
     policy: DiffusionPolicyConfig = SKILL_POLICY
     point_noise: tuple[str, ...] = ("perfect", "mask+miss=0.1")
 
-    def run_dir(self, point_noise: str) -> Path:
-        """Where the loop's episode under ``point_noise`` is written."""
-        if point_noise == self.point_noise[0]:
-            return Path(self.out) / "run"
-        return Path(self.out) / f"run-{point_noise.replace('=', '').replace('+', '-')}"
+    @property
+    def tasks(self) -> tuple[str, ...]:
+        """The tasks the loop runs: ``task``, and ``place_task`` when ``place`` is trained."""
+        return (self.task, self.place_task) if "place" in self.skills else (self.task,)
+
+    def with_place(self) -> DemoConfig:
+        """The same demo with ``place`` recorded, trained and run (on ``place_task``)."""
+        skills = self.skills if "place" in self.skills else (*self.skills, "place")
+        return dataclasses.replace(self, skills=skills)
+
+    def run_dir(self, point_noise: str, task: str | None = None) -> Path:
+        """Where the loop's episode of ``task`` (default: ``self.task``) under ``point_noise`` goes.
+
+        ``run/`` for the main task's first condition, else ``run[-<task>][-<condition>]/``.
+        """
+        parts = [] if task in (None, self.task) else [str(task)]
+        if point_noise != self.point_noise[0]:
+            parts.append(point_noise.replace("=", "").replace("+", "-"))
+        return Path(self.out) / "-".join(["run", *parts])
 
     @classmethod
     def fast(cls, out: Path = Path("artifacts/demo-fast")) -> DemoConfig:
@@ -92,7 +114,11 @@ class DemoConfig:
 
 
 def run_demo(config: DemoConfig, echo: Callable[[str], None] = print) -> list[EpisodeResult]:
-    """Run (or resume) the demo; returns the loop's episode results, one per pointing-error condition."""
+    """Run (or resume) the demo.
+
+    Returns:
+        The loop's episode results, one per task and pointing-error condition (tasks outer).
+    """
     out = Path(config.out)
     for skill in config.skills:
         store = collect(
@@ -111,21 +137,22 @@ def run_demo(config: DemoConfig, echo: Callable[[str], None] = print) -> list[Ep
         )
         echo(f"train {skill}: checkpoint {ckpt}")
     results = []
-    for point_noise in config.point_noise:
-        stages = StageOptions(pointer="oracle", reasoner="rule", point_noise=point_noise)
-        run_cfg = RunConfig(
-            task=config.task,
-            seed=config.seed,
-            stages=stages,
-            skills=f"learned:{out / 'ckpt'}",
-            agent=AgentConfig(max_iterations=config.max_iterations),
-            scene_size=config.scene_size,
-        )
-        echo(f"run: {config.task} seed {config.seed}, {stages.label()} (baselines), learned skills")
-        run_dir = config.run_dir(point_noise)
-        result = run_episode(run_cfg, run_dir, echo=echo)
-        verdict = "assembled" if result.success else "not assembled"
-        parts = ", ".join(f"{k} {'seated' if v else 'not seated'}" for k, v in result.part_status.items())
-        echo(f"{verdict} ({parts}); report: {run_dir / 'report.html'}")
-        results.append(result)
+    for task in config.tasks:
+        for point_noise in config.point_noise:
+            stages = StageOptions(pointer="oracle", reasoner="rule", point_noise=point_noise)
+            run_cfg = RunConfig(
+                task=task,
+                seed=config.seed,
+                stages=stages,
+                skills=f"learned:{out / 'ckpt'}",
+                agent=AgentConfig(max_iterations=config.max_iterations),
+                scene_size=config.scene_size,
+            )
+            echo(f"run: {task} seed {config.seed}, {stages.label()} (baselines), learned skills")
+            run_dir = config.run_dir(point_noise, task)
+            result = run_episode(run_cfg, run_dir, echo=echo)
+            verdict = "assembled" if result.success else "not assembled"
+            parts = ", ".join(f"{k} {'seated' if v else 'not seated'}" for k, v in result.part_status.items())
+            echo(f"{verdict} ({parts}); report: {run_dir / 'report.html'}")
+            results.append(result)
     return results
