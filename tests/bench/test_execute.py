@@ -31,6 +31,17 @@ def test_scripted_row_on_held_out_seeds_and_resume(tmp_path):
         run_execute(ExecuteConfig(task="gear-3", episodes=1, scene_size=128), tmp_path)
 
 
+def test_a_disturbed_episode_records_what_the_disturbance_did(tmp_path):
+    """Seed 100001's disturbance is due before iteration 2: the one gear of gear-1 is seated by then,
+    knocked off, and picked and inserted again; the episode's line says so."""
+    config = ExecuteConfig(task="gear-1", episodes=1, first_seed=100_001, disturb=1, scene_size=128)
+    rows = run_execute(config, tmp_path)
+    rec = rows[0].episodes[0]
+    assert rec["success"] is True and rec["iterations"] == 5, rec  # pick, insert, pick, insert, done
+    assert len(rec["disturbances"]) == 1 and "was knocked off the" in rec["disturbances"][0]
+    assert json.loads((tmp_path / "episodes.jsonl").read_text())["disturbances"] == rec["disturbances"]
+
+
 def test_monolithic_row_runs_a_whole_task_checkpoint(tmp_path, train_tiny):
     config = CollectConfig(skill="task", task="gear-1", episodes=1, image_size=32)
     ckpt = train_tiny(collect(tmp_path / "task.zarr", config).path, tmp_path / "mono")
