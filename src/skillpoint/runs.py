@@ -6,7 +6,7 @@ import platform
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 
@@ -18,6 +18,9 @@ from skillpoint.sim.oracle import SimTruth
 from skillpoint.skills import load_skills, skills_image_size
 from skillpoint.stages import StageOptions, build_stages
 from skillpoint.types import EpisodeResult, Robot
+
+if TYPE_CHECKING:
+    from skillpoint.sim.disturb import DisturbSchedule
 
 
 @dataclass(frozen=True)
@@ -87,14 +90,28 @@ class _Echo:
         self.writer.on_end(result)
 
 
-def disturbances(env: GearAssemblyEnv, seed: int, events: int) -> Callable[[int], str | None] | None:
-    """The agent's ``events`` hook: ``events`` seeded disturbances of ``env`` (None for none)."""
+def disturbances(env: GearAssemblyEnv, seed: int, events: int) -> DisturbHook | None:
+    """The agent's ``events`` hook: ``events`` seeded disturbances of ``env`` (None for none).
+
+    The hook's ``schedule.events`` are the disturbances that happened.
+    """
     if events <= 0:
         return None
     from skillpoint.sim.disturb import DisturbSchedule
 
-    schedule = DisturbSchedule(seed, max_events=events)
-    return lambda iteration: schedule.maybe(env, iteration)
+    return DisturbHook(env, DisturbSchedule(seed, max_events=events))
+
+
+@dataclass(frozen=True)
+class DisturbHook:
+    """``schedule.maybe(env, iteration)`` as the agent's ``events`` hook."""
+
+    env: GearAssemblyEnv
+    schedule: DisturbSchedule
+
+    def __call__(self, iteration: int) -> str | None:
+        """Disturb before ``iteration`` if an event is due; its note, or None."""
+        return self.schedule.maybe(self.env, iteration)
 
 
 def run_episode(

@@ -278,7 +278,6 @@ class _EpisodeRunner:
             stages = build_stages(
                 row.stages, SimTruth(env), depth_window_px=cfg.agent.depth_window_px, seed=seed
             )
-            notes: list[str] = []  # what the disturbances did, for the episode's record
             events = disturbances(env, seed, cfg.disturb)
             agent = AssemblyAgent(
                 env,
@@ -287,7 +286,7 @@ class _EpisodeRunner:
                 self.skills[spec],
                 cfg.agent,
                 locate=stages.locate,
-                events=None if events is None else _noting(events, notes),
+                events=events,
             )
             result = agent.run()
         except SkillpointError as exc:
@@ -306,23 +305,11 @@ class _EpisodeRunner:
             "invalid": sum(s.outcome == "invalid" for s in result.steps),
             "wall_s": time.perf_counter() - t,
         }
-        if cfg.disturb:
-            record["disturbances"] = notes
+        if events is not None:
+            record["disturbances"] = [e.note for e in events.schedule.events]
         if result.ended_by == "error" and result.steps:
             record["error"] = result.steps[-1].error
         return record
-
-
-def _noting(events: Callable[[int], str | None], notes: list[str]) -> Callable[[int], str | None]:
-    """The agent's ``events`` hook ``events``, also appending what each event did to ``notes``."""
-
-    def hook(iteration: int) -> str | None:
-        note = events(iteration)
-        if note:
-            notes.append(note)
-        return note
-
-    return hook
 
 
 _RUNNERS: dict[str, _EpisodeRunner] = {}
