@@ -531,9 +531,8 @@ def bench_execute(
     """Experiment 2: full-task and per-gear success of reasoner + learned skills vs a monolithic policy."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-    from rich.table import Table
 
-    from skillpoint.bench.execute import ExecuteConfig, format_table, run_execute
+    from skillpoint.bench.execute import ExecuteConfig, render_table, run_execute
 
     config = ExecuteConfig(
         task=task,
@@ -553,14 +552,8 @@ def bench_execute(
         bar = progress.add_task("episodes", total=total)
         rows = run_execute(config, out, on_episode=lambda *_: progress.advance(bar), workers=workers, ray=ray)
         progress.update(bar, completed=sum(r.n for r in rows))
-    cells = format_table(rows)
-    table = Table(
-        *cells[0],
-        title=f"Experiment 2 ({task}, seeds {config.first_seed}..{config.first_seed + episodes - 1})",
-    )
-    for row in cells[1:]:
-        table.add_row(*row)
-    Console().print(table)
+    title = f"Experiment 2 ({task}, seeds {config.first_seed}..{config.first_seed + episodes - 1})"
+    Console().print(render_table(rows, title))
     typer.echo(f"results: {out / 'results.json'}")
 
 

@@ -208,3 +208,18 @@ def test_a_log_without_its_config_or_with_other_settings_is_refused(tmp_path, fa
     with pytest.raises(ConfigError, match=r"episodes\.jsonl but no config\.json"):
         run_execute(_config(1), tmp_path)
     assert len(fake_episodes.ran) == 1
+
+
+def test_the_console_table_names_each_rows_condition_in_its_brackets(tmp_path, fake_episodes):
+    """Rich must not read ``[oracle pointer, gauss 8 px, segment locate]`` as markup: two conditions
+    print two rows that say which is which."""
+    from typer.testing import CliRunner
+
+    from skillpoint.cli import app
+
+    args = ["bench", "execute", "--task", "gear-1", "--episodes", "1", "--out", str(tmp_path)]
+    noises = ["--point-noise", "perfect", "--point-noise", "8"]
+    result = CliRunner().invoke(app, [*args, *noises], env={"COLUMNS": "250"})
+    assert result.exit_code == 0, result.output
+    for condition in ("perfect points", "gauss 8 px"):
+        assert f"[oracle pointer, {condition}, segment locate]" in result.output, result.output

@@ -450,3 +450,21 @@ def format_table(rows: list[Row]) -> list[list[str]]:
         cells = [format_rate(*r.parts().get(p, (0, 0)), interval=True) for p in parts]
         table.append([r.label, format_rate(r.k, r.n, interval=True), *cells])
     return table
+
+
+def render_table(rows: list[Row], title: str) -> Any:
+    """The table as a rich table, every cell plain text.
+
+    Cells are `rich.text.Text`, never markup: a row's label ends in its condition in brackets
+    (``[oracle pointer, gauss 8 px, segment locate]``), which rich would read as a style tag and drop.
+    """
+    from rich.table import Table
+    from rich.text import Text
+
+    cells = format_table(rows)
+    table = Table(title=Text(title))
+    for head in cells[0]:
+        table.add_column(Text(head))
+    for row in cells[1:]:
+        table.add_row(*(Text(c) for c in row))
+    return table
