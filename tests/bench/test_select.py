@@ -377,9 +377,10 @@ def test_table_layout_rows_are_environments(tmp_path):
     console = Console(width=200, record=True)
     console.print(table)
     text = console.export_text()
-    assert "oracle+rule [baseline]" in text and "Insert" in text
+    head = "oracle+rule (perfect points) [baseline]"
+    assert head in text and "Insert" in text
     md = markdown_table(results).splitlines()
-    assert md[0].startswith("| Env. | oracle+rule [baseline] Pick | oracle+rule [baseline] Insert |")
+    assert md[0].startswith(f"| Env. | {head} Pick | {head} Insert |")
     assert [line.split("|")[1].strip() for line in md[2:]] == ["sim", "real-1", "real-2"]
     assert (tmp_path / "out" / "table.md").read_text().splitlines() == md
 
@@ -436,3 +437,21 @@ def test_workers_run_every_trial_once(packs, tmp_path, counting):
         (r["column"], r["pack"], r["trial"]) for r in map(json.loads, (tmp_path / "out" / TRIALS_FILE).open())
     ]
     assert len(keys) == len(set(keys)) == 18
+
+
+def test_the_table_and_table_md_name_each_columns_pointing_error_condition(packs, tmp_path):
+    """Two benches of one column under two conditions: each table says which it was."""
+    from rich.console import Console
+
+    for noise, label in (("perfect", "perfect points"), ("8+miss=0.1", "gauss 8 px + miss 10%")):
+        out = tmp_path / noise
+        config = SelectConfig(
+            packs=(packs,), reasoners=("rule",), trials=1, stages=_stages(point_noise=noise)
+        )
+        results = run_select(config, out)
+        console = Console(width=200, record=True)
+        console.print(render_table(results))
+        header = f"oracle+rule ({label}) [baseline]"
+        assert header in console.export_text()
+        md = (out / "table.md").read_text().splitlines()
+        assert md[0] == f"| Env. | {header} Pick | {header} Insert |"

@@ -135,8 +135,13 @@ class Column:
         return f"{stage1}; {stage2}"
 
     def header(self) -> str:
-        """The column group's name as the table prints it."""
-        return f"{self.id} [baseline]" if self.baseline else self.id
+        """The column group's name as the table prints it, with its pointing-error condition.
+
+        E.g. ``oracle+rule (gauss 8 px) [baseline]``: the id alone does not say the condition, and two
+        benches of one column under two conditions must not print the same table.
+        """
+        head = f"{self.id} ({self.options.noise.label()})"
+        return f"{head} [baseline]" if self.baseline else head
 
     def to_json(self) -> dict[str, Any]:
         """The column in ``results.json`` and ``bench.json``."""
