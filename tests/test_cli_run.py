@@ -70,3 +70,71 @@ def test_a_learned_run_repeats_exactly_for_its_seed(tmp_path, train_tiny):
         trajectories.append((tmp_path / name / "steps" / "000" / "trajectory.json").read_text())
     assert len(json.loads(trajectories[0])) > 10  # the skill ran: the policy drove the arm
     assert trajectories[0] == trajectories[1]
+
+
+def _old_run(out):
+    """What an earlier gear-2 run left in ``out`` (five iterations), and a file of the user's."""
+    for i in range(5):
+        (out / "steps" / f"{i:03d}").mkdir(parents=True)
+    (out / "run.json").write_text(json.dumps({"task": "gear-2", "seed": 0}))
+    (out / "notes.txt").write_text("mine")
+
+
+def test_run_refuses_an_out_that_holds_another_run_unless_overwrite(tmp_path, capsys):
+    out = tmp_path / "run"
+    _old_run(out)
+    args = [
+        "run",
+        "--task",
+        "gear-1",
+        "--seed",
+        "2",
+        "--out",
+        str(out),
+        "--scene-size",
+        "96",
+        "--video-size",
+        "0",
+    ]
+    code, err = _main(args, capsys)
+    assert code == 2 and len(err) == 1
+    assert err[0].startswith(f"error: {out} already holds a run (task gear-2, seed 0); use another --out")
+    assert "--overwrite" in err[0]
+    assert sorted(p.name for p in (out / "steps").iterdir()) == [f"{i:03d}" for i in range(5)]  # untouched
+
+    code, _ = _main([*args, "--overwrite"], capsys)
+    assert code == 0
+    episode = json.loads((out / "episode.json").read_text())
+    assert (
+        sorted(p.name for p in (out / "steps").iterdir())
+        == ["000", "001", "002"]
+        == [f"{s['iteration']:03d}" for s in episode["steps"]]
+    )
+    assert (out / "report.html").read_text().count("<h2>Iteration") == 3
+    assert (out / "notes.txt").read_text() == "mine"  # not the run's: left alone
+
+
+def test_run_writes_into_an_out_that_holds_no_run(tmp_path, capsys):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    args = [
+        "run",
+        "--task",
+        "gear-1",
+        "--seed",
+        "2",
+        "--out",
+        str(out),
+        "--scene-size",
+        "96",
+        "--video-size",
+        "0",
+    ]
+    code, _ = _main(args, capsys)
+    assert code == 0 and (out / "report.html").is_file() and (out / "notes.txt").read_text() == "mine"
+
+
+def test_run_help_says_what_overwrite_clears():
+    result = runner.invoke(app, ["run", "--help"], env={"COLUMNS": "200"})
+    assert "--overwrite" in result.output and "steps/" in result.output

@@ -465,8 +465,19 @@ def run(
     video_size: Annotated[int, typer.Option(help="Episode video size in pixels (0: no video).")] = 320,
     scene_size: SceneSizeOpt = 512,
     disturb: DisturbOpt = 0,
+    overwrite: Annotated[
+        bool,
+        typer.Option(
+            help="Replace a run already in --out. Without it an --out that holds a run is refused. "
+            "Only the run's own files are removed (run.json, steps/, episode.mp4, episode.json, "
+            "report.html); other files in --out stay."
+        ),
+    ] = False,
 ) -> None:
-    """Run the assembly loop once: trace, episode video and HTML report in --out."""
+    """Run the assembly loop once: trace, episode video and HTML report in --out.
+
+    An --out that already holds a run is refused unless --overwrite.
+    """
     from skillpoint.runs import RunConfig, run_episode
 
     config = RunConfig(
@@ -479,7 +490,7 @@ def run(
         scene_size=scene_size,
         disturb=disturb,
     )
-    result = run_episode(config, out, echo=typer.echo)
+    result = run_episode(config, out, echo=typer.echo, overwrite=overwrite)
     verdict = "assembled" if result.success else "not assembled"
     typer.echo(f"{verdict} (ended by {result.ended_by}); report: {out / 'report.html'}")
     if result.ended_by == "error":  # a model server, the simulator or a skill failed: not a clean run

@@ -12,7 +12,8 @@ import torch
 
 from skillpoint import __version__
 from skillpoint.agent import AgentConfig, AssemblyAgent, IterationTrace
-from skillpoint.report.trace import TraceWriter
+from skillpoint.errors import ConfigError
+from skillpoint.report.trace import RUN_FILES, TraceWriter, held_run
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.oracle import SimTruth
 from skillpoint.skills import load_skills, skills_image_size
@@ -115,13 +116,35 @@ class DisturbHook:
 
 
 def run_episode(
-    config: RunConfig, out: str | Path, echo: Callable[[str], None] | None = None
+    config: RunConfig,
+    out: str | Path,
+    echo: Callable[[str], None] | None = None,
+    overwrite: bool = True,
 ) -> EpisodeResult:
     """Run one traced episode into ``out`` (trace, ``episode.mp4``, ``report.html``).
 
     The trace is written iteration by iteration; if the run stops with an error, the report is still
-    built from what was recorded, and the error is raised.
+    built from what was recorded, and the error is raised. What an earlier run left in ``out``
+    (`skillpoint.report.trace.RUN_FILES`) is replaced, never mixed into the new report; other files
+    there are left alone.
+
+    Args:
+        config: the episode.
+        out: the run directory.
+        echo: called with one line per iteration as it ends.
+        overwrite: replace a run already in ``out``; False refuses it (`skillpoint run` without
+            ``--overwrite``).
+
+    Raises:
+        ConfigError: ``out`` holds a run and ``overwrite`` is false (nothing is changed).
     """
+    held = None if overwrite else held_run(out)
+    if held is not None:
+        owned = ", ".join(f"{n}/" if n == "steps" else n for n in RUN_FILES)
+        raise ConfigError(
+            f"{out} already holds a run ({held}); use another --out, or --overwrite to replace it "
+            f"(that removes only the run's own {owned})"
+        )
     skills = load_skills(config.skills)  # a missing checkpoint is named with the commands that make it
     image_size = skills_image_size(config.skills)
     env = GearAssemblyEnv(

@@ -62,3 +62,27 @@ def test_a_half_written_trace_still_renders_as_incomplete(tmp_path):
     (tmp_path / "run.json").write_text(json.dumps({"task": "gear-3", "seed": 0}))
     page = render_report(tmp_path).read_text()
     assert "incomplete" in page and "<h2>Iteration 1</h2>" in page
+
+
+def _old_run(out):
+    """What a five-iteration gear-2 run left in ``out``, and a file of the user's beside it."""
+    for i in range(5):
+        (out / "steps" / f"{i:03d}").mkdir(parents=True)
+        (out / "steps" / f"{i:03d}" / "decision.json").write_text(json.dumps({"iteration": i}))
+    (out / "run.json").write_text(json.dumps({"task": "gear-2", "seed": 0}))
+    for name in ("episode.json", "episode.mp4", "report.html"):
+        (out / name).write_text("old")
+    (out / "notes.txt").write_text("mine")
+
+
+def test_a_new_trace_clears_what_an_old_run_left_and_nothing_else(env, tmp_path):
+    """The old steps/ must not be read back into the new report (it said 3 iterations, showed 5)."""
+    _old_run(tmp_path)
+    stages = build_stages(truth=SimTruth(env))
+    writer = TraceWriter(tmp_path, {"task": "gear-1", "seed": 1}, video_size=None)
+    AssemblyAgent(env, stages.pointer, stages.reasoner, load_skills("scripted"), recorder=writer).run()
+    assert sorted(p.name for p in (tmp_path / "steps").iterdir()) == ["000", "001", "002"]
+    assert (tmp_path / "report.html").read_text().count("<h2>Iteration") == 3
+    assert not (tmp_path / "episode.mp4").exists()  # no video this time: the old one is gone too
+    assert json.loads((tmp_path / "run.json").read_text())["task"] == "gear-1"
+    assert (tmp_path / "notes.txt").read_text() == "mine"

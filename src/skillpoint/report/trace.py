@@ -17,12 +17,17 @@ Layout of a run directory::
 
 Each iteration is written when it ends, so a run that fails half-way keeps what it did. No API key
 or other secret is ever written: model calls are recorded as the client reports them (`ModelCall`).
+
+A run owns exactly the names above (`RUN_FILES`): a `TraceWriter` removes them when it starts, so
+nothing of an earlier run in the same directory (its ``steps/`` above all, which the report reads
+back) can leak into the new report; any other file in the directory is left alone.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -62,11 +67,41 @@ def step_summary(record: StepRecord) -> dict[str, Any]:
     }
 
 
+RUN_FILES: tuple[str, ...] = ("run.json", "steps", "episode.mp4", "episode.json", "report.html")
+"""What a run directory's trace consists of: the names a run owns, and clears when it starts."""
+
+
+def held_run(out: str | Path) -> str | None:
+    """What earlier run ``out`` holds, in words (``task gear-2, seed 0``), or None if it holds none.
+
+    A directory holds a run when any of `RUN_FILES` is in it (a run that stopped early included).
+    """
+    out = Path(out)
+    if not any((out / name).exists() for name in RUN_FILES):
+        return None
+    try:
+        meta = json.loads((out / "run.json").read_text(encoding="utf-8"))
+        return f"task {meta['task']}, seed {meta['seed']}"
+    except (OSError, ValueError, KeyError, TypeError):
+        return "an unreadable or incomplete run.json"
+
+
+def clear_run(out: str | Path) -> None:
+    """Remove what a run owns in ``out`` (`RUN_FILES`); every other file stays."""
+    for name in RUN_FILES:
+        path = Path(out) / name
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path)
+        elif path.exists() or path.is_symlink():
+            path.unlink()
+
+
 class TraceWriter:
     """A `skillpoint.agent.Recorder` that writes the run directory described in the module docstring.
 
     Args:
-        out: the run directory (created; an existing trace in it is overwritten file by file).
+        out: the run directory (created; what an earlier run left in it, `RUN_FILES`, is removed
+            first, and nothing else).
         meta: what was run (written to ``run.json``).
         video_size: (width, height) of the episode video, or None for no video.
     """
@@ -75,6 +110,7 @@ class TraceWriter:
         self, out: str | Path, meta: dict[str, Any], video_size: tuple[int, int] | None = (320, 320)
     ) -> None:
         self.out = Path(out)
+        clear_run(self.out)
         (self.out / "steps").mkdir(parents=True, exist_ok=True)
         (self.out / "run.json").write_text(
             scrub_env(json.dumps(meta, indent=2, default=_json_default)) + "\n"
@@ -163,4 +199,4 @@ def result_dict(result: EpisodeResult) -> dict[str, Any]:
     }
 
 
-__all__ = ["TraceWriter", "result_dict", "step_summary"]
+__all__ = ["RUN_FILES", "TraceWriter", "clear_run", "held_run", "result_dict", "step_summary"]
