@@ -138,3 +138,19 @@ def test_run_writes_into_an_out_that_holds_no_run(tmp_path, capsys):
 def test_run_help_says_what_overwrite_clears():
     result = runner.invoke(app, ["run", "--help"], env={"COLUMNS": "200"})
     assert "--overwrite" in result.output and "steps/" in result.output
+
+
+@pytest.mark.parametrize("count", ["9", "-1"])
+def test_run_refuses_a_disturb_count_outside_0_to_5_in_one_line(tmp_path, capsys, count):
+    code, err = _main(["run", "--task", "gear-1", "--disturb", count, "--out", str(tmp_path / "r")], capsys)
+    assert code == 2 and len(err) == 1, err
+    assert "--disturb" in err[0] and "[0, 5]" in err[0], err
+    assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("count", [9, -1])
+def test_the_run_config_refuses_a_disturb_count_outside_0_to_5(count):
+    from skillpoint.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"disturb must be in \[0, 5\]"):
+        RunConfig(disturb=count)

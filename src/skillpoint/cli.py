@@ -443,11 +443,26 @@ SkillsOpt = Annotated[
     str, typer.Option(help="scripted | learned:DIR (checkpoints DIR/pick, DIR/insert, DIR/place).")
 ]
 SceneSizeOpt = Annotated[int, typer.Option(help="Scene camera size (the VLM images), pixels.")]
+
+
+def _disturb_count(value: int) -> int:
+    """Typer callback: a number of disturbances per episode `DisturbSchedule` can give (0-5)."""
+    from skillpoint.runs import check_disturb
+
+    try:
+        check_disturb(value)
+    except SkillpointError as exc:
+        raise typer.BadParameter(str(exc)) from None
+    return value
+
+
 DisturbOpt = Annotated[
     int,
     typer.Option(
         help="Seeded disturbances between iterations (a seated gear knocked off, a table gear moved): "
-        "how many per episode; the loop must notice them from the images and redo the work."
+        "how many per episode, 0-5 (at most one before each of iterations 2-6); the loop must notice "
+        "them from the images and redo the work.",
+        callback=_disturb_count,
     ),
 ]
 

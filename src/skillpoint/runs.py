@@ -49,6 +49,9 @@ class RunConfig:
     video_size: int = 320
     disturb: int = 0
 
+    def __post_init__(self) -> None:
+        check_disturb(self.disturb)
+
     def meta(self) -> dict[str, Any]:
         """What ``run.json`` records."""
         return {
@@ -91,12 +94,31 @@ class _Echo:
         self.writer.on_end(result)
 
 
+def check_disturb(events: int) -> None:
+    """Refuse a number of disturbances per episode that `DisturbSchedule` cannot give.
+
+    Raises:
+        ConfigError: ``events`` is negative or above `skillpoint.sim.disturb.MAX_EVENTS` (5).
+    """
+    from skillpoint.sim.disturb import MAX_EVENTS
+
+    if not 0 <= events <= MAX_EVENTS:
+        raise ConfigError(
+            f"disturb must be in [0, {MAX_EVENTS}] (disturbances per episode, at most one before each "
+            f"of iterations 2..6), got {events}"
+        )
+
+
 def disturbances(env: GearAssemblyEnv, seed: int, events: int) -> DisturbHook | None:
     """The agent's ``events`` hook: ``events`` seeded disturbances of ``env`` (None for none).
 
     The hook's ``schedule.events`` are the disturbances that happened.
+
+    Raises:
+        ConfigError: ``events`` is out of range (`check_disturb`).
     """
-    if events <= 0:
+    check_disturb(events)
+    if events == 0:
         return None
     from skillpoint.sim.disturb import DisturbSchedule
 

@@ -223,3 +223,18 @@ def test_the_console_table_names_each_rows_condition_in_its_brackets(tmp_path, f
     assert result.exit_code == 0, result.output
     for condition in ("perfect points", "gauss 8 px"):
         assert f"[oracle pointer, {condition}, segment locate]" in result.output, result.output
+
+
+@pytest.mark.parametrize("count", [9, -1])
+def test_a_disturb_count_outside_0_to_5_is_refused_before_any_episode(tmp_path, capsys, count):
+    """Not every loop episode recorded as failed (9), nor silently no disturbance (-1)."""
+    from skillpoint.cli import main
+
+    with pytest.raises(ConfigError, match=r"disturb must be in \[0, 5\]"):
+        ExecuteConfig(task="gear-1", disturb=count)
+    args = ["bench", "execute", "--task", "gear-1", "--episodes", "1", "--disturb", str(count)]
+    with pytest.raises(SystemExit) as stop:
+        main([*args, "--out", str(tmp_path / "b")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert stop.value.code == 2 and len(err) == 1 and "[0, 5]" in err[0], err
+    assert not (tmp_path / "b" / "episodes.jsonl").exists()

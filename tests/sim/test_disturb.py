@@ -119,7 +119,7 @@ def test_a_due_event_with_nothing_to_disturb_waits_for_the_next_iteration(one_ge
 def test_the_schedule_rejects_impossible_settings():
     with pytest.raises(ValueError, match="first_iteration"):
         DisturbSchedule(0, first_iteration=5, last_iteration=4)
-    with pytest.raises(ValueError, match=r"max_events must be in \[0, 2\]"):
+    with pytest.raises(ValueError, match=r"disturbances per episode must be in \[0, 2\]"):
         DisturbSchedule(0, max_events=3, first_iteration=2, last_iteration=3)
 
 
@@ -142,3 +142,11 @@ def test_a_spacer_under_its_gear_is_never_knocked_out_from_under_it():
         assert knocked == {"the small gear", "the medium gear", "the large gear"}
     finally:
         env.close()
+
+
+@pytest.mark.parametrize("events", [6, 9, -1])
+def test_a_schedule_with_more_than_5_or_negative_events_is_a_config_error_naming_the_range(events):
+    from skillpoint.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"disturbances per episode must be in \[0, 5\]"):
+        DisturbSchedule(0, max_events=events)

@@ -31,7 +31,7 @@ from skillpoint.bench.trials import TrialLog, write_json
 from skillpoint.errors import ConfigError, SkillpointError
 from skillpoint.parallel import Job, run_jobs
 from skillpoint.policy.view import checkpoint_image_size
-from skillpoint.runs import disturbances
+from skillpoint.runs import check_disturb, disturbances
 from skillpoint.sim import constants as C
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.oracle import SimTruth
@@ -117,6 +117,7 @@ class ExecuteConfig:
     def __post_init__(self) -> None:
         if self.episodes < 1:
             raise ConfigError(f"episodes must be >= 1, got {self.episodes}")
+        check_disturb(self.disturb)
         if self.skills is not None and not self.skills.startswith("learned:"):
             raise ConfigError(f"skills must be learned:DIR for the proposed row, got {self.skills!r}")
         if self.monolithic is None:

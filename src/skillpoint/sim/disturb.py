@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from skillpoint.errors import ConfigError
 from skillpoint.sim import constants as C
 from skillpoint.sim import predicates as P
 from skillpoint.sim.env import GearAssemblyEnv
@@ -30,6 +31,12 @@ GRIPPER_CLEARANCE_M = C.GEARS["large"].tip_radius + 0.01
 """A disturbed gear lands at least its radius plus this from the gripper's axis (whatever it holds), m."""
 DISTURB_STREAM = 0xD157
 """Mixed into a schedule's seed, so its draws are not those of the env's layout with the same seed."""
+FIRST_ITERATION = 2
+"""The earliest iteration a disturbance comes before, by default: after a pick and an insert."""
+LAST_ITERATION = 6
+"""The latest, by default (the loop's default budget is 12 iterations: room to redo the work)."""
+MAX_EVENTS = LAST_ITERATION - FIRST_ITERATION + 1
+"""Most disturbances an episode can get with the default iterations (5): one per iteration at most."""
 
 
 def _clear_of(xy: np.ndarray, centre: np.ndarray, distance_m: float) -> bool:
@@ -139,20 +146,26 @@ class DisturbSchedule:
         last_iteration: the latest.
 
     Raises:
-        ValueError: an empty range, or more events than iterations in it.
+        ConfigError: an empty range, or a negative number of events or more than iterations in it
+            (`MAX_EVENTS` with the default range).
     """
 
     def __init__(
-        self, seed: int, max_events: int = 1, first_iteration: int = 2, last_iteration: int = 6
+        self,
+        seed: int,
+        max_events: int = 1,
+        first_iteration: int = FIRST_ITERATION,
+        last_iteration: int = LAST_ITERATION,
     ) -> None:
         if not 0 <= first_iteration <= last_iteration:
-            raise ValueError(
+            raise ConfigError(
                 f"need 0 <= first_iteration <= last_iteration, got {first_iteration}..{last_iteration}"
             )
         span = last_iteration - first_iteration + 1
         if not 0 <= max_events <= span:
-            raise ValueError(
-                f"max_events must be in [0, {span}] for iterations {first_iteration}..{last_iteration}"
+            raise ConfigError(
+                f"disturbances per episode must be in [0, {span}] (at most one before each iteration "
+                f"{first_iteration}..{last_iteration}), got {max_events}"
             )
         self.seed = seed
         self.max_events = max_events
