@@ -318,7 +318,7 @@ def test_bench_execute_records_an_unstable_episode_and_runs_the_next(tmp_path, m
     assert got == (FIRST + 1, "budget", 1, 0)
     assert "error" not in second and runs == ["pick", "pick"]
     summary = json.loads((tmp_path / "results.json").read_text())["rows"][0]
-    assert (summary["n"], summary["errors"], rows[0].n) == (2, 1, 2)
+    assert (summary["n"], summary["errors"], summary["unstable"], rows[0].n) == (2, 1, 1, 2)
 
 
 @pytest.mark.parametrize(
@@ -421,3 +421,54 @@ def test_ctrl_c_inside_a_learned_episode_loses_and_duplicates_nothing(
     assert logged == [(row, FIRST), (row, FIRST + 1), (row, FIRST + 2)]  # each once
     results = json.loads((out / "results.json").read_text())
     assert results["complete"] is True and results["rows"][0]["n"] == 3
+
+
+# --- MuJoCo's own warning text, and the set-ups that step the physics outside `step` ---------------
+
+
+def test_mujocos_warning_goes_to_the_log_not_to_a_file_in_the_working_directory(
+    blind, tmp_path, monkeypatch, caplog
+):
+    """MuJoCo's default handler appends to MUJOCO_LOG.TXT in the working directory (a checkout)."""
+    monkeypatch.chdir(tmp_path)
+    blind.data.qpos[_free_qpos(blind) + 2] = np.nan
+    with caplog.at_level("WARNING", logger="skillpoint.sim.env"), pytest.raises(SimulationError):
+        blind.step(STILL)
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+    assert any("Nan, Inf or huge value in QPOS" in r.getMessage() for r in caplog.records), caplog.text
+
+
+def test_an_unstable_settle_after_a_teleport_is_a_simulation_error(blind):
+    """`set_gear_pose` settles the world with its own substeps: a blow-up there is not silent."""
+    finger_dof = blind.model.joint("finger_right").dofadr[0]
+    blind.data.qvel[finger_dof] = 1e9
+    with pytest.raises(SimulationError) as info:
+        blind.set_gear_pose("medium", (0.05, -0.1, 0.0), 0.0)
+    assert str(info.value).startswith(
+        "the simulation went unstable while settling after the medium gear was set down (t="
+    ), str(info.value)
+    assert "MuJoCo warned mjWARN_BADQACC at finger_right" in str(info.value)
+
+
+def test_an_unstable_reset_is_a_simulation_error(monkeypatch):
+    """The reset's settling substeps are checked too: an episode never starts from a blown-up state."""
+    env = _env(cameras=False, scene_px=64)
+    real, calls = mujoco.mj_step, []
+
+    def blow_up_once(m, d):
+        calls.append(1)
+        if len(calls) == 3:
+            d.qvel[0] = 1e9
+        real(m, d)
+
+    monkeypatch.setattr(mujoco, "mj_step", blow_up_once)
+    try:
+        with pytest.raises(
+            SimulationError, match=r"^the simulation went unstable while settling the reset \(t="
+        ):
+            env.reset(seed=0)
+        monkeypatch.undo()
+        env.reset(seed=0)  # the next reset is a healthy one
+        env.step(STILL)
+    finally:
+        env.close()

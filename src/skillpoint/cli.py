@@ -376,6 +376,7 @@ def collect(
         noise=HandoverNoise(xy_m=noise_xy),
     )
     columns = (TextColumn(f"collect {skill}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    passed_over: dict[str, list[int]] = {"skipped": [], "failed": [], "unstable": []}
     with Progress(*columns) as progress:
         bar = progress.add_task(skill, total=episodes)
         store = run_collect(
@@ -384,9 +385,19 @@ def collect(
             on_episode=lambda n, total: progress.update(bar, completed=n),
             workers=workers,
             ray=ray,
+            on_skip=lambda seed, outcome, _reason: passed_over[outcome].append(seed),
         )
         progress.update(bar, completed=store.n_episodes)
-    typer.echo(f"{store.path}: {store.n_episodes} episodes, {store.n_steps} steps")
+    line = f"{store.path}: {store.n_episodes} episodes, {store.n_steps} steps"
+    if any(passed_over.values()):
+        unstable = passed_over["unstable"]
+        line += (
+            f"; candidate seeds passed over: {len(passed_over['skipped'])} set-up skipped, "
+            f"{len(passed_over['failed'])} failed, {len(unstable)} unstable"
+        )
+        if unstable:
+            line += f" (seeds {', '.join(map(str, unstable))})"
+    typer.echo(line)
 
 
 @app.command("eval-skill")

@@ -238,3 +238,20 @@ def test_a_disturb_count_outside_0_to_5_is_refused_before_any_episode(tmp_path, 
     err = capsys.readouterr().err.strip().splitlines()
     assert stop.value.code == 2 and len(err) == 1 and "[0, 5]" in err[0], err
     assert not (tmp_path / "b" / "episodes.jsonl").exists()
+
+
+def test_results_count_the_episodes_that_went_unstable(tmp_path, monkeypatch):
+    from skillpoint.bench import execute
+
+    def run(self, row, seed):
+        record = {"success": False, "parts": {"medium gear": False}, "wall_s": 0.0}
+        if seed == FIRST + 1:
+            record["error"] = "SimulationError: the simulation went unstable during step 9 (t=0.90 s): ..."
+        elif seed == FIRST + 2:
+            record["error"] = "PolicyError: the pick policy output a NaN"
+        return record
+
+    monkeypatch.setattr(execute._EpisodeRunner, "run", run)
+    run_execute(_config(3), tmp_path)
+    (row,) = json.loads((tmp_path / "results.json").read_text())["rows"]
+    assert (row["n"], row["errors"], row["unstable"]) == (3, 2, 1)

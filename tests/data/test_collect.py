@@ -70,7 +70,7 @@ def test_the_cli_passes_workers_and_ray_and_refuses_zero_workers_before_creating
 
     calls = []
 
-    def fake_collect(out, config, on_episode=None, workers=1, ray=None):
+    def fake_collect(out, config, on_episode=None, workers=1, ray=None, on_skip=None):
         calls.append((workers, ray))
         return DemoStore.create(out, task="t", skill="pick", cameras={"wrist": {}}, control_hz=10.0)
 
@@ -86,3 +86,50 @@ def test_the_cli_passes_workers_and_ray_and_refuses_zero_workers_before_creating
     assert stop.value.code == 2
     assert capsys.readouterr().err.strip() == "error: workers must be >= 1, got 0"
     assert not (tmp_path / "b.zarr").exists()
+
+
+def test_an_unstable_candidate_is_skipped_counted_and_logged_and_the_collection_goes_on(
+    tmp_path, monkeypatch, caplog
+):
+    """Seed 1's physics blows up during its set-up: that seed is passed over as unstable (the
+    collection neither stops nor records it), and the store holds seeds 0 and 2."""
+    from skillpoint.sim.env import GearAssemblyEnv
+
+    real = GearAssemblyEnv.reset
+
+    def reset(self, *, seed=None, options=None):
+        out = real(self, seed=seed, options=options)
+        if seed == 1:
+            self.data.qvel[self.model.joint("finger_right").dofadr[0]] = 1e9
+        return out
+
+    monkeypatch.setattr(GearAssemblyEnv, "reset", reset)
+    passed_over = []
+    with caplog.at_level("WARNING", logger="skillpoint.data.collect"):
+        store = collect(
+            tmp_path / "pick.zarr",
+            CollectConfig(skill="pick", episodes=2, image_size=24),
+            on_skip=lambda seed, outcome, reason: passed_over.append((seed, outcome, reason)),
+        )
+    assert store.episode_seeds.tolist() == [0, 2]
+    ((seed, outcome, reason),) = passed_over
+    assert (seed, outcome) == (1, "unstable")
+    assert reason.startswith("SimulationError: the simulation went unstable during step 1"), reason
+    assert "seed 1 skipped" in caplog.text and "mjWARN_BADQACC" in caplog.text
+
+
+def test_the_cli_counts_the_candidates_passed_over(tmp_path, monkeypatch):
+    import skillpoint.data.collect as module
+    from typer.testing import CliRunner
+
+    from skillpoint.cli import app
+
+    def fake_collect(out, config, on_episode=None, workers=1, ray=None, on_skip=None):
+        for seed, outcome in ((0, "unstable"), (1, "failed"), (3, "unstable"), (4, "skipped")):
+            on_skip(seed, outcome, "why")
+        return DemoStore.create(out, task="t", skill="pick", cameras={"wrist": {}}, control_hz=10.0)
+
+    monkeypatch.setattr(module, "collect", fake_collect)
+    result = CliRunner().invoke(app, ["collect", "--skill", "pick", "--out", str(tmp_path / "a.zarr")])
+    assert result.exit_code == 0, result.output
+    assert "passed over: 1 set-up skipped, 1 failed, 2 unstable (seeds 0, 3)" in result.output

@@ -216,6 +216,10 @@ class Row:
                 for p, (k, n) in self.parts().items()
             },
             "errors": sum(1 for e in self.episodes if e.get("error")),
+            # of those, the simulator went unstable (`skillpoint.errors.SimulationError`)
+            "unstable": sum(
+                1 for e in self.episodes if str(e.get("error", "")).startswith("SimulationError")
+            ),
             "median_wall_s": _median([e["wall_s"] for e in self.episodes if "wall_s" in e]),
             "median_iterations": _median([e["iterations"] for e in self.episodes if "iterations" in e]),
         }

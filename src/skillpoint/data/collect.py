@@ -8,14 +8,18 @@ reset, for the monolithic baseline. Each control step stores the observation *be
 pose), ``gripper``, ``wrench`` and ``action``.
 
 Episodes are tried on consecutive env seeds from ``seed``, skipping seeds whose set-up the expert
-could not do and dropping demonstrations that failed. Collection resumes: an existing store with the
-same settings is continued after its last seed, and an interrupted run loses no finished episode
-(the store commits whole episodes only). Candidate episodes may be recorded on worker processes or
-Ray (``workers``, ``ray``); they are committed in seed order, so the store is the serial one.
+could not do, dropping demonstrations that failed, and skipping seeds whose physics went unstable
+(a `SimulationError` in the set-up or the demonstration: logged as a warning with its reason, never
+recorded). Every candidate passed over is reported to ``on_skip``. Collection resumes: an existing
+store with the same settings is continued after its last seed, and an interrupted run loses no
+finished episode (the store commits whole episodes only). Candidate episodes may be recorded on
+worker processes or Ray (``workers``, ``ray``); they are committed in seed order, so the store is the
+serial one.
 """
 
 from __future__ import annotations
 
+import logging
 import uuid
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
@@ -26,7 +30,7 @@ import numpy as np
 
 from skillpoint.control import drive
 from skillpoint.data.store import DemoStore
-from skillpoint.errors import ConfigError, SkillpointError
+from skillpoint.errors import ConfigError, SimulationError, SkillpointError
 from skillpoint.parallel import Job, run_jobs
 from skillpoint.policy.view import policy_frame
 from skillpoint.sim import constants as C
@@ -38,8 +42,14 @@ from skillpoint.skills.outcome import skill_outcome
 from skillpoint.skills.scripted import expert_actions, padded
 from skillpoint.skills.spec import get_skill_spec
 
+log = logging.getLogger(__name__)
+
 CollectSkill = Literal["pick", "place", "insert", "task"]
 TASK_MAX_STEPS = 400
+Outcome = Literal["success", "skipped", "failed", "unstable"]
+"""What became of a candidate seed: recorded, set-up skipped, demonstration failed, physics unstable."""
+OnSkip = Callable[[int, Outcome, str], None]
+"""Called with (seed, outcome, reason) for each candidate seed passed over, in seed order."""
 
 
 @dataclass(frozen=True)
@@ -143,23 +153,28 @@ def record_episode_job(run: str, config: CollectConfig, seed: int) -> dict[str, 
     ``(config.seed, seed)``.
 
     Returns:
-        ``{"outcome": "skipped"}`` (the expert could not set it up), ``{"outcome": "failed"}`` (the
-        demonstration did not succeed) or ``{"outcome": "success", "steps": [(frame, action), ...]}``.
+        ``{"outcome": "skipped", "reason": ...}`` (the expert could not set it up),
+        ``{"outcome": "failed", "reason": ...}`` (the demonstration did not succeed),
+        ``{"outcome": "unstable", "reason": "SimulationError: ..."}`` (the physics went unstable in the
+        set-up or the demonstration) or ``{"outcome": "success", "steps": [(frame, action), ...]}``.
     """
     if run not in _ENVS:
         for old in list(_ENVS):  # a long-lived (Ray) worker's earlier run is over
             _release(old)
         _ENVS[run] = _make_env(config)
     env = _ENVS[run]
-    env.reset(seed=seed)
-    rng = np.random.default_rng([config.seed, seed])
     try:
-        actions, gear = _episode(env, config, rng)
-    except HandoverError:
-        return {"outcome": "skipped"}
-    steps = _record(env, actions, max_steps=TASK_MAX_STEPS if config.skill == "task" else None)
+        env.reset(seed=seed)
+        rng = np.random.default_rng([config.seed, seed])
+        try:
+            actions, gear = _episode(env, config, rng)
+        except HandoverError as exc:
+            return {"outcome": "skipped", "reason": str(exc)}
+        steps = _record(env, actions, max_steps=TASK_MAX_STEPS if config.skill == "task" else None)
+    except SimulationError as exc:  # the env must be reset: the next candidate's reset does it
+        return {"outcome": "unstable", "reason": f"{type(exc).__name__}: {exc}"}
     if not _succeeded(env, config, gear):
-        return {"outcome": "failed"}
+        return {"outcome": "failed", "reason": "the demonstration did not succeed"}
     return {"outcome": "success", "steps": steps}
 
 
@@ -169,6 +184,7 @@ def collect(
     on_episode: Callable[[int, int], None] | None = None,
     workers: int = 1,
     ray: str | None = None,
+    on_skip: OnSkip | None = None,
 ) -> DemoStore:
     """Record ``config.episodes`` successful episodes into the store at ``out`` (resuming it).
 
@@ -185,6 +201,8 @@ def collect(
         workers: candidate episodes recorded at once in local worker processes (1: in this process).
         ray: a Ray cluster address (``local`` starts one here, ``auto`` finds a running one; also
             ``$RAY_ADDRESS``) to record them on instead.
+        on_skip: called with (seed, outcome, reason) for each candidate passed over (``skipped``,
+            ``failed`` or ``unstable``), in seed order; an unstable one is also logged as a warning.
 
     Returns:
         The store, opened for appending.
@@ -227,9 +245,9 @@ def collect(
                 for job, result in results:
                     done[job.key[0]] = result
                     while next_seed in done and store.n_episodes < config.episodes:
-                        committed = _commit(store, next_seed, done.pop(next_seed))
+                        outcome = _commit(store, next_seed, done.pop(next_seed), on_skip)
                         next_seed += 1
-                        if committed and on_episode is not None:
+                        if outcome == "success" and on_episode is not None:
                             on_episode(store.n_episodes, config.episodes)
                     if store.n_episodes >= config.episodes:
                         break
@@ -240,17 +258,26 @@ def collect(
         _release(run)
 
 
-def _commit(store: DemoStore, seed: int, result: dict[str, Any]) -> bool:
-    """Write a successful candidate's steps to the store, step by step; False if it was not one."""
+def _commit(store: DemoStore, seed: int, result: dict[str, Any], on_skip: OnSkip | None) -> Outcome:
+    """Write a successful candidate's steps to the store, step by step; report one passed over.
+
+    Raises:
+        SkillpointError: the candidate's job raised something other than a `SimulationError`.
+    """
     if "error" in result:
         raise SkillpointError(
             f"the episode on seed {seed} failed ({result['error']}); the {store.n_episodes} "
             f"episode(s) before it are in {store.path}, and a rerun tries seed {seed} again"
         )
-    if result["outcome"] != "success":
-        return False
+    outcome: Outcome = result["outcome"]
+    if outcome != "success":
+        if outcome == "unstable":
+            log.warning("seed %d skipped, the physics went unstable: %s", seed, result["reason"])
+        if on_skip is not None:
+            on_skip(seed, outcome, result.get("reason", ""))
+        return outcome
     writer = store.episode_writer(seed=seed)
     for frame, action in result["steps"]:
         writer.add_step(frame, action=action)
     writer.commit()
-    return True
+    return outcome

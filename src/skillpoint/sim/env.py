@@ -1,8 +1,16 @@
-"""`GearAssemblyEnv`: the gear-assembly cell as a Gymnasium environment."""
+"""`GearAssemblyEnv`: the gear-assembly cell as a Gymnasium environment.
+
+Every stretch of physics the env runs (a control step, the settling at reset and after a teleport) is
+checked for MuJoCo's warning counters and a non-finite state afterwards, and raises `SimulationError`
+naming what went wrong. MuJoCo's own warning text goes to this module's logger (importing it installs
+the handler, unless the process has set its own), not to ``MUJOCO_LOG.TXT`` in the working directory,
+where MuJoCo's default handler would append it.
+"""
 
 from __future__ import annotations
 
 import atexit
+import logging
 import math
 import weakref
 from dataclasses import dataclass, field, replace
@@ -71,6 +79,17 @@ SETTLE_SEATED_S = 0.2
 contact penetration (~0.05 mm) and come to rest well within it."""
 SETTLE_TELEPORT_S = 0.3
 """Simulated time after `GearAssemblyEnv.set_gear_pose`, s: a gear put on the table comes to rest."""
+
+log = logging.getLogger(__name__)
+
+
+def _log_mujoco_warning(message: str) -> None:
+    """MuJoCo's warning text (``mju_warning``), to the log; the env raises for what it means."""
+    log.warning("MuJoCo: %s", message)
+
+
+if mujoco.get_mju_user_warning() is None:  # a handler the process installed itself is kept
+    mujoco.set_mju_user_warning(_log_mujoco_warning)
 
 # Force (N) and torque (N m) range of the wrist sensor; readings are clipped to it, like a real sensor.
 WRENCH_LIMIT = np.array([100.0, 100.0, 100.0, 10.0, 10.0, 10.0], dtype=np.float32)
@@ -236,12 +255,17 @@ class GearAssemblyEnv(gym.Env):
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[dict, dict]:
-        """Start an episode; the layout is drawn from the seed unless ``options["layout"]`` gives one."""
+        """Start an episode; the layout is drawn from the seed unless ``options["layout"]`` gives one.
+
+        Raises:
+            SimulationError: the physics went unstable while the new episode settled.
+        """
         super().reset(seed=seed)
         layout = (options or {}).get("layout") or sample_layout(self.task, self.np_random)
         self.layout = layout
         m, d = self.model, self.data
-        mujoco.mj_resetData(m, d)
+        mujoco.mj_resetData(m, d)  # also clears the warning counters
+        warnings = d.warning.number.copy()
         for key, mat in self._ids.gear_materials.items():
             m.mat_rgba[mat] = layout.colours[key]
         m.light_diffuse[self._ids.key_light] = self._base_light * layout.light_scale
@@ -262,6 +286,7 @@ class GearAssemblyEnv(gym.Env):
             mujoco.mj_step(m, d)
         if layout.initial_shafts:  # seated gears settle onto the plate for a little longer
             self._settle(SETTLE_SEATED_S)
+        self._check_stable(warnings, "while settling the reset")
         self._tare = self._raw_wrench()
         self._vlm_cache.clear()
         self._steps = 0
@@ -298,14 +323,19 @@ class GearAssemblyEnv(gym.Env):
         warnings = self.data.warning.number.copy()  # (mjNWARNING,) counts; a few microseconds a step
         for _ in range(self._n_substeps):
             mujoco.mj_step(self.model, self.data)
-        self._check_stable(warnings, index)
+        self._check_stable(warnings, f"during step {index}")
         self._vlm_cache.pop("current", None)
         info = self.task_info()
         success = info["is_success"]
         return self._observation(), float(success), success, False, info
 
-    def _check_stable(self, warnings_before: np.ndarray, index: int) -> None:
-        """Raise `SimulationError` if MuJoCo warned during step ``index`` or the state is not finite."""
+    def _check_stable(self, warnings_before: np.ndarray, when: str) -> None:
+        """Raise `SimulationError` if MuJoCo warned since ``warnings_before`` or the state is not finite.
+
+        Args:
+            warnings_before: ``data.warning.number`` before the physics ran.
+            when: what ran, for the message (``"during step 7"``, ``"while settling the reset"``).
+        """
         m, d = self.model, self.data
         new = d.warning.number - warnings_before
         if not new.any() and np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all():
@@ -330,7 +360,7 @@ class GearAssemblyEnv(gym.Env):
                 joints = sorted({joint(int(i), name == "qpos") for i in bad})
                 problems.append(f"{name} is not finite at {', '.join(joints)}")
         raise SimulationError(
-            f"the simulation went unstable during step {index} (t={d.time:.2f} s): {'; '.join(problems)}; "
+            f"the simulation went unstable {when} (t={d.time:.2f} s): {'; '.join(problems)}; "
             "reset the env to go on (MuJoCo may have reset the state already). If it recurs, check the "
             "actions sent and the timestep and contact settings in the physics block of sim/scene.py"
         )
@@ -366,14 +396,19 @@ class GearAssemblyEnv(gym.Env):
             gear: a gear key of the task.
             pos: (x, y, z) in metres; z = 0 lies it on the table, `constants.PLATE_TOP_Z` on a shaft.
             yaw_rad: rotation about +z.
+
+        Raises:
+            SimulationError: the physics went unstable while the world settled.
         """
         adr = self._ids.gear_qpos[gear]
         dof = self.model.jnt_dofadr[self.model.joint(f"{C.gear_body(gear)}_free").id]
+        warnings = self.data.warning.number.copy()
         self._set_free(self.data, adr, pos, yaw_rad)
         self.data.qvel[dof : dof + 6] = 0.0
         mujoco.mj_forward(self.model, self.data)
         self._settle(SETTLE_TELEPORT_S)
         self._vlm_cache.pop("current", None)
+        self._check_stable(warnings, f"while settling after the {C.PARTS[gear].label} was set down")
 
     def _set_gripper(self, d: mujoco.MjData, pose: np.ndarray, opening: float) -> None:
         d.qpos[self._ids.arm_qpos] = pose
