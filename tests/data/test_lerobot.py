@@ -2,6 +2,7 @@
 
 import json
 from fractions import Fraction
+from pathlib import Path
 
 import av
 import numpy as np
@@ -396,3 +397,68 @@ def test_training_two_steps_from_lerobot_dir_gives_a_loadable_checkpoint(exporte
     meta = json.loads((out / "config.json").read_text())
     assert meta["extra"]["step"] == 2
     assert meta["extra"]["data"] == {"path": str(root.resolve()), "episodes": 3, "steps": 31}
+
+
+# --- overwrite: the old dataset stays until the new one is in place -------------------------------
+
+
+def _robot_type(root):
+    return json.loads((root / "meta/info.json").read_text())["robot_type"]
+
+
+@pytest.fixture
+def old_export(tmp_path):
+    store = write_store(tmp_path / "pick.zarr", lengths=(4, 4))
+    return store, export_lerobot(store.path, tmp_path / "ds", robot_type="old")
+
+
+def test_an_overwrite_interrupted_before_the_new_dataset_moved_in_keeps_the_old_one(old_export, monkeypatch):
+    from skillpoint.data import lerobot
+
+    store, root = old_export
+    real = lerobot.os.replace
+
+    def interrupted(src, dst):
+        if Path(src).name.endswith(".partial"):  # the finished new dataset is about to move in
+            raise KeyboardInterrupt
+        real(src, dst)
+
+    monkeypatch.setattr(lerobot.os, "replace", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        export_lerobot(store.path, root, robot_type="new", overwrite=True)
+    assert _robot_type(root) == "old" and open_lerobot(root).n_episodes == 2
+    assert sorted(p.name for p in root.parent.iterdir()) == ["ds", "pick.zarr"]  # nothing left beside it
+
+
+def test_an_overwrite_interrupted_while_deleting_the_old_dataset_has_the_new_one_in_place(
+    old_export, monkeypatch
+):
+    from skillpoint.data import lerobot
+
+    store, root = old_export
+    real = lerobot.shutil.rmtree
+
+    def interrupted(path, *args, **kwargs):
+        if Path(path).name.endswith(".old"):
+            raise KeyboardInterrupt
+        real(path, *args, **kwargs)
+
+    monkeypatch.setattr(lerobot.shutil, "rmtree", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        export_lerobot(store.path, root, robot_type="new", overwrite=True)
+    assert _robot_type(root) == "new"
+    monkeypatch.undo()
+    # the old copy left aside is cleared by the next export into the same place
+    export_lerobot(store.path, root, robot_type="newer", overwrite=True)
+    assert _robot_type(root) == "newer"
+    assert sorted(p.name for p in root.parent.iterdir()) == ["ds", "pick.zarr"]
+
+
+def test_an_export_killed_between_its_two_moves_is_undone_by_the_next_one(old_export):
+    """A kill (no clean-up) after the old dataset moved aside, before the new one moved in."""
+    store, root = old_export
+    aside = root.with_name(f".{root.name}.old")
+    root.rename(aside)
+    with pytest.raises(DatasetError, match="already exists"):  # the old one is back: refused as before
+        export_lerobot(store.path, root, robot_type="new")
+    assert _robot_type(root) == "old" and not aside.exists()

@@ -128,7 +128,11 @@ def export_lerobot(
     """Write a demonstration store as a LeRobotDataset v3.0 directory.
 
     The dataset is written beside ``out_dir`` first and moved into place when complete, so an
-    interrupted export leaves nothing half-written behind.
+    interrupted export leaves nothing half-written behind. With ``overwrite`` the old dataset is
+    moved aside (``.<name>.old``), the new one moved in, and only then is the old one deleted: an
+    interruption at any point leaves a whole dataset at ``out_dir`` (the old one is put back if the
+    new one did not move in), and an export killed between the two moves is undone by the next export
+    into the same ``out_dir``, which puts the old dataset back before anything else.
 
     Args:
         store_path: the zarr store (`DemoStore`).
@@ -158,19 +162,48 @@ def export_lerobot(
             f"{store.path} was recorded at {store.control_hz} Hz; LeRobot datasets need an integer fps"
         )
     out = Path(out_dir)
+    aside = out.with_name(f".{out.name}.old")
+    _finish_interrupted_swap(out, aside)
     if out.exists() and not overwrite:
         raise DatasetError(f"{out} already exists; choose another output directory or overwrite it")
     partial = out.with_name(f".{out.name}.partial")
     shutil.rmtree(partial, ignore_errors=True)
     try:
         _write_dataset(store, partial, task or f"{store.skill} ({store.task})", robot_type, CODECS[codec])
+        _swap_in(partial, out, aside)
     except BaseException:
         shutil.rmtree(partial, ignore_errors=True)
         raise
-    if out.exists():
-        shutil.rmtree(out)
-    os.replace(partial, out)
     return out
+
+
+def _swap_in(new: Path, out: Path, aside: Path) -> None:
+    """Move the finished dataset ``new`` to ``out``; an old one there is moved aside, deleted last."""
+    if not out.exists():
+        os.replace(new, out)
+        return
+    os.replace(out, aside)
+    try:
+        os.replace(new, out)
+    except BaseException:
+        if not out.exists():  # the new one did not move in: the old one goes back
+            os.replace(aside, out)
+        raise
+    shutil.rmtree(aside)
+
+
+def _finish_interrupted_swap(out: Path, aside: Path) -> None:
+    """Undo what a killed `_swap_in` left behind.
+
+    The old dataset aside and nothing at ``out``: it goes back. The old one aside beside the new one
+    (killed while deleting it): it is deleted.
+    """
+    if not aside.exists():
+        return
+    if out.exists():
+        shutil.rmtree(aside)
+    else:
+        os.replace(aside, out)
 
 
 def _write_dataset(store: DemoStore, root: Path, task: str, robot_type: str, codec: VideoCodec) -> None:
