@@ -26,7 +26,7 @@ def test_defaults_follow_diffusion_policy():
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
-        ({"encoder": "vit"}, "'resnet18', 'dino'"),
+        ({"encoder": "vit"}, "'resnet18', 'efficientnet-lite0', 'dinov2-s14', 'dino'"),
         ({"sampler": "euler"}, "'ddim', 'ddpm'"),
         ({"n_action_steps": 16}, "n_action_steps"),
         ({"n_heads": 3}, "divide"),

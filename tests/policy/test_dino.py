@@ -41,7 +41,8 @@ def test_frozen_dino_encoder_trains_saves_and_loads_without_the_source(
     policy = DiffusionPolicy(cfg, store_stats(reaching_store)).train()
     trunk = policy.obs_encoder.trunk
     assert isinstance(trunk, DinoTrunk) and not trunk.model.training
-    assert trunk.grid == 2 and trunk.out_channels == 32
+    assert trunk.grid() == (2, 2) and trunk.out_channels == 32
+    assert trunk.identity["encoder"] == "dino" and "sha256=" in trunk.identity["weights"]
     frozen = {k: v.clone() for k, v in trunk.model.state_dict().items()}
 
     obs = make_obs(reaching_store)

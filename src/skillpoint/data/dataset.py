@@ -132,7 +132,9 @@ class SequenceDataset(torch.utils.data.Dataset):
 
     An item (and, with a leading batch axis, a batch) is a dict:
 
-    - each image key: uint8 (n_obs_steps, 3, H, W), RGB channels first;
+    - each image key: uint8 (n_obs_steps, 3, H, W), RGB channels first; or, for a camera whose
+      frozen-trunk features were given (``features``), ``features.<camera>``: float16
+      (n_obs_steps, C, h, w) instead;
     - each low-dim key: float32 (n_obs_steps, D);
     - ``action``: float32 (horizon, A), raw (the policy normalises).
 
@@ -144,6 +146,8 @@ class SequenceDataset(torch.utils.data.Dataset):
         horizon: actions per sample.
         n_action_steps: actions executed per chunk; sets how far past an episode's end a window may reach.
         episodes: episode indices to sample from (all when None), e.g. a train/val split.
+        features: camera -> (n_steps, C, h, w) precomputed feature maps of every stored frame
+            (`skillpoint.policy.features.cached_features`); those cameras' images are not loaded.
     """
 
     def __init__(
@@ -155,6 +159,7 @@ class SequenceDataset(torch.utils.data.Dataset):
         horizon: int = 16,
         n_action_steps: int = 8,
         episodes: Sequence[int] | None = None,
+        features: Mapping[str, np.ndarray] | None = None,
     ) -> None:
         store = open_demos(store) if isinstance(store, (str, Path)) else store
         if store.n_episodes == 0:
@@ -199,11 +204,21 @@ class SequenceDataset(torch.utils.data.Dataset):
         remap = np.full(int(ends[-1]), -1, dtype=np.int64)
         remap[keep] = np.arange(keep.size)
         self.windows = torch.from_numpy(remap[np.concatenate(windows)])  # (N, horizon) int64
+        features = dict(features or {})
+        for k, f in features.items():
+            if f.shape[0] != store.n_steps:
+                raise DatasetError(f"features of {k!r} hold {f.shape[0]} frames, the store {store.n_steps}")
+        self.features = {
+            f"features.{k}": torch.from_numpy(np.ascontiguousarray(features[k][keep]))  # (T, C, h, w)
+            for k in self.image_keys
+            if k in features
+        }
         self.images = {
             k: torch.from_numpy(
                 np.ascontiguousarray(store.read(k)[keep].transpose(0, 3, 1, 2))
             )  # (T, 3, H, W)
             for k in self.image_keys
+            if k not in features
         }
         self.lowdim = {k: torch.from_numpy(store.read(k)[keep].astype(np.float32)) for k in self.lowdim_keys}
         self.action = torch.from_numpy(store.read(ACTION_KEY)[keep].astype(np.float32))  # (T, A)
@@ -218,6 +233,7 @@ class SequenceDataset(torch.utils.data.Dataset):
         frames = self.windows[idx]  # (B, horizon)
         obs = frames[:, : self.n_obs_steps]  # (B, n_obs)
         batch = {k: v[obs] for k, v in self.images.items()}  # (B, n_obs, 3, H, W)
+        batch.update({k: v[obs] for k, v in self.features.items()})  # (B, n_obs, C, h, w)
         batch.update({k: v[obs] for k, v in self.lowdim.items()})  # (B, n_obs, D)
         batch[ACTION_KEY] = self.action[frames]  # (B, horizon, A)
         return batch

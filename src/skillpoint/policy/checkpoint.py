@@ -1,8 +1,12 @@
 """Policy checkpoints: a directory with ``model.safetensors`` and ``config.json``, loadable with nothing else.
 
 ``config.json`` holds the format and version, the resolved `DiffusionPolicyConfig`, the normaliser
-statistics and, for the DINO encoder, the transformers config of its backbone (whose frozen weights
-are in ``model.safetensors``, so no download or cache is needed at load time). Anything else the
+statistics, what the frozen image trunk is (``trunk``: encoder, weights' package and file hash,
+input size, layer; null for the trained ResNet) and, for the ``dino`` encoder, the transformers
+config of its backbone (whose frozen weights are in ``model.safetensors``, so no download or cache
+is needed at load time). A pretrained trunk from a package (EfficientNet-Lite0, the packaged DINOv2)
+is not copied: it loads from the installed package, and a checkpoint whose recorded ``trunk``
+differs from what is installed is refused. Anything else the
 writer wants to keep (the training config, the step, the data it was trained on) goes under
 ``"extra"``. Both files are written to temporary names first and renamed, so a crash never leaves a
 half-written checkpoint under the real names.
@@ -45,13 +49,14 @@ def save_policy(
     """
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    tensors = {k: v.detach().cpu().contiguous() for k, v in policy.state_dict().items()}
+    tensors = {k: v.detach().cpu().contiguous() for k, v in policy.checkpoint_state_dict().items()}
     meta = {
         "format": CHECKPOINT_FORMAT,
         "version": CHECKPOINT_VERSION,
         "policy": policy.config.to_dict(),
         "normalizer": policy.normalizer.to_dict(),
         "hf_encoder_config": policy.hf_encoder_config,
+        "trunk": policy.trunk_identity,
         "extra": dict(extra or {}),
     }
     tmp_weights, tmp_config = directory / f".{WEIGHTS_NAME}.tmp", directory / f".{CONFIG_NAME}.tmp"
@@ -132,7 +137,15 @@ def load_policy(directory: str | Path, device: str | torch.device = "cpu") -> Di
         raise CheckpointError(
             f"{directory / WEIGHTS_NAME} cannot be read ({exc}); the checkpoint is corrupt"
         ) from exc
-    expected = policy.state_dict()
+    # a packaged trunk's weights come from the installed package: they must be the ones it trained on
+    saved_trunk = meta.get("trunk")
+    trunk = policy.trunk_identity if policy.packaged_trunk else None
+    if saved_trunk is not None and trunk is not None and saved_trunk != trunk:
+        raise CheckpointError(
+            f"{directory} was trained on the frozen image trunk {saved_trunk}, but this installation "
+            f"builds {trunk}; install the package version it names, or retrain"
+        )
+    expected = policy.checkpoint_state_dict()
     missing = sorted(set(expected) - set(tensors))
     unexpected = sorted(set(tensors) - set(expected))
     wrong = sorted(k for k in set(expected) & set(tensors) if expected[k].shape != tensors[k].shape)
@@ -142,5 +155,5 @@ def load_policy(directory: str | Path, device: str | torch.device = "cpu") -> Di
             f"missing {missing[:5]}, unexpected {unexpected[:5]}, wrong shape {wrong[:5]}"
             f"{' (and more)' if max(len(missing), len(unexpected), len(wrong)) > 5 else ''}"
         )
-    policy.load_state_dict(tensors)
+    policy.load_state_dict(tensors, strict=not policy.packaged_trunk)  # a packaged trunk has its weights
     return policy.to(device).eval()

@@ -20,7 +20,9 @@ from typing import Any, Literal, get_args
 
 from skillpoint.errors import ConfigError
 
-EncoderName = Literal["resnet18", "dino"]
+EncoderName = Literal["resnet18", "efficientnet-lite0", "dinov2-s14", "dino"]
+FROZEN_ENCODERS: tuple[str, ...] = ("efficientnet-lite0", "dinov2-s14", "dino")
+"""Encoders that never train: their features are computed once per stored frame and cached."""
 SamplerName = Literal["ddim", "ddpm"]
 BetaSchedule = Literal["squaredcos_cap_v2", "linear", "scaled_linear"]
 PredictionType = Literal["epsilon", "sample"]
@@ -74,10 +76,21 @@ class DiffusionPolicyConfig:
     n_action_steps: int = 8
     """Actions executed per chunk before re-planning (from the current step on)."""
     encoder: EncoderName = "resnet18"
-    """Image encoder: ``resnet18`` (GroupNorm ResNet-18 trained from scratch) or ``dino`` (frozen
-    DINOv2/DINOv3 through transformers; needs the ``hf`` extra and `dino_model`)."""
+    """Image encoder: ``resnet18`` (GroupNorm ResNet-18 trained from scratch); frozen and pretrained,
+    with their features cached once per stored frame: ``efficientnet-lite0`` (ImageNet weights from
+    the ``pretrained`` extra's package), ``dinov2-s14`` (a DINOv2 ViT-S/14 from the ``dinov2``
+    extra's package) or ``dino`` (any DINOv2/DINOv3 through transformers, ``hf`` extra, `dino_model`)."""
     crop_ratio: float = 0.875
-    """Side of the random training crop (centre crop at inference) over the image side: 84x84 of 96x96."""
+    """Side of the random training crop (centre crop at inference) over the image side: 84x84 of 96x96.
+    The trained ``resnet18`` only: a frozen encoder sees the whole image and is augmented by
+    `feature_shift` instead."""
+    feature_input_size: int = 0
+    """Side (pixels) the images are resized to before a pretrained encoder; 0: the encoder's default
+    (192 for ``efficientnet-lite0``: a 12x12 map at its stride 16; 224 for ``dinov2-s14``: 16x16)."""
+    feature_shift: int = 1
+    """Frozen encoders, training only: each camera's feature map is shifted by up to this many cells
+    (edges repeated), the same shift for the observation's frames: the cached-feature form of the
+    random crop. 0 turns it off."""
     resnet_width: int = 16
     """Channels of the ResNet's first stage (stages have w, 2w, 4w, 8w); torchvision's ResNet-18 is 64,
     16 keeps a training step within 0.5 s on 2 CPU cores."""
@@ -172,14 +185,26 @@ class DiffusionPolicyConfig:
             raise ConfigError(
                 f"crop_ratio must be in (0, 1] and leave crops of >= 8 pixels, got {self.crop_ratio}"
             )
+        if self.feature_input_size < 0 or self.feature_shift < 0:
+            raise ConfigError(
+                f"feature_input_size and feature_shift must be >= 0, got {self.feature_input_size}, "
+                f"{self.feature_shift}"
+            )
         if self.encoder == "dino" and not self.dino_model:
             raise ConfigError(
                 "encoder='dino' needs dino_model, e.g. 'facebook/dinov2-small' or a local directory"
             )
 
     @property
+    def frozen_encoder(self) -> bool:
+        """Whether the image encoder is frozen (its features can be cached)."""
+        return self.encoder in FROZEN_ENCODERS
+
+    @property
     def crop_shape(self) -> tuple[int, int]:
-        """(H, W) of the crop."""
+        """(H, W) of the crop (the whole image for a frozen encoder)."""
+        if self.frozen_encoder:
+            return tuple(self.image_shape)
         return (round(self.crop_ratio * self.image_shape[0]), round(self.crop_ratio * self.image_shape[1]))
 
     @property

@@ -33,9 +33,12 @@ from torch import nn
 from skillpoint.data.store import ACTION_KEY
 from skillpoint.policy.config import DiffusionPolicyConfig
 from skillpoint.policy.denoiser import DiTDenoiser
-from skillpoint.policy.encoders import DinoTrunk, ObservationEncoder, ResNet18GN, build_dino
+from skillpoint.policy.encoders import DinoTrunk, ObservationEncoder, build_trunk
 from skillpoint.policy.normalizer import MinMaxNormalizer, Stats
 from skillpoint.types import Observation
+
+TRUNK_PREFIX = "obs_encoder.trunk."
+"""State-dict prefix of the image trunk's weights."""
 
 
 class DiffusionPolicy(nn.Module):
@@ -47,6 +50,8 @@ class DiffusionPolicy(nn.Module):
         hf_encoder_config: for ``encoder="dino"``, the DINO model's transformers config as a dict:
             the architecture is built from it (weights come from the checkpoint) instead of being
             loaded from `config.dino_model`.
+        trunk: an image trunk already built for this config (training builds the frozen one first,
+            to fill the feature cache); None: built here.
     """
 
     def __init__(
@@ -54,6 +59,7 @@ class DiffusionPolicy(nn.Module):
         config: DiffusionPolicyConfig,
         stats: Stats,
         hf_encoder_config: Mapping[str, Any] | None = None,
+        trunk: nn.Module | None = None,
     ) -> None:
         super().__init__()
         needed = [*config.lowdim_keys, ACTION_KEY]
@@ -70,10 +76,8 @@ class DiffusionPolicy(nn.Module):
                 raise ValueError(
                     f"stats for {key!r} have {self.normalizer.dim(key)} dims, the config says {dim}"
                 )
-        if config.encoder == "resnet18":
-            trunk: nn.Module = ResNet18GN(config.resnet_width)
-        else:
-            trunk = DinoTrunk(build_dino(config.dino_model, hf_encoder_config), config.dino_image_size)
+        if trunk is None:
+            trunk = build_trunk(config, hf_encoder_config)
         self.obs_encoder = ObservationEncoder(config, self.normalizer, trunk)
         self.denoiser = DiTDenoiser(
             action_dim=config.action_dim,
@@ -101,6 +105,24 @@ class DiffusionPolicy(nn.Module):
         """The DINO model's transformers config (saved in the checkpoint), or None for the ResNet."""
         trunk = self.obs_encoder.trunk
         return trunk.model.config.to_dict() if isinstance(trunk, DinoTrunk) else None
+
+    @property
+    def trunk_identity(self) -> dict[str, Any] | None:
+        """What the frozen image trunk is (encoder, weights, input size, layer), or None (trained trunk)."""
+        identity = getattr(self.obs_encoder.trunk, "identity", None)
+        return dict(identity) if identity is not None else None
+
+    @property
+    def packaged_trunk(self) -> bool:
+        """Whether the trunk's weights come from an installed package (not stored in checkpoints)."""
+        return not isinstance(self.obs_encoder.trunk, DinoTrunk) and self.trunk_identity is not None
+
+    def checkpoint_state_dict(self) -> dict[str, torch.Tensor]:
+        """The weights a checkpoint stores: all but a packaged trunk's (loaded from its package)."""
+        state = self.state_dict()
+        if self.packaged_trunk:
+            state = {k: v for k, v in state.items() if not k.startswith(TRUNK_PREFIX)}
+        return state
 
     @property
     def device(self) -> torch.device:

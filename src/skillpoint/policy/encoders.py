@@ -8,17 +8,25 @@ things are, which is what a policy that corrects a few cm of start-pose error ne
 pooling throws it away. Each camera's keypoints are projected to one token per frame, and the
 low-dim state to one more token per frame.
 
-Trunks (both map uint8 images to a feature map):
+Trunks (all map uint8 images to a feature map; `build_trunk` picks one by the config's encoder):
 
 - `ResNet18GN`: ResNet-18's layout (stem, BasicBlocks [2, 2, 2, 2], strides 1-2-2-2) with GroupNorm
   (no batch statistics, so EMA weights and tiny batches behave), trained from scratch, with a
   configurable width (16 by default; 64 is torchvision's) so that it fits a 2-core CPU.
+- frozen, pretrained weights from an installed package (`skillpoint.policy.pretrained`):
+  EfficientNet-Lite0 and a DINOv2 ViT-S/14;
 - `DinoTrunk`: a frozen DINOv2/DINOv3 ViT from transformers (``hf`` extra); its patch tokens
   are the feature map.
+
+A frozen trunk's features do not change in training, so they are computed once per stored frame
+(`skillpoint.policy.features`) and the batch carries them as ``features.<camera>`` instead of the
+images; at inference the same trunk runs on the live images. Cached features replace the random crop
+with a random shift of the feature map (`DiffusionPolicyConfig.feature_shift`).
 """
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Mapping
 from typing import Any
 
@@ -29,9 +37,15 @@ from torch import nn
 from skillpoint.errors import ConfigError, import_optional
 from skillpoint.policy.config import DiffusionPolicyConfig
 from skillpoint.policy.normalizer import MinMaxNormalizer
+from skillpoint.policy.pretrained import (
+    IMAGENET_MEAN,
+    IMAGENET_STD,
+    PRETRAINED_ENCODERS,
+    build_pretrained_trunk,
+)
 
-IMAGENET_MEAN = (0.485, 0.456, 0.406)
-IMAGENET_STD = (0.229, 0.224, 0.225)
+FEATURES_PREFIX = "features."
+"""Batch key prefix of a camera's precomputed feature map: ``features.wrist`` is (B, T, C, h, w)."""
 
 
 def group_norm(channels: int) -> nn.GroupNorm:
@@ -106,10 +120,26 @@ class DinoTrunk(nn.Module):
             raise ConfigError(f"dino_image_size {image_size} must be a multiple of the patch size {patch}")
         self.model = model.eval().requires_grad_(False)
         self.image_size = image_size
-        self.grid = image_size // patch
+        self.side = image_size // patch
         self.out_channels = int(model.config.hidden_size)
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+
+    @property
+    def identity(self) -> dict[str, Any]:
+        """Encoder, a hash of the backbone's current weights, input size and layer (the cache's key)."""
+        digest = hashlib.sha256()
+        for name, tensor in sorted(self.model.state_dict().items()):
+            digest.update(name.encode())
+            digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+        config = self.model.config
+        source = getattr(config, "_name_or_path", "") or config.model_type
+        return {
+            "encoder": "dino",
+            "weights": f"{source}:sha256={digest.hexdigest()[:16]}",
+            "input_size": self.image_size,
+            "layer": "last hidden state, patch tokens",
+        }
 
     def train(self, mode: bool = True) -> DinoTrunk:
         """The backbone stays in eval mode (frozen, no dropout) whatever the policy's mode."""
@@ -124,9 +154,14 @@ class DinoTrunk(nn.Module):
         x = F.interpolate(x, size=(self.image_size, self.image_size), mode="bilinear", align_corners=False)
         x = (x - self.mean) / self.std
         tokens = self.model(pixel_values=x).last_hidden_state  # (N, 1 + registers + g*g, D)
-        patches = tokens[:, -self.grid * self.grid :]  # (N, g*g, D)
+        g = self.side
+        patches = tokens[:, -g * g :]  # (N, g*g, D)
         n, _, d = patches.shape
-        return patches.transpose(1, 2).reshape(n, d, self.grid, self.grid)  # (N, D, g, g)
+        return patches.transpose(1, 2).reshape(n, d, g, g)  # (N, D, g, g)
+
+    def grid(self) -> tuple[int, int]:
+        """(h, w) of the feature map."""
+        return self.side, self.side
 
 
 def build_dino(name_or_path: str, hf_config: Mapping[str, Any] | None = None) -> nn.Module:
@@ -147,6 +182,52 @@ def build_dino(name_or_path: str, hf_config: Mapping[str, Any] | None = None) ->
             f"cannot load DINO model {name_or_path!r}: {exc}. Give a local directory, or a Hugging Face id "
             "whose weights are in your cache (facebook/dinov2-small; DINOv3 models are gated)"
         ) from exc
+
+
+def build_trunk(
+    config: DiffusionPolicyConfig, hf_encoder_config: Mapping[str, Any] | None = None
+) -> nn.Module:
+    """The image trunk the config names (the frozen ones with their weights loaded).
+
+    Args:
+        config: the policy config.
+        hf_encoder_config: for ``encoder="dino"``, the DINO model's transformers config (the weights
+            then come from a checkpoint) instead of loading `config.dino_model`.
+
+    Raises:
+        MissingExtraError: the encoder's package is not installed (names the extra).
+    """
+    if config.encoder == "resnet18":
+        return ResNet18GN(config.resnet_width)
+    if config.encoder in PRETRAINED_ENCODERS:
+        return build_pretrained_trunk(config.encoder, config.feature_input_size)
+    return DinoTrunk(build_dino(config.dino_model, hf_encoder_config), config.dino_image_size)
+
+
+def shift_features(features: torch.Tensor, max_shift: int) -> torch.Tensor:
+    """Random shifts of feature maps (edges repeated), one per sample and camera, shared over time.
+
+    Args:
+        features: (B, T, n_cam, C, h, w).
+        max_shift: largest shift in cells, each axis.
+
+    Returns:
+        (B, T, n_cam, C, h, w), each (sample, camera) map moved by its own (dy, dx) in
+        [-max_shift, max_shift]^2.
+    """
+    if max_shift <= 0:
+        return features
+    b, t, n, c, h, w = features.shape
+    s = max_shift
+    padded = F.pad(features.reshape(b * t * n, c, h, w), (s, s, s, s), mode="replicate")
+    padded = padded.reshape(b, t, n, c, h + 2 * s, w + 2 * s)
+    offsets = torch.randint(0, 2 * s + 1, (b, n, 2)).tolist()
+    out = torch.empty_like(features)
+    for i in range(b):
+        for j in range(n):
+            y, x = offsets[i][j]
+            out[i, :, j] = padded[i, :, j, :, y : y + h, x : x + w]  # (T, C, h, w)
+    return out
 
 
 class SpatialKeypoints(nn.Module):
@@ -224,18 +305,36 @@ class ObservationEncoder(nn.Module):
                 out[i, :, j] = images[i, :, j, :, y : y + ch, x : x + cw]  # (T, 3, ch, cw)
         return out
 
+    def image_features(self, batch: Mapping[str, torch.Tensor]) -> torch.Tensor:
+        """The cameras' feature maps: (B, T, n_cam, C, h, w).
+
+        Precomputed ``features.<camera>`` keys are used when the batch has them (a frozen trunk's
+        cache), else the trunk runs on the images.
+        """
+        cfg = self.config
+        cached = [FEATURES_PREFIX + k for k in cfg.image_keys]
+        if all(k in batch for k in cached):
+            features = torch.stack([batch[k].float() for k in cached], dim=2)  # (B, T, n_cam, C, h, w)
+        else:
+            images = torch.stack([batch[k] for k in cfg.image_keys], dim=2)  # (B, T, n_cam, 3, H, W) uint8
+            if images.shape[-2:] != torch.Size(cfg.image_shape):
+                raise ValueError(
+                    f"images are {tuple(images.shape[-2:])} but the policy was trained on {cfg.image_shape}"
+                )
+            images = self.crop(images)  # (B, T, n_cam, 3, ch, cw)
+            b, t, n = images.shape[:3]
+            features = self.trunk(images.flatten(0, 2))  # (B*T*n_cam, C, h, w)
+            features = features.reshape(b, t, n, *features.shape[1:])  # (B, T, n_cam, C, h, w)
+        if self.training and cfg.frozen_encoder:
+            features = shift_features(features, cfg.feature_shift)
+        return features
+
     def forward(self, batch: Mapping[str, torch.Tensor]) -> torch.Tensor:
         """Observation dict -> (B, T * (n_cam + 1), d_model) tokens."""
         cfg = self.config
-        images = torch.stack([batch[k] for k in cfg.image_keys], dim=2)  # (B, T, n_cam, 3, H, W) uint8
-        if images.shape[-2:] != torch.Size(cfg.image_shape):
-            raise ValueError(
-                f"images are {tuple(images.shape[-2:])} but the policy was trained on {cfg.image_shape}"
-            )
-        images = self.crop(images)  # (B, T, n_cam, 3, ch, cw)
-        b, t, n = images.shape[:3]
-        features = self.trunk(images.flatten(0, 2))  # (B*T*n_cam, C, h, w)
-        features = features.reshape(b * t, n, *features.shape[1:])  # (B*T, n_cam, C, h, w)
+        features = self.image_features(batch)  # (B, T, n_cam, C, h, w)
+        b, t, n = features.shape[:3]
+        features = features.flatten(0, 1)  # (B*T, n_cam, C, h, w)
         points = self.keypoints(features).flatten(2)  # (B*T, n_cam, 2K)
         tokens = torch.einsum("bnk,nkd->bnd", points, self.camera_proj) + self.camera_bias  # (B*T, n_cam, d)
         tokens = tokens.reshape(b, t, n, -1)  # (B, T, n_cam, d)

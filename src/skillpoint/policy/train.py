@@ -38,6 +38,8 @@ from skillpoint.policy.checkpoint import CONFIG_NAME, WEIGHTS_NAME, read_checkpo
 from skillpoint.policy.config import DiffusionPolicyConfig, TrainConfig
 from skillpoint.policy.diffusion import DiffusionPolicy
 from skillpoint.policy.ema import EMA
+from skillpoint.policy.encoders import build_trunk
+from skillpoint.policy.features import cached_features
 
 STATE_NAME = "training_state.pt"
 CHECKPOINTS_DIR = "checkpoints"
@@ -145,6 +147,19 @@ def train_policy(
         horizon=policy_cfg.horizon,
         n_action_steps=policy_cfg.n_action_steps,
     )
+    # A frozen trunk never changes: its features of every stored frame are computed once (or read
+    # from the cache beside the data) and training never runs the image network.
+    trunk, features, cache_info = None, None, None
+    if policy_cfg.frozen_encoder:
+        trunk = build_trunk(policy_cfg).to(device)
+        features, cache_info = cached_features(
+            store.path,
+            trunk,
+            {k: store.read(k) for k in policy_cfg.image_keys},
+            store.episode_ends,
+            echo=(lambda m: print(m, flush=True)) if progress else None,
+        )
+        data_kw["features"] = features
     dataset = SequenceDataset(store, episodes=train_eps, **data_kw)
     val_dataset = SequenceDataset(store, episodes=val_eps, **data_kw) if val_eps else None
     data_id = {"path": str(store.path.resolve()), "episodes": store.n_episodes, "steps": store.n_steps}
@@ -153,7 +168,7 @@ def train_policy(
 
     torch.manual_seed(cfg.seed)
     batch_rng = torch.Generator().manual_seed(cfg.seed)
-    policy = DiffusionPolicy(policy_cfg, dataset.frame_stats()).to(device).train()
+    policy = DiffusionPolicy(policy_cfg, dataset.frame_stats(), trunk=trunk).to(device).train()
     ema = EMA(policy, power=cfg.ema_power, max_decay=cfg.ema_max_decay)
     params = [p for p in policy.parameters() if p.requires_grad]
     optimizer = torch.optim.AdamW(
@@ -219,6 +234,8 @@ def train_policy(
                     f.write(json.dumps(line) + "\n")
             if done % cfg.save_every == 0 or done == cfg.steps:
                 extra: dict[str, Any] = {"step": done, "data": data_id, "train": cfg.to_dict()}
+                if cache_info is not None:
+                    extra["feature_cache"] = cache_info.to_dict()
                 if val_dataset is not None:
                     with torch.autocast(**autocast):
                         extra["val_loss"] = validation_loss(ema.averaged, val_dataset, cfg.batch_size, device)
