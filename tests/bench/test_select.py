@@ -455,3 +455,14 @@ def test_the_table_and_table_md_name_each_columns_pointing_error_condition(packs
         assert header in console.export_text()
         md = (out / "table.md").read_text().splitlines()
         assert md[0] == f"| Env. | {header} Pick | {header} Insert |"
+
+
+def test_a_bench_into_a_directory_another_bench_holds_is_refused(packs, tmp_path):
+    from skillpoint.bench.trials import output_lock
+
+    out = tmp_path / "out"
+    config = SelectConfig(packs=(packs,), reasoners=("rule",), trials=1)
+    with output_lock(out, "bench select"), pytest.raises(ConfigError, match="is in use by another bench"):
+        run_select(config, out)
+    assert not (out / TRIALS_FILE).exists() and not (out / RESULTS_FILE).exists()
+    assert run_select(config, out).complete  # once it is free

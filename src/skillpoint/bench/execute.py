@@ -27,7 +27,7 @@ import torch
 
 from skillpoint.agent import AgentConfig, AssemblyAgent
 from skillpoint.bench.monolithic import MONOLITHIC_MAX_STEPS, MonolithicPolicy
-from skillpoint.bench.trials import TrialLog, write_json
+from skillpoint.bench.trials import TrialLog, output_lock, write_json
 from skillpoint.errors import ConfigError, SkillpointError
 from skillpoint.parallel import Job, run_jobs
 from skillpoint.policy.view import checkpoint_image_size
@@ -398,9 +398,21 @@ def run_execute(
             private one here), or ``$RAY_ADDRESS``.
 
     Raises:
-        ConfigError: ``out`` holds a bench run with other settings.
+        ConfigError: ``out`` holds a bench run with other settings, or another bench is running
+            into it (`skillpoint.bench.trials.output_lock`).
     """
     out = Path(out)
+    with output_lock(out, "bench execute"):  # one bench per --out, from opening the log to results
+        return _run_execute(config, out, on_episode, workers, ray)
+
+
+def _run_execute(
+    config: ExecuteConfig,
+    out: Path,
+    on_episode: Callable[[str, int, dict[str, Any]], None] | None,
+    workers: int,
+    ray: str | None,
+) -> list[Row]:
     episode_log = _open_output(out, config)
     seeds = range(config.first_seed, config.first_seed + config.episodes)
     specs = config.row_specs()

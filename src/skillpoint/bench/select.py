@@ -40,7 +40,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from skillpoint.bench.trials import TrialLog, write_json
+from skillpoint.bench.trials import TrialLog, output_lock, write_json
 from skillpoint.decide import PackDecision, PackStages, decide_pack, write_pack_decision
 from skillpoint.errors import BackendUnavailableError, ConfigError, MissingExtraError
 from skillpoint.primitives import PRIMITIVES
@@ -620,7 +620,8 @@ def run_select(config: SelectConfig, out: str | Path, on_trial: OnTrial | None =
 
     Raises:
         ConfigError: the request does not match what ``out`` already holds, a pack lacks what a
-            column needs (ground-truth points for the oracle pointer), or an option is invalid.
+            column needs (ground-truth points for the oracle pointer), an option is invalid, or
+            another bench is running into ``out`` (`skillpoint.bench.trials.output_lock`).
         ScenePackError: a pack is invalid.
     """
     out = Path(out)
@@ -633,6 +634,18 @@ def run_select(config: SelectConfig, out: str | Path, on_trial: OnTrial | None =
                 stages[column.id].build(pack.spec, directory=pack.path)
             except ConfigError as exc:
                 raise ConfigError(f"column {column.id} cannot run on pack {pack.path}: {exc}") from None
+    with output_lock(out, "bench select"):  # one bench per --out, from opening the log to results
+        return _run_select(config, out, on_trial, packs, columns, stages)
+
+
+def _run_select(
+    config: SelectConfig,
+    out: Path,
+    on_trial: OnTrial | None,
+    packs: list[PackRef],
+    columns: tuple[Column, ...],
+    stages: dict[str, PackStages],
+) -> SelectResults:
     trial_log = _open_output(out, columns, packs)
     jobs = [
         (t, column, pack)

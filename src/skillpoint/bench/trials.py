@@ -12,18 +12,29 @@ What the log promises:
 - a last line cut short by a crash is trimmed from the file when the log is opened (that trial runs
   again), so the next record starts on a line of its own instead of being glued onto the torn one;
 - an unreadable line elsewhere is skipped with a warning (that trial runs again);
-- a key logged twice counts once (the later record wins).
+- a key logged twice counts once (the later record wins);
+- a record is scrubbed of credentials (`skillpoint.vlm.secrets.scrub_env`) on its way to the file.
+
+One bench per output directory: a bench holds `output_lock` (an ``fcntl.flock`` on ``.bench.lock``
+in it) for its whole life, from before it opens the log to after it writes its results, and a
+second bench into the same directory is refused, naming the process that holds it. So the log is
+never written by two runs at once, and the trim of a torn last line never cuts a line that another
+run is still writing. `write_json` writes a whole file or nothing.
 """
 
 from __future__ import annotations
 
+import fcntl
 import json
 import logging
 import os
+import time
 from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Generic, TypeVar
 
+from skillpoint.errors import ConfigError
 from skillpoint.vlm.secrets import scrub_env
 
 log = logging.getLogger(__name__)
@@ -90,7 +101,54 @@ class TrialLog(Generic[K]):
 
 
 def write_json(path: Path, data: Any) -> None:
-    """Write JSON atomically: a crash or Ctrl-C leaves the old file or the new one, never half of one."""
+    """Write JSON atomically: a crash or Ctrl-C leaves the old file or the new one, never half of one.
+
+    The new text goes to a temporary file beside ``path``, flushed and fsynced, which then replaces
+    ``path`` in one rename; an interrupted write removes its temporary file. Credentials are scrubbed.
+    """
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(scrub_env(json.dumps(data, indent=2, default=str)) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    try:
+        with tmp.open("w", encoding="utf-8") as f:
+            f.write(scrub_env(json.dumps(data, indent=2, default=str)) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+LOCK_FILE = ".bench.lock"
+"""The lock file a running bench holds in its output directory (`output_lock`)."""
+
+
+@contextmanager
+def output_lock(out: Path, what: str) -> Iterator[None]:
+    """Hold ``out`` for one bench: an exclusive ``fcntl.flock`` on ``out/.bench.lock`` while inside.
+
+    The lock file says who holds it (pid, ``what``, since when); the lock goes with the process, so a
+    bench that was killed leaves nothing that blocks the next one.
+
+    Args:
+        out: the output directory (created).
+        what: the bench, in words (``"bench execute"``), for the message another bench gets.
+
+    Raises:
+        ConfigError: another process holds ``out``; the message names it.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    fd = os.open(out / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 1000, 0).decode("utf-8", errors="replace").strip() or "pid unknown"
+            raise ConfigError(
+                f"{out} is in use by another bench ({holder}); wait for it to finish, or use another --out"
+            ) from None
+        os.ftruncate(fd, 0)
+        since = time.strftime("%Y-%m-%d %H:%M:%S")
+        os.pwrite(fd, f"pid {os.getpid()}, {what}, since {since}\n".encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
