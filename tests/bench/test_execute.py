@@ -162,6 +162,21 @@ def test_a_duplicated_line_counts_once(tmp_path, fake_episodes):
     assert _results(tmp_path) == {SCRIPTED: (1, 2)}
 
 
+def test_of_two_different_records_of_one_episode_the_later_wins(tmp_path, fake_episodes):
+    run_execute(_config(2), tmp_path)
+    log = tmp_path / "episodes.jsonl"
+    first, second = map(json.loads, log.read_text().splitlines())
+    assert (first["seed"], first["success"], second["success"]) == (FIRST, True, False)
+    rerun = {**first, "success": False, "parts": {"medium gear": False}, "note": "the later record"}
+    with log.open("a") as f:
+        f.write(json.dumps(rerun) + "\n")
+    rows = run_execute(_config(2), tmp_path)
+    assert len(fake_episodes.ran) == 2  # nothing ran again
+    assert rows[0].episodes[0] == rerun and [e["seed"] for e in rows[0].episodes] == [FIRST, FIRST + 1]
+    assert (rows[0].k, rows[0].n) == (0, 2) and _results(tmp_path) == {SCRIPTED: (0, 2)}
+    assert json.loads((tmp_path / "results.json").read_text())["rows"][0]["parts"]["medium gear"]["k"] == 0
+
+
 def test_an_interrupt_keeps_the_finished_episodes_and_a_rerun_runs_only_the_rest(tmp_path, fake_episodes):
     def stop_after_the_second(row, seed, record):
         if (row, seed) == (SCRIPTED, FIRST):  # the second episode: both rows of seed 100000 are done

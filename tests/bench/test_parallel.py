@@ -7,6 +7,7 @@ comparisons here are exact: every logged field of `bench execute` but its wall t
 
 import hashlib
 import json
+import sys
 from pathlib import Path
 
 import pytest
@@ -91,17 +92,26 @@ DIED = "its worker process died twice (killed, or out of memory); recorded as fa
 
 
 def test_a_job_that_kills_its_worker_fails_after_one_retry_and_the_others_finish(tmp_path):
+    """Two workers: a and b start together; b kills its worker while a is still running (a waits for
+    b to start, then lingers 1 s; b waits for a to start, then dies). So a is in flight at the crash
+    and c and d have not started: the counts of runs below are exact."""
     attempts = tmp_path / "attempts.txt"
+    timing = {"a": {"wait_for": "b", "linger_s": 1.0}, "b": {"wait_for": "a"}}
     jobs = [
-        Job("mocks.parallel_jobs:echo_or_die", {"key": k, "die": "b", "attempts": str(attempts)}, (k,))
+        Job(
+            "mocks.parallel_jobs:echo_or_die",
+            {"key": k, "die": "b", "attempts": str(attempts), **timing.get(k, {})},
+            (k,),
+        )
         for k in "abcd"
     ]
     results = {job.key[0]: result for job, result in run_jobs(jobs, workers=2)}
     assert results == {"a": {"key": "a"}, "b": {"error": DIED}, "c": {"key": "c"}, "d": {"key": "d"}}
     tried = attempts.read_text().split()
     assert tried.count("b") == 2  # its first run and one retry, alone in a fresh worker
-    # a job in flight beside it when the pool broke runs once more (it cannot be told from the killer)
-    assert all(1 <= tried.count(k) <= 2 for k in "acd")
+    # a, in flight beside it when the pool broke, runs once more (it cannot be told from the killer);
+    # c and d, not started then, run once, on the fresh pool
+    assert {k: tried.count(k) for k in "acd"} == {"a": 2, "c": 1, "d": 1}
 
 
 def test_a_job_runs_on_one_torch_thread_in_this_process_too_and_the_threads_come_back():
@@ -164,3 +174,63 @@ def test_collect_on_two_workers_writes_the_serial_store_byte_for_byte_and_resume
     resumed = collect(tmp_path / "resumed.zarr", config, workers=2)
     assert resumed.episode_seeds.tolist() == [2, 3]
     assert _files(tmp_path / "resumed.zarr") == _files(tmp_path / "serial.zarr")
+
+
+# --- Ray, faked (the optional extra is not installed in the suite) --------------------------------
+
+
+def _echo_jobs(attempts):
+    return [
+        Job("mocks.parallel_jobs:echo_or_die", {"key": k, "die": "", "attempts": str(attempts)}, (k,))
+        for k in "ab"
+    ]
+
+
+def test_a_ray_cluster_that_cannot_be_reached_is_a_config_error_saying_what_to_do(tmp_path, monkeypatch):
+    from mocks.fake_ray import FakeRay
+    from skillpoint.errors import ConfigError
+
+    fake = FakeRay(init_error=ConnectionError("could not find any running Ray instance"))
+    monkeypatch.setitem(sys.modules, "ray", fake)
+    with pytest.raises(ConfigError) as refused:
+        list(run_jobs(_echo_jobs(tmp_path / "attempts.txt"), ray="10.0.0.9:6379"))
+    assert str(refused.value) == (
+        "cannot connect to the Ray cluster at '10.0.0.9:6379' (could not find any running Ray instance); "
+        "start one with 'ray start --head' (then --ray auto), or use --ray local for a private one"
+    )
+    assert fake.addresses == ["10.0.0.9:6379"] and not (tmp_path / "attempts.txt").exists()
+
+
+def test_the_cli_reports_an_unreachable_ray_cluster_in_one_line(tmp_path, monkeypatch, capsys):
+    from mocks.fake_ray import FakeRay
+    from skillpoint.cli import main
+
+    monkeypatch.setitem(sys.modules, "ray", FakeRay(init_error=ConnectionError("refused")))
+    args = ["bench", "execute", "--task", "gear-1", "--episodes", "1", "--ray", "10.0.0.9:6379"]
+    with pytest.raises(SystemExit) as stop:
+        main([*args, "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert stop.value.code == 2 and len(err) == 1
+    assert err[0].startswith("error: cannot connect to the Ray cluster at '10.0.0.9:6379' (refused)")
+
+
+def test_ray_address_in_the_environment_overrides_workers(tmp_path, monkeypatch):
+    from mocks.fake_ray import FakeRay
+    from skillpoint import parallel
+
+    fake = FakeRay()
+    monkeypatch.setitem(sys.modules, "ray", fake)
+    monkeypatch.setenv("RAY_ADDRESS", "ray://head:10001")
+
+    def no_local_pool(workers):
+        raise AssertionError("a local process pool was started although $RAY_ADDRESS is set")
+
+    monkeypatch.setattr(parallel, "_pool", no_local_pool)
+    results = {job.key: r for job, r in run_jobs(_echo_jobs(tmp_path / "attempts.txt"), workers=2)}
+    assert results == {("a",): {"key": "a"}, ("b",): {"key": "b"}}
+    assert fake.addresses == ["ray://head:10001"] and fake.tasks == 2
+    # an explicit --ray wins over the environment
+    fake2 = FakeRay()
+    monkeypatch.setitem(sys.modules, "ray", fake2)
+    list(run_jobs(_echo_jobs(tmp_path / "attempts.txt"), workers=2, ray="local"))
+    assert fake2.addresses == ["local"]
