@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from skillpoint.errors import ConfigError
-from skillpoint.perception.noise import NoisyPointer, PointNoise
+from skillpoint.perception.noise import NoisyPointer, PointNoise, thing_kind
 from skillpoint.perception.oracle import OraclePointer
 from skillpoint.types import SceneImages
 
@@ -107,8 +107,10 @@ def test_misses_and_confusions_happen_at_their_rates():
         for p in result.perturbed:
             if p.what == "confused":
                 confused += 1
-                # it lands exactly on another thing of the same kind
-                assert p.source != p.label and (p.source in OBJECTS) == (p.label in OBJECTS)
+                # it lands exactly on another thing of the same kind (a part for a part, a spot for a
+                # spot; the real shafts and spots are in the test below)
+                assert p.source != p.label and thing_kind(p.source) == thing_kind(p.label)
+                assert (p.source in OBJECTS) == (p.label in OBJECTS)
                 assert p.uv == truth[p.image][p.source]
     assert total == 20 * (40 * 3 + 2 * 2)
     assert missed / total == pytest.approx(0.1, abs=0.025)
@@ -128,3 +130,38 @@ def test_points_pushed_off_the_image_are_missing_not_clipped():
     assert 5 < len(off) < 45  # a 40 px std from a corner pixel leaves the image about 3 times in 4
     assert all(("current", "edge") in r.missing and not r.points for r in off)
     assert all(0 <= p.u <= 511.5 and 0 <= p.v <= 511.5 for r in results for p in r.points)
+
+
+# The cell's real names: three gears and the spacer ring; three shafts and three table spots.
+GEARS = ["small gear", "medium gear", "large gear"]
+SHAFTS = ["left shaft", "middle shaft", "right shaft"]
+SPOTS = ["table spot A", "table spot B", "table spot C"]
+
+
+def test_kinds_are_the_things_names_gear_shaft_spot_and_the_spacer_ring_alone():
+    assert {thing_kind(label) for label in GEARS} == {"gear"}
+    assert {thing_kind(label) for label in SHAFTS} == {"shaft"}
+    assert {thing_kind(label) for label in SPOTS} == {"spot"}
+    assert thing_kind("spacer ring") == "ring"
+    assert thing_kind("part 12") == thing_kind("part 3") == "part"
+
+
+def test_a_confusion_lands_on_another_thing_of_the_same_kind_and_never_across_kinds():
+    """Every point confused (rate 1): a gear for a gear, a shaft for a shaft, a table spot for a table
+    spot; never a shaft for a spot or a gear for the spacer ring, which has no partner and keeps its
+    own point."""
+    objects, locations = [*GEARS, "spacer ring"], [*SHAFTS, *SPOTS]
+    labels = [*objects, *locations]
+    truth = {"current": {label: (30.0 + 40 * i, 200.0 + 7 * i) for i, label in enumerate(labels)}}
+    pointer = NoisyPointer(OraclePointer(truth), PointNoise(confusion_rate=1.0), seed=2)
+    sources: dict[str, set[str]] = {label: set() for label in labels}
+    for _ in range(60):
+        for p in pointer.point(_images(), objects, locations).perturbed:
+            sources[p.label].add(p.source)
+            assert p.uv == truth["current"][p.source]
+    for group in (GEARS, SHAFTS, SPOTS):
+        for label in group:
+            assert sources[label] == set(group) - {label}, (label, sources[label])  # each partner, no other
+    assert sources["spacer ring"] == {"spacer ring"}
+    ring = [p for p in pointer.point(_images(), objects, locations).perturbed if p.label == "spacer ring"]
+    assert [p.what for p in ring] == ["moved"]  # not confused: nothing of its kind to land on

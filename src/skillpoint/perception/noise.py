@@ -9,8 +9,11 @@ the wrapped pointer returned (usually the ``oracle``'s ground truth):
 - ``mask``: each point is redrawn uniformly inside the visible mask of the part it names (what
   "inside the mask" accuracy means), from the simulator's segmentation;
 - ``miss_rate``: a name is not found at all (the point is dropped and recorded as missing);
-- ``confusion_rate``: the point lands on another part of the same kind (another gear for a gear,
-  another shaft for a shaft), with that part's position error.
+- ``confusion_rate``: the point lands on another thing of the same kind, with that thing's position
+  error: another gear for a gear, another shaft for a shaft, another table spot for a table spot. A
+  thing's kind is its name's noun (`thing_kind`), so kinds never mix: a shaft is never confused with
+  a table spot, nor a gear with the spacer ring, which is its own kind; a thing with no other of its
+  kind in the image (the spacer ring) is never confused.
 
 It is a baseline condition, not a model: its `PointNoise.label` goes into every table, trace and
 ``run.json``. Draws come from a generator seeded by the episode seed and the call index, so an
@@ -40,6 +43,19 @@ MaskFn = Callable[[ImageName | str, Sequence[str]], Mapping[str, np.ndarray]]
 """(image name, labels) -> label -> (H, W) bool visible mask (the simulator's segmentation)."""
 
 
+def thing_kind(label: str) -> str:
+    """The kind of thing a pointer name stands for: its noun, the last word of the name.
+
+    A last word that only tells one of several apart (a letter or a number: ``table spot A``,
+    ``bolt 2``) is dropped first. So ``small gear`` -> ``gear``, ``left shaft`` -> ``shaft``,
+    ``table spot A`` -> ``spot``, and ``spacer ring`` -> ``ring``, a kind of its own.
+    """
+    words = label.lower().split()
+    if len(words) > 1 and (len(words[-1]) == 1 or words[-1].isdigit()):
+        words = words[:-1]
+    return words[-1] if words else ""
+
+
 @dataclass(frozen=True)
 class PointNoise:
     """The pointing-error condition of a run.
@@ -48,7 +64,8 @@ class PointNoise:
         mode: off | gaussian | mask.
         std_px: Gaussian std per axis, pixels of a 512-px-wide image (gaussian mode).
         miss_rate: probability that a name is not found.
-        confusion_rate: probability that a point lands on another part of the same kind.
+        confusion_rate: probability that a point lands on another thing of the same kind
+            (`thing_kind`: a gear for a gear, a shaft for a shaft, a table spot for a table spot).
     """
 
     mode: NoiseMode = "off"
@@ -170,8 +187,13 @@ class NoisyPointer:
             source = by_image[p.image][p.label]
             what = "moved"
             if rng.random() < self.noise.confusion_rate:
-                kind = objs if p.label in objs else locs
-                others = sorted(lbl for lbl in by_image[p.image] if lbl in kind and lbl != p.label)
+                names = objs if p.label in objs else locs  # a part for a part, a place for a place
+                kind = thing_kind(p.label)  # and of its own kind among them
+                others = sorted(
+                    lbl
+                    for lbl in by_image[p.image]
+                    if lbl in names and lbl != p.label and thing_kind(lbl) == kind
+                )
                 if others:
                     source = by_image[p.image][others[int(rng.integers(len(others)))]]
                     what = "confused"
