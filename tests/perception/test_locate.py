@@ -95,12 +95,18 @@ def test_a_free_table_spot_is_located_by_its_depth(cell):
 
 
 def test_the_objects_of_a_scene_are_the_parts_and_shafts(cell):
+    """Exactly the three gears and the three shafts, one object each, centred on it: no spurious object
+    (the plate's edge, the parked gripper, a gear's teeth found apart from its hub) and none found twice."""
     env, truth = cell
     images = env.scene_images()
     objects = find_objects(images.depth, images.camera)
-    truths = [truth.true_point(label) for label in (*PARTS, *SHAFTS)]
-    for true in truths:  # each part and shaft is one object, centred on it
-        assert min(np.linalg.norm(p - true) for p in objects.points) < 0.0015
+    truths = np.array([truth.true_point(label) for label in (*PARTS, *SHAFTS)])  # (6, 3)
+    found = np.asarray(objects.points).reshape(-1, 3)  # (K, 3)
+    assert len(found) == len(truths), found
+    distance = np.linalg.norm(found[:, None, :] - truths[None, :, :], axis=-1)  # (K, 6)
+    nearest = distance.argmin(axis=1)
+    assert sorted(nearest.tolist()) == list(range(len(truths)))  # each object is a different thing
+    assert (distance.min(axis=1) < 0.0015).all(), distance.min(axis=1)
 
 
 @pytest.mark.parametrize("gear", ["medium", "large"])
