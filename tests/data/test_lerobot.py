@@ -21,9 +21,14 @@ LENGTHS = (12, 9, 10)
 CAMERAS = ("wrist", "front", "side")
 LOWDIM = {"ee_pose": 4, "ee_pose_rel": 4, "gripper": 1, "wrench": 6}
 MAE_LIMIT = 4.0
-"""Mean absolute error allowed between a decoded frame and the stored one, in levels of 255. h264 crf 18,
-yuv420p: 2.8-2.9 measured on these 32x32 frames with a sharp moving bar (1.3-2.0 on the 96x96 demo
-store); a frame one step off is 31-34 levels away, so the check below also catches misaligned frames."""
+"""Mean absolute error allowed between a decoded frame and the stored one, in levels of 255: the README's
+"within 4 grey levels", held by every frame of every camera. h264 crf 18, yuv420p: 3.2-3.3 for the worst
+frame of these 32x32 frames with a sharp moving bar (2.8-2.9 pooled; 1.3-2.0 pooled on the 96x96 demo
+store); a frame one step off is 25-28 levels away, so the check below also catches misaligned frames."""
+PIXEL_LIMIT = 64
+"""Largest error allowed at any one pixel and channel, levels of 255. yuv420p halves the colour
+resolution, so a pixel on the bar's coloured edge is off by up to 40-47 levels (measured), and lossy
+coding leaves up to 16-19 elsewhere: no pixel is within 4 levels by construction (see the xfail below)."""
 
 
 def scene(t: int, camera: int) -> np.ndarray:
@@ -35,19 +40,21 @@ def scene(t: int, camera: int) -> np.ndarray:
     return image
 
 
-def write_store(path, lengths=LENGTHS) -> DemoStore:
+def write_store(path, lengths=LENGTHS, fps=FPS, size=SIZE) -> DemoStore:
     rng = np.random.default_rng(0)
     store = DemoStore.create(
         path,
         task="gear-3",
         skill="pick",
-        cameras={k: {"height": SIZE, "width": SIZE} for k in CAMERAS},
-        control_hz=FPS,
+        cameras={k: {"height": size, "width": size} for k in CAMERAS},
+        control_hz=fps,
         config={"seed": 0},
     )
     t0 = 0
     for e, n in enumerate(lengths):
-        steps = {cam: np.stack([scene(t0 + t, i) for t in range(n)]) for i, cam in enumerate(CAMERAS)}
+        steps = {
+            cam: np.stack([scene(t0 + t, i)[:size, :size] for t in range(n)]) for i, cam in enumerate(CAMERAS)
+        }
         steps.update({k: rng.normal(size=(n, d)).astype(np.float32) for k, d in LOWDIM.items()})
         steps["action"] = rng.uniform(-1, 1, (n, 5)).astype(np.float32)
         store.add_episode(steps, seed=100 + e)
@@ -74,10 +81,14 @@ def test_round_trip_gives_the_stores_training_arrays(exported):
         decoded, original = source.read(key).astype(int), store.read(key).astype(int)
         assert decoded.shape == original.shape == (31, SIZE, SIZE, 3)
         assert source.shape(key) == (SIZE, SIZE, 3)
-        mae = np.abs(decoded - original).mean()
-        assert mae < MAE_LIMIT, (key, mae)
-        # Each frame is its own step's, not a neighbour's.
-        assert np.abs(decoded[1:] - original[:-1]).mean() > 4 * MAE_LIMIT
+        error = np.abs(decoded - original)  # (31, H, W, 3), pixel by pixel
+        per_frame = error.reshape(len(error), -1).mean(axis=1)  # (31,)
+        assert per_frame.max() < MAE_LIMIT, (key, per_frame.round(2).tolist())  # every frame, not a pool
+        assert error.max() <= PIXEL_LIMIT, (key, error.max())
+        # Each frame is its own step's, not a neighbour's: every one is far from both neighbours' images.
+        for shift in (1, -1):
+            off = np.abs(np.roll(decoded, shift, axis=0) - original)[1:-1]  # (29, H, W, 3)
+            assert off.reshape(len(off), -1).mean(axis=1).min() > 4 * MAE_LIMIT, (key, shift)
 
     # The training dataset reads lerobot:DIR through the same seam and gets the same windows.
     kw = dict(image_keys=["wrist"], lowdim_keys=["ee_pose", "gripper"], horizon=8, n_action_steps=4)
@@ -86,6 +97,19 @@ def test_round_trip_gives_the_stores_training_arrays(exported):
     batch_a, batch_b = a.get_batch(range(len(a))), b.get_batch(range(len(b)))
     for key in ("ee_pose", "gripper", "action"):
         assert batch_a[key].equal(batch_b[key])
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="the README's 'images within 4 grey levels' holds as each frame's mean absolute error only: "
+    "lossy yuv420p video puts single pixels 40-47 levels off on these frames (113-128 on the demo store)",
+)
+def test_every_pixel_is_within_4_grey_levels(exported):
+    store, root = exported
+    source = open_lerobot(root)
+    for key in CAMERAS:
+        error = np.abs(source.read(key).astype(int) - store.read(key).astype(int))
+        assert error.max() <= MAE_LIMIT, (key, error.max())
 
 
 def test_files_read_with_plain_pyarrow_and_av(exported):
@@ -462,3 +486,101 @@ def test_an_export_killed_between_its_two_moves_is_undone_by_the_next_one(old_ex
     with pytest.raises(DatasetError, match="already exists"):  # the old one is back: refused as before
         export_lerobot(store.path, root, robot_type="new")
     assert _robot_type(root) == "old" and not aside.exists()
+
+
+# --- what an export or a read refuses, and that a refused export writes nothing ---------------------
+
+
+@pytest.mark.parametrize(
+    ("case", "error", "message"),
+    [
+        ("empty store", DatasetError, r"has no finished episode; record some with skillpoint collect"),
+        ("7.5 Hz", DatasetError, r"was recorded at 7\.5 Hz; LeRobot datasets need an integer fps"),
+        ("31 px", DatasetError, r"yuv420p video needs even image sizes; the cameras are 31x31"),
+        ("mpeg9", ConfigError, r"codec must be one of 'h264', 'libsvtav1'; got 'mpeg9'"),
+    ],
+)
+def test_an_export_the_format_cannot_hold_is_refused_and_writes_nothing(tmp_path, case, error, message):
+    store_path, codec = tmp_path / "s.zarr", "h264"
+    if case == "empty store":
+        write_store(store_path, lengths=())
+    elif case == "7.5 Hz":
+        write_store(store_path, lengths=(4,), fps=7.5)
+    elif case == "31 px":
+        write_store(store_path, lengths=(4,), size=31)
+    else:
+        write_store(store_path, lengths=(4,))
+        codec = "mpeg9"
+    with pytest.raises(error, match=message):
+        export_lerobot(store_path, tmp_path / "ds", codec=codec)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.zarr"]  # no dataset, no partial one
+
+
+def test_a_v2_dataset_is_refused_with_the_command_that_converts_it(tmp_path):
+    root = tmp_path / "old"
+    (root / "meta").mkdir(parents=True)
+    (root / "meta/info.json").write_text(json.dumps({"codebase_version": "v2.1", "fps": 10, "features": {}}))
+    with pytest.raises(DatasetError) as refused:
+        open_lerobot(root)
+    assert str(refused.value) == (
+        f"{root} is LeRobotDataset v2.1; skillpoint reads v3.x. Convert it with LeRobot's "
+        "`python -m lerobot.datasets.v30.convert_dataset_v21_to_v30`"
+    )
+
+
+# --- through the command line -----------------------------------------------------------------------
+
+
+def _cli(argv, capsys):
+    from skillpoint.cli import main
+
+    with pytest.raises(SystemExit) as stop:
+        main(argv)
+    captured = capsys.readouterr()
+    return stop.value.code, captured.out, captured.err.strip().splitlines()
+
+
+def test_data_export_through_the_cli_writes_refuses_and_overwrites(tmp_path, capsys):
+    store = write_store(tmp_path / "pick.zarr", lengths=(4, 3))
+    out = tmp_path / "ds"
+    args = ["data", "export", "--data", str(store.path), "--out", str(out), "--robot-type", "cli"]
+    code, stdout, _ = _cli(args, capsys)
+    assert code == 0 and f"wrote a LeRobotDataset v3.0 at {out}" in stdout
+    assert _robot_type(out) == "cli" and open_lerobot(out).episode_ends.tolist() == [4, 7]
+    code, _, err = _cli(args, capsys)
+    assert code == 2 and err == [
+        f"error: {out} already exists; choose another output directory or overwrite it"
+    ]
+    code, _, _ = _cli([*args[:-1], "again", "--overwrite", "--task", "pick the gear"], capsys)
+    assert code == 0 and _robot_type(out) == "again"
+    tasks = pq.read_table(out / "meta/tasks.parquet").to_pydict()["task"]
+    assert tasks == ["pick the gear"]
+    code, _, err = _cli([*args, "--format", "hdf5"], capsys)
+    assert code == 2 and err == ["error: unknown format 'hdf5'; valid: lerobot"]
+
+
+def test_train_with_a_map_through_the_cli_trains_on_a_foreign_dataset(tmp_path, capsys):
+    from skillpoint.policy import load_policy
+
+    write_foreign_dataset(tmp_path / "so101")
+    key_map = (
+        "observation.images.top=front,observation.images.gripper=wrist,"
+        "observation.state[0:4]=ee_pose,observation.state[6]=gripper"
+    )
+    tiny = [
+        "--image-keys", "wrist,front", "--lowdim-keys", "ee_pose,gripper", "--resnet-width", "8",
+        "--num-keypoints", "4", "--d-model", "32", "--n-layers", "1", "--n-heads", "2", "--horizon", "8",
+        "--n-action-steps", "4", "--num-inference-steps", "2", "--steps", "2", "--batch-size", "4",
+        "--save-every", "2", "--device", "cpu", "--threads", "1", "--no-progress",
+    ]  # fmt: skip
+    out = tmp_path / "ckpt"
+    argv = ["train", "--data", f"lerobot:{tmp_path / 'so101'}", "--map", key_map, "--out", str(out), *tiny]
+    code, _, err = _cli(argv, capsys)
+    assert code == 0, err
+    loaded = load_policy(out)
+    assert loaded.config.image_keys == ("wrist", "front") and loaded.config.lowdim_dims == (4, 1)
+    meta = json.loads((out / "config.json").read_text())
+    assert meta["extra"]["step"] == 2 and meta["extra"]["data"]["episodes"] == 2
+    # without the map the dataset has no wrist camera: one line naming what is missing
+    code, _, err = _cli([a for a in argv if a != key_map and a != "--map"], capsys)
+    assert code == 2 and len(err) == 1 and "wrist" in err[0], err
