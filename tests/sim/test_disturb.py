@@ -71,6 +71,23 @@ def test_a_held_gear_is_never_disturbed(one_gear_env):
     np.testing.assert_allclose(one_gear_env.gear_states()["medium"].pos, held_at, atol=0.0005)
 
 
+NOTE = re.compile(
+    r"the (small|medium|large) gear was (?:knocked off the (?:left|middle|right) shaft onto the table at "
+    r"|moved on the table from \(-?\d\.\d{3}, -?\d\.\d{3}\) to )" + AT
+)
+"""Either note `disturb` writes, with the gear and where it went."""
+
+
+def _check_note(env, note):
+    """The note names a gear and the place it is at now, on the table."""
+    match = NOTE.fullmatch(note)
+    assert match, note
+    state = env.gear_states()[match[1]]
+    np.testing.assert_allclose(state.pos[:2], [float(match[2]), float(match[3])], atol=0.001)
+    assert P.gear_location(state) == P.GearLocation("table")
+    return match[1]
+
+
 def test_disturbing_the_misplaced_variant_keeps_its_spots_free():
     env = GearAssemblyEnv(
         EnvConfig(task="gear-3-misplaced", scene_size=(64, 64), render_policy_cameras=False)
@@ -78,10 +95,30 @@ def test_disturbing_the_misplaced_variant_keeps_its_spots_free():
     try:
         for seed in (0, 2):
             env.reset(seed=seed)
-            assert disturb(env, np.random.default_rng(seed)) != ""
+            _check_note(env, disturb(env, np.random.default_rng(seed)))
             assert P.free_spots(env.table_spots(), env.gear_states()) == tuple(env.table_spots())
     finally:
         env.close()
+
+
+def test_the_same_seed_gives_the_same_disturbances_note_for_note():
+    """Two runs of one seed: the same iterations, the same notes, character for character; another
+    seed, other notes."""
+    env = GearAssemblyEnv(EnvConfig(task="gear-3", scene_size=(64, 64), render_policy_cameras=False))
+
+    def run(seed):
+        env.reset(seed=seed)
+        schedule = DisturbSchedule(seed, max_events=2)
+        for it in range(8):
+            schedule.maybe(env, it)
+        return [(e.iteration, e.note) for e in schedule.events]
+
+    try:
+        first, again, other = run(4), run(4), run(5)
+    finally:
+        env.close()
+    assert len(first) == 2 and first == again
+    assert [note for _, note in first] != [note for _, note in other]
 
 
 def test_the_schedule_draws_its_iteration_from_the_seed_in_2_to_6():
@@ -112,8 +149,10 @@ def test_a_due_event_with_nothing_to_disturb_waits_for_the_next_iteration(one_ge
     (due,) = schedule.iterations
     assert schedule.maybe(one_gear_env, due) is None  # the only gear is held
     drive(one_gear_env, expert.init())  # opens: the gear drops to the table
-    assert schedule.maybe(one_gear_env, due + 1) is not None
-    assert schedule.events[0].iteration == due + 1
+    note = schedule.maybe(one_gear_env, due + 1)
+    assert _check_note(one_gear_env, note) == "medium" and "moved on the table" in note
+    assert [(e.iteration, e.note) for e in schedule.events] == [(due + 1, note)]
+    assert schedule.maybe(one_gear_env, due + 2) is None  # its one event has happened
 
 
 def test_the_schedule_rejects_impossible_settings():
