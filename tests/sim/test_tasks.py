@@ -7,6 +7,11 @@ from skillpoint.sim import constants as C
 from skillpoint.sim.tasks import TASKS, TaskSpec, get_task, sample_layout, spot_area
 
 
+def _footprint(key):
+    """Radius a thing on the table keeps clear: its `footprint`, or the distractor block's half-diagonal."""
+    return C.PARTS[key].footprint if key in C.PARTS else math.hypot(*C.DISTRACTOR_HALF[:2])
+
+
 @pytest.mark.parametrize("name", list(TASKS))
 def test_layouts_are_valid_for_every_task(name):
     task = get_task(name)
@@ -19,14 +24,18 @@ def test_layouts_are_valid_for_every_task(name):
         assert all(layout.assignment[lo] == layout.assignment[up] for lo, up in layout.under.items())
         for key, shaft in layout.initial_shafts.items():  # a gear starting on a shaft is centred on it
             assert layout.gear_poses[key][:2] == (C.SHAFT_X[C.SHAFT_KEYS.index(shaft)], C.SHAFT_Y)
+        assert (layout.distractor_pose is not None) == task.distractor
         items = [(k, pose) for k, pose in layout.gear_poses.items() if k not in layout.initial_shafts]
+        if layout.distractor_pose is not None:
+            items.append(("distractor", layout.distractor_pose))
         for i, (a, (xa, ya, _)) in enumerate(items):
-            r = C.PARTS[a].tip_radius
+            r = _footprint(a)
             assert C.SPAWN_LOW[0] + r <= xa <= C.SPAWN_HIGH[0] - r
             assert C.SPAWN_LOW[1] + r <= ya <= C.SPAWN_HIGH[1] - r
             for b, (xb, yb, _) in items[i + 1 :]:
-                assert math.hypot(xa - xb, ya - yb) > r + C.PARTS[b].tip_radius
-        assert (layout.distractor_pose is not None) == task.distractor
+                # the promise of sim/tasks.py: at least 15 mm apart rim to rim (the fingers fit between)
+                gap = math.hypot(xa - xb, ya - yb) - r - _footprint(b)
+                assert gap >= 0.015, (name, seed, a, b, gap)
 
 
 def test_assignment_is_fixed_or_drawn():
@@ -107,3 +116,38 @@ def test_task_spec_rejects_bad_variants():
         TaskSpec("x", "x", ("small",), table_spots=4)
     with pytest.raises(ValueError, match="two gears"):
         TaskSpec("x", "x", ("small",), misplaced=True)
+
+
+def test_golden_layouts_of_the_misplaced_and_stacked_variants():
+    # Values printed by sim/tasks.py at commit ad1f62e for seed 7: a change of the draws shows here.
+    layout = sample_layout(get_task("gear-3-misplaced"), np.random.default_rng(7))
+    assert layout.gear_poses == {
+        "small": (0.04603513171051746, -0.0301844954661986, 1.7321842783482628),
+        "medium": (0.0, 0.1, 2.3471055195601043),
+        "large": (0.08, 0.1, 1.8665422699470895),
+    }
+    assert layout.assignment == {"small": "left", "medium": "right", "large": "middle"}
+    assert layout.initial_shafts == {"large": "right", "medium": "middle"}  # a swapped pair
+    assert layout.table_spots == {
+        "table spot A": (-0.0010630319662085497, -0.11277335857699361),
+        "table spot B": (-0.16599003131554801, -0.11883576416161584),
+        "table spot C": (0.11221622813259349, -0.12300928108324163),
+    }
+    assert layout.under == {} and layout.object_order == ("small", "medium", "large")
+    assert layout.light_scale == 1.0143888614955607
+
+    layout = sample_layout(get_task("gear-3-stacked"), np.random.default_rng(7))
+    assert layout.gear_poses == {
+        "small": (0.04603513171051746, -0.0301844954661986, 1.7321842783482628),
+        "medium": (-0.09727665474333048, -0.10977938067100806, 2.3471055195601043),
+        "large": (-0.16820979644770462, -0.04966487397789571, 1.8665422699470895),
+        "spacer": (-0.010902116033134929, -0.10666643304987553, -1.3921929384957314),
+    }
+    assert layout.assignment == {"small": "right", "medium": "middle", "large": "left", "spacer": "middle"}
+    assert layout.under == {"spacer": "medium"} and layout.initial_shafts == {}
+    assert layout.table_spots == {
+        "table spot A": (0.12931293235348176, -0.08392301091447346),
+        "table spot B": (-0.04098830167289377, -0.032337732714765616),
+    }
+    assert layout.object_order == ("spacer", "medium", "large", "small")
+    assert layout.light_scale == 1.0202291890718536
