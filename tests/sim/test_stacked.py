@@ -8,7 +8,7 @@ from skillpoint.control import drive
 from skillpoint.sim import constants as C
 from skillpoint.sim import predicates as P
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
-from skillpoint.sim.expert import ScriptedExpert
+from skillpoint.sim.expert import CLOSE, OPEN, ScriptedExpert
 from skillpoint.sim.oracle import PlannedStep, plan_next_step, sensible_picks
 from skillpoint.sim.tasks import get_task, sample_layout
 
@@ -154,3 +154,32 @@ def test_the_expert_recovers_a_gear_that_went_on_before_its_spacer(stacked_env):
     assert expert.plan() == PlannedStep("pick", upper)
     drive(env, expert.task())
     assert env.task_info()["is_success"]
+
+
+def test_a_gear_put_on_first_blocks_the_spacer_in_the_physics(stacked_env):
+    """Not a teleport: the expert inserts the spacer's gear onto their shaft first, through the
+    actions, then tries to insert the spacer there too. The spacer comes to rest on the gear, not on
+    the plate: it is not seated and the task is not assembled."""
+    env = stacked_env
+    env.reset(seed=3)
+    upper = env.layout.under["spacer"]
+    shaft = env.layout.assignment[upper]
+    expert = ScriptedExpert(env)
+    for part in (upper, "spacer"):
+        drive(env, expert.move_to(expert.pick_hover(part), grip=OPEN))
+        drive(env, expert.pick(part))
+        assert env.held_gear() == part
+        drive(env, expert.move_to(expert.insert_hover(shaft), grip=CLOSE))
+        drive(env, expert.insert(part, shaft))
+        drive(env, expert.init())  # let go and step back
+        if part == upper:  # the gear is down on the plate, where the spacer should have been
+            assert P.seated_on(env.gear_states(), upper) == shaft
+            assert env.gear_states()[upper].pos[2] == pytest.approx(C.PLATE_TOP_Z, abs=0.0015)
+    states = env.gear_states()
+    assert P.seated_on(states, "spacer") is None
+    spacer = states["spacer"].pos
+    assert np.hypot(*(spacer[:2] - P.shaft_xy(shaft))) < 0.003  # on the shaft ...
+    assert spacer[2] == pytest.approx(C.PLATE_TOP_Z + C.GEAR_HEIGHT, abs=0.002)  # ... on top of the gear
+    info = env.task_info()
+    assert not info["is_success"] and not info["gears"]["spacer"]["seated"]
+    assert not info["gears"][upper]["seated"]  # its goal is on the spacer: down on the plate is wrong
