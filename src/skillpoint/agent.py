@@ -9,7 +9,7 @@ retried as it is: the robot goes back to ``init`` (which opens the gripper) and 
 time ends the episode as ``stuck`` with the reason. Everything an iteration produced goes to the
 `Recorder` as soon as it exists, so a run that fails half-way still leaves its trace.
 
-The agent touches the world only through `skillpoint.types.Robot`. Whether a skill worked, and what
+The agent touches the world only through `skillpoint.robot.Robot`. Whether a skill worked, and what
 the gripper holds afterwards, comes from a `Judge` (in simulation the simulator's success checks,
 `skillpoint.skills.outcome.SimJudge`): the agent's ``holding`` is the judge's answer, so the agent,
 the reasoners' context and the ground-truth reasoner share one truth.
@@ -31,6 +31,7 @@ from skillpoint.perception import mark
 from skillpoint.perception.locate import LocateFn, depth_locate, segment_locate
 from skillpoint.perception.pointing import Pointer
 from skillpoint.reasoning import Reasoner, render_prompt
+from skillpoint.robot import Robot
 from skillpoint.sim import constants as C
 from skillpoint.skills.base import Skill, SkillOutcome
 from skillpoint.skills.move import approach_pose, move
@@ -43,7 +44,6 @@ from skillpoint.types import (
     ModelCall,
     Outcome,
     PointingResult,
-    Robot,
     SceneImages,
     StepRecord,
 )

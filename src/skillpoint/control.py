@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from skillpoint.types import Robot
+from skillpoint.robot import Robot
 
 StepCallback = Callable[[dict[str, Any]], None]
 """Called after every control step with ``{"obs", "action", "info"}`` (for traces and videos)."""

@@ -14,11 +14,12 @@ from skillpoint import __version__
 from skillpoint.agent import AgentConfig, AssemblyAgent, IterationTrace
 from skillpoint.errors import ConfigError
 from skillpoint.report.trace import RUN_FILES, TraceWriter, held_run
+from skillpoint.robot import Robot
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.oracle import SimTruth
 from skillpoint.skills import load_skills, skills_image_size
 from skillpoint.stages import StageOptions, build_stages
-from skillpoint.types import EpisodeResult, Robot
+from skillpoint.types import EpisodeResult
 
 if TYPE_CHECKING:
     from skillpoint.sim.disturb import DisturbSchedule

@@ -46,7 +46,7 @@ def policy_frame(obs: Mapping[str, np.ndarray], start_pose: np.ndarray) -> dict[
     """One step as the policy sees it (and as a demonstration stores it).
 
     Args:
-        obs: the env's observation (`skillpoint.types.Robot.policy_observation`): the cameras,
+        obs: the env's observation (`skillpoint.robot.Robot.policy_observation`): the cameras,
             ``ee_pose``, ``gripper``, ``wrench``.
         start_pose: (4,) the pose at the skill's first step.
 

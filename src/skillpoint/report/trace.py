@@ -35,8 +35,9 @@ import numpy as np
 from PIL import Image
 
 from skillpoint.agent import IterationTrace
+from skillpoint.robot import Robot
 from skillpoint.scenepack import write_decision_record
-from skillpoint.types import IMAGE_NAMES, EpisodeResult, Robot, StepRecord
+from skillpoint.types import IMAGE_NAMES, EpisodeResult, StepRecord
 from skillpoint.vlm.secrets import scrub_env
 
 

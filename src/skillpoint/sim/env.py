@@ -20,6 +20,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from skillpoint.cell import Cell, PartGeometry, Shaft
 from skillpoint.errors import SimulationError, SkillpointError
 from skillpoint.geometry import CameraModel
 from skillpoint.sim import constants as C
@@ -371,6 +372,9 @@ class GearAssemblyEnv(gym.Env):
             return None
         return self.render_camera(C.SCENE_CAMERA, self.config.scene_size)
 
+    def connect(self) -> None:
+        """Nothing to connect to: the simulator is ready once built (`skillpoint.robot.Robot.connect`)."""
+
     def close(self) -> None:
         """Release the GL contexts."""
         _close_renderers(self._renderers)
@@ -387,7 +391,7 @@ class GearAssemblyEnv(gym.Env):
             mujoco.mj_step(self.model, self.data)
 
     def set_gear_pose(self, gear: str, pos: tuple[float, float, float], yaw_rad: float) -> None:
-        """Teleport a gear (privileged: set-ups and disturbances, not part of `skillpoint.types.Robot`).
+        """Teleport a gear (privileged: set-ups and disturbances, not part of `skillpoint.robot.Robot`).
 
         The gear is put at ``pos`` (its frame: the centre of the bottom face) upright with ``yaw_rad``,
         at rest, then the world settles for `SETTLE_TELEPORT_S` with the gripper's controls unchanged.
@@ -636,6 +640,43 @@ class GearAssemblyEnv(gym.Env):
     def spot_labels(self) -> tuple[str, ...]:
         """Pointer names of the episode's free table spots (the targets of ``place``)."""
         return tuple(self.layout.table_spots) if self.layout is not None else ()
+
+    def cell(self) -> Cell:
+        """This episode's cell as data (`skillpoint.cell.Cell`): what a real cell writes in its cell file.
+
+        The part table, the three shafts, the episode's table spots, the plate and table heights, home,
+        workspace and travel height, and which part stacks under which.
+        """
+        assert self.layout is not None, "call reset() first"
+        from skillpoint.control import TRAVEL_Z
+
+        parts = {
+            C.PARTS[k].label: PartGeometry(
+                C.PARTS[k].label, C.PARTS[k].tip_radius, C.PARTS[k].height, C.HUB_RADIUS
+            )
+            for k in self.task.gears
+        }
+        shafts = {
+            C.shaft_label(k): Shaft(
+                C.shaft_label(k), tuple(P.shaft_xy(k).tolist()), C.SHAFT_RADIUS, float(self.shaft_tip(k)[2])
+            )
+            for k in C.SHAFT_KEYS
+        }
+        return Cell(
+            name=f"sim:{self.task.name}",
+            parts=parts,
+            shafts=shafts,
+            spots={label: (float(x), float(y)) for label, (x, y) in self.layout.table_spots.items()},
+            table_z_m=0.0,
+            base_z_m=C.PLATE_TOP_Z,
+            home_pose=tuple(float(v) for v in C.HOME_POSE),
+            workspace_low=C.WORKSPACE_LOW,
+            workspace_high=C.WORKSPACE_HIGH,
+            travel_z_m=TRAVEL_Z,
+            max_part_z_m=0.08,
+            work_area_m=(-C.TABLE_HALF[0], -C.TABLE_HALF[1], C.TABLE_HALF[0], C.TABLE_HALF[1]),
+            stack_levels=dict(self.stack_order()),
+        )
 
     def table_spots(self) -> dict[str, np.ndarray]:
         """Spot label -> (3,) its point on the table top (z = 0); empty for variants without spots."""

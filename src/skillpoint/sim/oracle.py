@@ -3,7 +3,7 @@
 True part poses, which gear the finger pads touch, the true 3-D point of a named thing, the
 ground-truth next step, ground-truth pixels and masks. Only oracles (the ``oracle`` pointer and
 reasoner), benches, success checks and the scripted expert's set-ups use it; the agent and a learned
-skill see the world only through `skillpoint.types.Robot`.
+skill see the world only through `skillpoint.robot.Robot`.
 
 What the gripper holds has one definition, `SimTruth.held_part`: the gear both finger pads touch while
 the fingers are closed on something (`skillpoint.control.closed_on_part`, the robot-side reading).

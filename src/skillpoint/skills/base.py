@@ -9,7 +9,7 @@ from typing import Protocol
 import numpy as np
 
 from skillpoint.control import StepCallback, drive
-from skillpoint.types import Robot
+from skillpoint.robot import Robot
 
 
 @dataclass(frozen=True, eq=False)

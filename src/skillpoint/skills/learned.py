@@ -12,16 +12,16 @@ import numpy as np
 from skillpoint.control import StepCallback
 from skillpoint.errors import CheckpointError, PolicyError
 from skillpoint.policy.view import CAMERA_KEYS, policy_frame
+from skillpoint.robot import Robot
 from skillpoint.skills.base import SkillRun, execute
 from skillpoint.skills.spec import get_skill_spec
-from skillpoint.types import Robot
 
 
 @dataclass
 class LearnedSkill:
     """A primitive executed by a trained policy (`skillpoint.policy.load_policy`).
 
-    It sees only what `skillpoint.types.Robot` gives: the policy cameras, the pose, the finger opening
+    It sees only what `skillpoint.robot.Robot` gives: the policy cameras, the pose, the finger opening
     and the wrench (`skillpoint.policy.view.policy_frame`).
     """
 

@@ -10,9 +10,9 @@ import numpy as np
 from skillpoint import control
 from skillpoint.control import StepCallback
 from skillpoint.errors import WorkspaceError
+from skillpoint.robot import Robot
 from skillpoint.sim import constants as C
 from skillpoint.skills.spec import get_skill_spec
-from skillpoint.types import Robot
 
 
 def check_workspace(pose: np.ndarray) -> None:

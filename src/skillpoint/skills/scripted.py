@@ -16,6 +16,7 @@ import numpy as np
 
 from skillpoint.control import StepCallback
 from skillpoint.errors import ConfigError
+from skillpoint.robot import Robot
 from skillpoint.sim import constants as C
 from skillpoint.sim import predicates as P
 from skillpoint.sim.env import GearAssemblyEnv
@@ -23,7 +24,6 @@ from skillpoint.sim.expert import CLOSE, OPEN, ScriptedExpert
 from skillpoint.skills.base import SkillRun, execute
 from skillpoint.skills.outcome import nearest_shaft
 from skillpoint.skills.spec import get_skill_spec
-from skillpoint.types import Robot
 
 REACH_M = 0.035
 """How far from the gripper a scripted skill will look for its gear or shaft (a few cm of Move error)."""

@@ -1,0 +1,108 @@
+"""The world boundary: `Robot`, what the agent and the skills may touch of a robot cell.
+
+LeRobot's ``robots/`` analogue: one protocol, implemented by the simulator
+(`skillpoint.sim.env.GearAssemblyEnv`) and by a real cell (its driver), in this process or behind a
+server. Everything the loop decides with comes through it; what only a simulator knows sits behind
+`skillpoint.sim.oracle.SimTruth`.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from skillpoint.cell import Cell
+from skillpoint.types import CameraView, SceneImages
+
+StepResult = tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]
+"""What `Robot.step` returns (Gymnasium's ``obs, reward, terminated, truncated, info``)."""
+
+
+@runtime_checkable
+class Robot(Protocol):
+    """The world as the agent and the skills may use it: a robot cell set up for one task.
+
+    This is everything the loop and a learned skill touch (`tests/test_robot_boundary.py` fails when
+    the loop touches anything else). What the simulator knows besides (true part poses, which gear
+    the finger pads touch, the next ground-truth step) is not here: it sits behind
+    `skillpoint.sim.oracle.SimTruth`, which only oracles, benches and success checks use. A real robot
+    implements this protocol; `skillpoint.sim.env.GearAssemblyEnv` is the simulated one.
+    """
+
+    control_hz: float
+    """Rate of `step`, Hz."""
+    max_delta_m: float
+    """Translation commanded by an action component of 1.0, metres."""
+    max_delta_yaw_rad: float
+    """Rotation commanded by an action component of 1.0, radians."""
+
+    def step(self, action: np.ndarray) -> StepResult:
+        """Apply one ``(dx, dy, dz, dyaw, grip)`` action in [-1, 1] and wait for the next control tick."""
+        ...
+
+    def policy_observation(self) -> dict[str, np.ndarray]:
+        """The policy's observation now (the dict `step` returns).
+
+        ``wrist``/``front``/``side`` images, ``ee_pose``, ``gripper``, ``wrench``.
+        """
+        ...
+
+    def tcp_pose(self) -> np.ndarray:
+        """(4,) measured tool-centre-point x, y, z (m) and yaw (rad)."""
+        ...
+
+    def gripper_opening(self) -> float:
+        """Distance between the finger pads, metres."""
+        ...
+
+    def wrench(self) -> np.ndarray:
+        """(6,) wrist force (N) and torque (N m)."""
+        ...
+
+    def scene_images(self) -> SceneImages:
+        """The three Stage-1 images.
+
+        ``current`` is observed now (with depth and camera); ``goal`` and ``object`` are the task's.
+        """
+        ...
+
+    def camera_view(self, camera: str, size: tuple[int, int]) -> CameraView:
+        """One camera's RGB image, metric depth and model at ``size`` (e.g. the wrist camera close up)."""
+        ...
+
+    def snapshot(self, size: tuple[int, int]) -> np.ndarray:
+        """An RGB frame of the scene camera at ``size`` (for the episode video)."""
+        ...
+
+    def instruction(self) -> str:
+        """The task in words."""
+        ...
+
+    def object_labels(self) -> tuple[str, ...]:
+        """The names of the task's parts (what Stage 1 is asked to point at)."""
+        ...
+
+    def location_labels(self) -> tuple[str, ...]:
+        """The names of the places parts go (fixtures, then free table spots)."""
+        ...
+
+    def spot_labels(self) -> tuple[str, ...]:
+        """The locations that are free table spots (targets of ``place``)."""
+        ...
+
+    def stack_order(self) -> tuple[tuple[str, str], ...]:
+        """(lower part, the part on top of it) label pairs: the lower one goes onto that shaft first."""
+        ...
+
+    def cell(self) -> Cell:
+        """The cell's geometry: parts, shafts, table spots, heights, home, workspace (a cell file's data)."""
+        ...
+
+    def connect(self) -> None:
+        """Get ready to move (open the connection to the arm, home the gripper); idempotent."""
+        ...
+
+    def close(self) -> None:
+        """Release the robot (stop, disconnect); idempotent."""
+        ...
