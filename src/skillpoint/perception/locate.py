@@ -56,30 +56,50 @@ class SegmentConfig:
     """How `segment_locate` finds the objects of the current image in its depth.
 
     Attributes:
-        cell_m: side of a height-map cell, metres.
+        cell_m: side of a height-map cell, metres. The map only splits the scene into objects; each
+            object's point is then measured on the full-resolution pixels, so 2 mm cells cost nothing
+            in accuracy and a quarter of the work of 1 mm ones.
         floor_m: side of the square that the local floor is opened with: wider than the largest part
             (a 60 mm gear), narrower than the base plate, so parts stand out and the plate does not.
         raise_m: a cell is part of an object when it is this much above the local floor.
         top_band_m: the object's top surface is the part of it within this of its highest point (a
-            gear's hub top, a shaft's tip); its point is the centre of that top, unbiased by the sides
-            the camera sees.
+            gear's hub top, a shaft's tip).
+        wall_fraction: an object's axis is the centre of the circle through its outer wall, the points
+            between this fraction of its height below the top and the top band (a gear's hub, a
+            shaft's side): the camera sees only the near half of a top, whose centre is biased
+            towards it, but every visible piece of a round wall lies on the same circle.
+        min_area_m2: an object covers at least this much of the map (a shaft is ~60 mm^2).
+        min_width_m: and is at least this wide somewhere (a 9 mm shaft: yes; the strip the plate's
+            front face raises, or a lone cell: no).
         snap_px: how far (image pixels at 512 px wide, scaled) a marker may be from the object it is
             matched to; a marker farther than that from every object is located by its depth alone.
         max_height_m: points higher than this are not parts on the cell (the robot's own gripper,
             parked above the plate, and what it holds): they are left out of the height map, so the
             robot neither hides nor joins the parts below it.
+        fixture_radius_m: with the cell's fixtures given (`segment_locate`), a location marker is
+            matched only to an object centred within this of a fixture (a shaft, bare or with parts
+            on it), never to a part on the table.
+        area_m: (x_min, y_min, x_max, y_max) of the work area, world metres: points outside it (the
+            room beyond the table) are not mapped (the cell's table, when known).
     """
 
-    cell_m: float = 0.001
+    cell_m: float = 0.002
     floor_m: float = 0.07
     raise_m: float = 0.003
     top_band_m: float = 0.003
+    wall_fraction: float = 0.45
+    min_area_m2: float = 30e-6
+    min_width_m: float = 0.0025
     snap_px: float = 90.0
     max_height_m: float = 0.08
+    fixture_radius_m: float = 0.012
+    area_m: tuple[float, float, float, float] = (-1.0, -1.0, 1.0, 1.0)
 
     def __post_init__(self) -> None:
         if not (0 < self.cell_m <= 0.005 and self.floor_m > 0 and self.raise_m > 0 and self.snap_px > 0):
             raise ValueError(f"inconsistent segment settings: {self}")
+        if not 0.0 < self.wall_fraction < 1.0:
+            raise ValueError(f"wall_fraction must be in (0, 1), got {self.wall_fraction}")
 
 
 @dataclass(eq=False)
@@ -88,11 +108,16 @@ class SceneObjects:
 
     Attributes:
         pixels: object index -> (K, 2) pixel (u, v) coordinates that see it.
-        points: object index -> (3,) the centre of its top surface, world metres.
+        points: object index -> (3,) the centre of its top: its axis at its highest point, world metres.
+        radii: object index -> the radius of the disc with its footprint's area, metres (a gear's tip
+            radius, a shaft's radius; what tells the parts apart).
+        floors: object index -> the height of the surface it stands on, metres (table or plate).
     """
 
     pixels: list[np.ndarray] = field(default_factory=list)
     points: list[np.ndarray] = field(default_factory=list)
+    radii: list[float] = field(default_factory=list)
+    floors: list[float] = field(default_factory=list)
 
     def distances(self, u: float, v: float) -> np.ndarray:
         """(N,) pixel distance from (u, v) to the nearest pixel of each object."""
@@ -102,65 +127,144 @@ class SceneObjects:
 def find_objects(depth: np.ndarray, camera: CameraModel, config: SegmentConfig | None = None) -> SceneObjects:
     """The objects standing on the table or the plate, from one depth image (no colour, no simulator).
 
-    The pixels are back-projected into a top-down height map (1 mm cells, Transporter-style); the
-    floor under the parts is removed with a morphological opening wider than any part (a white
-    top-hat); connected raised cells are one object. An object's point is the centroid of the convex
-    hull of its top band (a gear's hub top, a shaft's tip: the hull fills what the camera cannot see
-    of it) at the band's height.
+    1. The pixels, one per map cell, are back-projected into a top-down height map (Transporter-style);
+       cells nobody sees take their nearest seen neighbour's height.
+    2. The floor under the parts is removed with a morphological opening wider than any part (a
+       white top-hat); connected raised cells are one object; specks and thin strips are dropped.
+    3. Each object is measured on its full-resolution points: its top is the 98th percentile of their
+       height, its axis the centre of the circle fitted to its outer wall (`SegmentConfig.wall_fraction`;
+       the centroid of the hull of its top band when the wall shows too few points), its radius that
+       of the disc with the area of its footprint (the unseen cells the map filled included).
     """
     from scipy import ndimage
-    from scipy.spatial import ConvexHull, QhullError
 
     cfg = config or SegmentConfig()
     h, w = depth.shape
-    vv, uu = np.mgrid[:h, :w]
-    d = depth.ravel()
-    ok = np.isfinite(d) & (d > 0) & (d < 10.0)
-    uv = np.stack([uu.ravel()[ok], vv.ravel()[ok]], axis=1).astype(np.float64)  # (N, 2)
-    pts = camera.pixel_to_world(uv, d[ok])  # (N, 3) world points
-    near = (np.abs(pts[:, 0]) < 1.0) & (np.abs(pts[:, 1]) < 1.0)
-    near &= (pts[:, 2] > -0.2) & (pts[:, 2] <= cfg.max_height_m)
-    uv, pts = uv[near], pts[near]
-    if len(pts) == 0:
+    valid = np.isfinite(depth) & (depth > 0) & (depth < 10.0)
+    if not valid.any():
         return SceneObjects()
-    origin = pts[:, :2].min(axis=0) - cfg.floor_m
+    # about one pixel per map cell: the pixel footprint at the median depth
+    stride = max(1, int(cfg.cell_m * camera.focal_px / float(np.median(depth[valid]))))
+    uv, pts = _back_project(depth, camera, cfg, (slice(0, h, stride), slice(0, w, stride)))
+    out = SceneObjects()
+    if len(pts) == 0:
+        return out
+    pad = round(cfg.floor_m / cfg.cell_m)
+    origin = pts[:, :2].min(axis=0) - pad * cfg.cell_m
     ij = np.floor((pts[:, :2] - origin) / cfg.cell_m).astype(int)  # (N, 2) height-map cells
-    shape = tuple(ij.max(axis=0) + 1 + round(cfg.floor_m / cfg.cell_m))
+    shape = tuple(ij.max(axis=0) + 1 + pad)
     height = np.full(shape, -np.inf)
-    np.maximum.at(height, (ij[:, 0], ij[:, 1]), pts[:, 2])  # the top surface per cell
+    order = np.argsort(pts[:, 2])  # written lowest first: each cell keeps its highest point
+    height[ij[order, 0], ij[order, 1]] = pts[order, 2]  # the top surface per cell
     seen = np.isfinite(height)
-    # cells nobody sees (behind a part, off the image) take their nearest seen cell's height
     nearest = ndimage.distance_transform_edt(~seen, return_distances=False, return_indices=True)
     filled = height[tuple(nearest)]
     k = max(3, round(cfg.floor_m / cfg.cell_m))
     floor = ndimage.grey_opening(filled, size=(k, k))  # the table or plate under the parts
-    raised = seen & (filled - floor > cfg.raise_m)
-    # a part's own hub can hide a strip of its disc: close small gaps before splitting into objects
-    joined = ndimage.binary_closing(raised, structure=np.ones((5, 5))) | raised
-    labels, count = ndimage.label(joined, structure=np.ones((3, 3)))
-    # the plate's front face, seen edge-on, raises a strip a cell or two wide in front of it; every
-    # part holds a 5 mm square (a shaft is 9 mm across), so an object without one is dropped
-    solid = ndimage.binary_erosion(joined, structure=np.ones((5, 5)))
-    keep = np.zeros(count + 1, bool)
-    keep[np.unique(labels[solid])] = True
-    pixel_label = np.where(raised[ij[:, 0], ij[:, 1]], labels[ij[:, 0], ij[:, 1]], 0)  # (N,)
-    out = SceneObjects()
-    for obj in range(1, count + 1):
-        region = (labels == obj) & raised
-        mine = pixel_label == obj
-        if not keep[obj] or region.sum() < 4 or not mine.any():
+    up = filled - floor > cfg.raise_m  # seen or filled from a seen neighbour
+    raised = seen & up
+    joined = ndimage.binary_closing(raised, structure=np.ones((3, 3))) | raised
+    labels, _ = ndimage.label(joined, structure=np.ones((3, 3)))
+    cell_label = np.where(raised, labels, 0)
+    point_label = cell_label[ij[:, 0], ij[:, 1]]  # (N,)
+    for obj, box in enumerate(ndimage.find_objects(labels), 1):
+        region = labels[box] == obj
+        if region.sum() * cfg.cell_m**2 < cfg.min_area_m2:
             continue
-        top = float(np.percentile(height[region], 98))
-        band = np.argwhere(region & (height >= top - cfg.top_band_m)) + 0.5  # (K, 2) cell centres
+        width = 2 * ndimage.distance_transform_edt(np.pad(region, 1)).max() * cfg.cell_m
+        mine = point_label == obj
+        if width < cfg.min_width_m or not mine.any():
+            continue
+        # the full-resolution pixels of the object's image box that fall in its cells
+        lo = np.maximum(uv[mine].min(axis=0) - stride, 0).astype(int)
+        hi = np.minimum(uv[mine].max(axis=0) + stride + 1, (w, h)).astype(int)
+        buv, bpts = _back_project(depth, camera, cfg, (slice(lo[1], hi[1]), slice(lo[0], hi[0])))
+        bij = np.floor((bpts[:, :2] - origin) / cfg.cell_m).astype(int)
+        inside = (bij >= 0).all(axis=1) & (bij < shape).all(axis=1)
+        bij = np.clip(bij, 0, np.array(shape) - 1)
+        sel = inside & (cell_label[bij[:, 0], bij[:, 1]] == obj)
+        sel &= bpts[:, 2] - floor[bij[:, 0], bij[:, 1]] > cfg.raise_m
+        if sel.sum() < 3:
+            continue
+        xyz = bpts[sel]
+        ground = float(np.median(floor[box][region]))
+        out.pixels.append(buv[sel])
+        out.points.append(_axis_top(xyz, ground, cfg))
+        out.radii.append(float(np.sqrt((region & up[box]).sum() / np.pi)) * cfg.cell_m)
+        out.floors.append(ground)
+    return out
+
+
+_RAYS: dict[tuple, np.ndarray] = {}
+"""Camera -> (H, W, 3) world-frame ray of each pixel per metre of planar depth (computed once)."""
+
+
+def _rays(camera: CameraModel) -> np.ndarray:
+    key = (camera.width, camera.height, camera.fovy_deg, camera.position.tobytes(), camera.rotation.tobytes())
+    rays = _RAYS.get(key)
+    if rays is None:
+        if len(_RAYS) > 16:
+            _RAYS.clear()
+        vv, uu = np.mgrid[: camera.height, : camera.width]
+        uv = np.stack([uu.ravel(), vv.ravel()], axis=1).astype(np.float64)
+        rays = (camera.pixel_to_world(uv, 1.0) - camera.position).reshape(camera.height, camera.width, 3)
+        _RAYS[key] = rays
+    return rays
+
+
+def _back_project(
+    depth: np.ndarray, camera: CameraModel, cfg: SegmentConfig, window: tuple[slice, slice]
+) -> tuple[np.ndarray, np.ndarray]:
+    """The valid pixels of ``depth[window]`` (strided) and their world points, below the height cap."""
+    rows, cols = window
+    vv, uu = np.mgrid[rows, cols]
+    d = depth[rows, cols].ravel()
+    ok = np.isfinite(d) & (d > 0) & (d < 10.0)
+    uv = np.stack([uu.ravel()[ok], vv.ravel()[ok]], axis=1).astype(np.float64)  # (N, 2)
+    # planar depth scales the pixel's ray (the point at unit depth): world = centre + d * ray
+    pts = camera.position + d[ok, None] * _rays(camera)[rows, cols].reshape(-1, 3)[ok]  # (N, 3)
+    x0, y0, x1, y1 = cfg.area_m
+    near = (pts[:, 0] > x0) & (pts[:, 0] < x1) & (pts[:, 1] > y0) & (pts[:, 1] < y1)
+    near &= (pts[:, 2] > -0.2) & (pts[:, 2] <= cfg.max_height_m)
+    return uv[near], pts[near]
+
+
+def _axis_top(xyz: np.ndarray, ground: float, cfg: SegmentConfig) -> np.ndarray:
+    """(3,) an object's axis at its top, from its (K, 3) points (see `find_objects`)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    z = xyz[:, 2]
+    top = float(np.percentile(z, 98))
+    band = xyz[z >= top - cfg.top_band_m, :2]  # (B, 2)
+    rough = (band.min(axis=0) + band.max(axis=0)) / 2  # the top's box centre: which wall is the outer one
+    wall = xyz[(z > top - cfg.wall_fraction * (top - ground)) & (z < top - cfg.top_band_m), :2]
+    reach = np.linalg.norm(band - rough, axis=1).max()
+    wall = wall[np.linalg.norm(wall - rough, axis=1) >= 0.75 * reach]  # the outer wall, not a bore's
+    centre = _fit_circle(wall)
+    if centre is None or np.linalg.norm(centre - rough) > 0.006:
         try:
             hull = ConvexHull(band)
             centre = _polygon_centroid(band[hull.vertices])
-        except (QhullError, ValueError):  # a band of one row or column of cells
+        except (QhullError, ValueError):  # a band of one row or column of points
             centre = band.mean(axis=0)
-        xy = origin + centre * cfg.cell_m
-        out.pixels.append(uv[mine])
-        out.points.append(np.array([xy[0], xy[1], top]))
-    return out
+    return np.array([centre[0], centre[1], top])
+
+
+def _fit_circle(xy: np.ndarray, max_residual_m: float = 0.0008) -> np.ndarray | None:
+    """The centre of the circle through (K, 2) points (algebraic least squares); None if not one."""
+    if len(xy) < 6:
+        return None
+    a = np.stack([xy[:, 0], xy[:, 1], np.ones(len(xy))], axis=1)  # x^2 + y^2 = 2cx x + 2cy y + c
+    sol, *_ = np.linalg.lstsq(a, (xy**2).sum(axis=1), rcond=None)
+    centre = sol[:2] / 2
+    r2 = sol[2] + (centre**2).sum()
+    if r2 <= 0:
+        return None
+    radius = float(np.sqrt(r2))
+    residual = np.abs(np.linalg.norm(xy - centre, axis=1) - radius)
+    if not 0.002 < radius < 0.04 or np.median(residual) > max_residual_m:
+        return None
+    return centre
 
 
 def match_markers(markers: list[Marker], objects: SceneObjects, max_px: float) -> dict[int, int]:
