@@ -88,6 +88,22 @@ def test_bench_execute_and_collect_on_a_local_ray_give_the_serial_results(tmp_pa
     assert _files(tmp_path / "ray.zarr") == _files(tmp_path / "serial.zarr")
 
 
+@pytest.mark.slow
+def test_gear_3_with_disturbances_on_two_reused_workers_logs_what_a_serial_run_logs(tmp_path):
+    """Six gear-3 episodes, one disturbance each, 8 px pointing error, on two workers: each worker
+    runs three episodes in the same env, runner and skills (`bench.execute._RUNNERS`), so state left
+    by one episode (the disturbance schedule's draws, the noise's call count, torch's RNG, a settled
+    physics state) would show in the next one's record. Slow: 6.5 minutes on a shared 2-core machine."""
+    config = ExecuteConfig(task="gear-3", episodes=6, scene_size=96, disturb=1, noises=("8",))
+    run_execute(config, tmp_path / "serial")
+    serial = _episodes(tmp_path / "serial")
+    notes = [r["disturbances"] for r in serial.values()]
+    assert len(serial) == 6 and all(len(n) == 1 for n in notes)
+    assert len({n[0] for n in notes}) == 6  # six different disturbances: a record on the wrong seed shows
+    run_execute(config, tmp_path / "parallel", workers=2)
+    assert _episodes(tmp_path / "parallel") == serial
+
+
 DIED = "its worker process died twice (killed, or out of memory); recorded as failed"
 
 
