@@ -29,13 +29,16 @@ class PartGeometry:
         label: the name the pointer is asked for (``"large gear"``).
         radius_m: outer radius seen from above (a gear's tooth tips, a ring's outer wall).
         height_m: bottom face to top face.
-        hub_radius_m: radius where the fingers close on it.
+        hub_radius_m: radius where the fingers close on it (a gear's hub).
+        rim_height_m: how tall it is beyond its hub, bottom face to the top of its rim (a gear's toothed
+            disc); 0: as tall as ``height_m`` everywhere (a plain ring).
     """
 
     label: str
     radius_m: float
     height_m: float
     hub_radius_m: float
+    rim_height_m: float = 0.0
 
     def __post_init__(self) -> None:
         if not (0 < self.hub_radius_m <= self.radius_m < 0.5 and 0 < self.height_m < 0.5):
@@ -43,6 +46,15 @@ class PartGeometry:
                 f"part {self.label!r}: need 0 < hub_radius_m <= radius_m < 0.5 and 0 < height_m < 0.5, "
                 f"got {self.hub_radius_m}, {self.radius_m}, {self.height_m}"
             )
+        if not 0 <= self.rim_height_m <= self.height_m:
+            raise ConfigError(
+                f"part {self.label!r}: rim_height_m must be in [0, height_m], got {self.rim_height_m}"
+            )
+
+    @property
+    def stepped(self) -> bool:
+        """A rim lower than its hub (a gear): its bottom is read from the rim's height."""
+        return 0 < self.rim_height_m < self.height_m and self.hub_radius_m < self.radius_m
 
 
 @dataclass(frozen=True)

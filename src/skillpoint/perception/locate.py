@@ -112,12 +112,14 @@ class SceneObjects:
         radii: object index -> the radius of the disc with its footprint's area, metres (a gear's tip
             radius, a shaft's radius; what tells the parts apart).
         floors: object index -> the height of the surface it stands on, metres (table or plate).
+        clouds: object index -> (K, 3) its full-resolution world points, metres.
     """
 
     pixels: list[np.ndarray] = field(default_factory=list)
     points: list[np.ndarray] = field(default_factory=list)
     radii: list[float] = field(default_factory=list)
     floors: list[float] = field(default_factory=list)
+    clouds: list[np.ndarray] = field(default_factory=list)
 
     def distances(self, u: float, v: float) -> np.ndarray:
         """(N,) pixel distance from (u, v) to the nearest pixel of each object."""
@@ -167,6 +169,10 @@ def find_objects(depth: np.ndarray, camera: CameraModel, config: SegmentConfig |
     labels, _ = ndimage.label(joined, structure=np.ones((3, 3)))
     cell_label = np.where(raised, labels, 0)
     point_label = cell_label[ij[:, 0], ij[:, 1]]  # (N,)
+    # a footprint's area counts the raised cells nobody saw (behind its hub, in its shadow): each goes
+    # to the object nearest it, within 5 cells
+    distance, nearest_obj = ndimage.distance_transform_edt(labels == 0, return_indices=True)
+    footprint = np.where(up & (distance <= 5), labels[tuple(nearest_obj)], 0)
     for obj, box in enumerate(ndimage.find_objects(labels), 1):
         region = labels[box] == obj
         if region.sum() * cfg.cell_m**2 < cfg.min_area_m2:
@@ -190,8 +196,9 @@ def find_objects(depth: np.ndarray, camera: CameraModel, config: SegmentConfig |
         ground = float(np.median(floor[box][region]))
         out.pixels.append(buv[sel])
         out.points.append(_axis_top(xyz, ground, cfg))
-        out.radii.append(float(np.sqrt((region & up[box]).sum() / np.pi)) * cfg.cell_m)
+        out.radii.append(float(np.sqrt((footprint == obj).sum() / np.pi)) * cfg.cell_m)
         out.floors.append(ground)
+        out.clouds.append(xyz)
     return out
 
 

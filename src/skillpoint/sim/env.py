@@ -652,7 +652,11 @@ class GearAssemblyEnv(gym.Env):
 
         parts = {
             C.PARTS[k].label: PartGeometry(
-                C.PARTS[k].label, C.PARTS[k].tip_radius, C.PARTS[k].height, C.HUB_RADIUS
+                C.PARTS[k].label,
+                C.PARTS[k].tip_radius,
+                C.PARTS[k].height,
+                C.HUB_RADIUS,
+                rim_height_m=C.GEAR_THICKNESS if C.PARTS[k].teeth else 0.0,
             )
             for k in self.task.gears
         }
