@@ -119,9 +119,9 @@ def test_an_unstable_candidate_is_skipped_counted_and_logged_and_the_collection_
 
 
 def test_the_cli_counts_the_candidates_passed_over(tmp_path, monkeypatch):
-    import skillpoint.data.collect as module
     from typer.testing import CliRunner
 
+    import skillpoint.data.collect as module
     from skillpoint.cli import app
 
     def fake_collect(out, config, on_episode=None, workers=1, ray=None, on_skip=None):
