@@ -112,7 +112,9 @@ def test_out_of_workspace_target_is_refused_and_not_driven_to(env):
 def test_invalid_decisions_are_recorded_and_the_loop_goes_on(env):
     pointer, _, locate = sim_stages(env)
     reasoner = ScriptedReasoner([DecisionError("skill 'grab' is not a primitive", attempts=("{bad}",))])
-    result = AssemblyAgent(env, pointer, reasoner, {}, locate=locate).run()
+    # the scripted reasoner's closing done is taken as it is (confirming it is tested below)
+    config = AgentConfig(confirm_done=False)
+    result = AssemblyAgent(env, pointer, reasoner, {}, config, locate=locate).run()
     assert [s.outcome for s in result.steps] == ["invalid", "skipped"]
     assert reasoner.contexts[1].history[0].outcome == "invalid"
 
@@ -141,7 +143,8 @@ def test_a_different_invalid_decision_resets_the_count(env):
     pointer, _, locate = sim_stages(env)
     a, b = DecisionError("answer A is wrong"), DecisionError("answer B is wrong")
     reasoner = ScriptedReasoner([a, b, a, b, ("done", None, None)])
-    result = AssemblyAgent(env, pointer, reasoner, {}, locate=locate).run()
+    config = AgentConfig(confirm_done=False)
+    result = AssemblyAgent(env, pointer, reasoner, {}, config, locate=locate).run()
     assert [s.outcome for s in result.steps] == ["invalid"] * 4 + ["skipped"]
     assert result.ended_by == "done"
 
@@ -258,3 +261,16 @@ def test_the_loop_puts_the_spacer_ring_on_before_its_gear_and_finishes_the_stack
         "large gear": True,
         "spacer ring": True,
     }
+
+
+def test_a_done_the_observations_do_not_agree_with_is_refused_and_says_what_is_not_assembled(env):
+    """The reasoner says done on the untouched cell: the observed judge sees the medium gear on the
+    table, not on its goal shaft; done is refused twice (then init), and a third time the loop is stuck."""
+    pointer, _, locate = sim_stages(env)
+    reasoner = ScriptedReasoner([("done", None, None)] * 5)
+    result = AssemblyAgent(env, pointer, reasoner, {}, locate=locate).run()
+    assert [s.outcome for s in result.steps] == ["invalid"] * 3 and result.ended_by == "stuck"
+    first = result.steps[0].error
+    assert first.startswith("done refused: the observations disagree")
+    assert "the medium gear on the table (flat) (goal: the middle shaft)" in first
+    assert not result.success and result.judged == {"observed": False}

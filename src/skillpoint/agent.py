@@ -1,24 +1,27 @@
 """The assembly loop (the paper's Algorithm 1).
 
-``init``, then per iteration: observe the three images -> Stage 1 (pointer) -> marking -> Stage 2
-(reasoner) -> locate the chosen marker in 3-D -> Move there with the skill's z-offset -> run the skill
--> judge its outcome -> record. The loop ends when the reasoner says ``done``, the iteration budget is
-spent, or it is stuck. A failed skill, an invalid decision or a refused target is recorded and shown to
-the reasoner in the history, so it can re-plan. The same invalid decision twice in a row is not
-retried as it is: the robot goes back to ``init`` (which opens the gripper) and looks again; a third
-time ends the episode as ``stuck`` with the reason. Everything an iteration produced goes to the
-`Recorder` as soon as it exists, so a run that fails half-way still leaves its trace.
+``init``, then per iteration: observe the three images -> Stage 1 (pointer) -> the identity check ->
+marking -> Stage 2 (reasoner) -> locate the chosen marker in 3-D -> Move there with the skill's
+z-offset -> run the skill -> judge its outcome from what the robot observes -> record. The loop ends
+when the reasoner says ``done`` and the observations agree, the iteration budget is spent, or it is
+stuck. A failed skill, an invalid decision, a refused ``done`` or a refused target is recorded and
+shown to the reasoner in the history, so it can re-plan. The same invalid decision twice in a row is
+not retried as it is: the robot goes back to ``init`` (which opens the gripper) and looks again; a
+third time ends the episode as ``stuck`` with the reason. Everything an iteration produced goes to
+the `Recorder` as soon as it exists, so a run that fails half-way still leaves its trace.
 
-The agent touches the world only through `skillpoint.robot.Robot`. Whether a skill worked, and what
-the gripper holds afterwards, comes from a `Judge` (in simulation the simulator's success checks,
-`skillpoint.skills.outcome.SimJudge`): the agent's ``holding`` is the judge's answer, so the agent,
-the reasoners' context and the ground-truth reasoner share one truth.
+The agent touches the world only through `skillpoint.robot.Robot`, and its geometry only through
+the robot's `skillpoint.cell.Cell`. Whether a skill worked, what the gripper holds afterwards and
+whether the task is done comes from a `Judge`: by default the `ObservedJudge`, which reads the finger
+opening and the depth image before and after against the cell's part table. Other judges may
+witness (`witnesses`: in simulation the simulator's `SimJudge`): their answers are recorded beside
+the decision judge's, never used to decide, and one of them may score the episode (``scorer``).
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol
@@ -28,13 +31,15 @@ import numpy as np
 from skillpoint.control import CLOSE, OPEN, StepCallback, drive, hold, move_to
 from skillpoint.errors import BackendUnavailableError, DecisionError, SkillpointError, WorkspaceError
 from skillpoint.perception import mark
+from skillpoint.perception.identity import IdentityCheck, check_identity
 from skillpoint.perception.locate import LocateFn, depth_locate, segment_locate
 from skillpoint.perception.pointing import Pointer
 from skillpoint.reasoning import Reasoner, render_prompt
+from skillpoint.reasoning.rule import match
 from skillpoint.robot import Robot
-from skillpoint.sim import constants as C
-from skillpoint.skills.base import Skill, SkillOutcome
+from skillpoint.skills.base import Evidence, Skill, SkillOutcome
 from skillpoint.skills.move import approach_pose, move
+from skillpoint.skills.observed import ObservedJudge
 from skillpoint.types import (
     Decision,
     DecisionContext,
@@ -60,12 +65,19 @@ class AgentConfig:
         depth_window_px: half-size of the window in which the marker's surface depth is read.
         max_repeats: the same invalid decision this many times in a row sends the robot back to
             ``init`` to look again; once more after that ends the episode as ``stuck``.
+        check_identity: check every Stage-1 point on an image with depth against the object it lands
+            on (`skillpoint.perception.identity`): a point on another part is moved to the named one,
+            or dropped when that part is not seen.
+        confirm_done: accept ``done`` only when the judge sees every part at its goal; otherwise the
+            answer is refused (an invalid decision that says what is not assembled).
     """
 
     max_iterations: int = 12
     park_before_observe: bool = True
     depth_window_px: int = 6
     max_repeats: int = 2
+    check_identity: bool = True
+    confirm_done: bool = True
 
     def __post_init__(self) -> None:
         if not 1 <= self.max_iterations <= 200:
@@ -77,16 +89,29 @@ class AgentConfig:
 
 
 class Judge(Protocol):
-    """Says whether a skill worked and what the gripper holds (`skillpoint.skills.outcome.SimJudge`)."""
+    """Says whether a skill worked, what the gripper holds, and whether the task is done.
+
+    `skillpoint.skills.observed.ObservedJudge` (the robot's observations) and
+    `skillpoint.skills.outcome.SimJudge` (the simulator's truth, a witness and scorer) are the two.
+    """
+
+    name: str
 
     def skill_outcome(
-        self, skill: str, intended: str | None, held_before: str | None, target: str | None = None
+        self,
+        skill: str,
+        intended: str | None,
+        held_before: str | None,
+        target: str | None,
+        evidence: Evidence,
     ) -> SkillOutcome:
         """The outcome of ``skill`` meant to act on ``intended`` (at ``target``), holding ``held_before``."""
         ...
 
-    def task_status(self) -> tuple[bool, dict[str, bool]]:
-        """(task success, part label -> at its goal) now."""
+    def task_status(
+        self, images: SceneImages, markers: Mapping[str, str] | None = None
+    ) -> tuple[bool, dict[str, bool]]:
+        """(task success, part label -> at its goal) now; ``markers``: the goal markers' shafts."""
         ...
 
 
@@ -97,13 +122,16 @@ class IterationTrace:
     Attributes:
         iteration: 0-based index.
         images: the raw Stage-1 images.
-        pointing: Stage 1's result.
+        pointing: Stage 1's result, after the identity check.
+        identity: what the identity check changed (moved or dropped points).
         scene: the marked scene.
         prompt: the Stage-2 prompt (the one sent, for a model reasoner; else the one it would get).
         decision: Stage 2's answer (None when it failed).
         attempts: raw model texts of a failed decision.
         failed_calls: the model calls of a failed decision.
         event: what the world did to the scene before this iteration (a disturbance), if anything.
+        judges: each judge's outcome of the skill (the decision judge first, then the witnesses).
+        seen: what the decision judge saw after the skill (the observed cell, in words).
         record: the step record (outcome, target, timings, tokens).
         trajectory: (T, 4) tool-centre-point poses during Move and the skill.
     """
@@ -111,12 +139,15 @@ class IterationTrace:
     iteration: int
     images: SceneImages | None = None
     pointing: PointingResult | None = None
+    identity: tuple[IdentityCheck, ...] = ()
     scene: MarkedScene | None = None
     prompt: str = ""
     decision: Decision | None = None
     attempts: tuple[str, ...] = ()
     failed_calls: tuple[ModelCall, ...] = ()
     event: str | None = None
+    judges: dict[str, SkillOutcome] = field(default_factory=dict)
+    seen: str = ""
     record: StepRecord | None = None
     trajectory: list[np.ndarray] = field(default_factory=list)
 
@@ -152,18 +183,17 @@ def _tokens(calls: tuple[ModelCall, ...]) -> dict[str, int]:
     return out
 
 
-@contextmanager
-def _timed(timings: dict[str, float], stage: str) -> Iterator[None]:
-    """Add the wall time of the ``with`` block to ``timings[stage]``."""
-    t = time.perf_counter()
-    try:
-        yield
-    finally:
-        timings[stage] = timings.get(stage, 0.0) + time.perf_counter() - t
+def _outcome_dict(outcome: SkillOutcome) -> dict[str, Any]:
+    return {
+        "success": outcome.success,
+        "note": outcome.note,
+        "holding": outcome.holding,
+        "location": outcome.location,
+    }
 
 
 class _Iteration:
-    """One iteration's bookkeeping: its trace, timings, and the labels its decision names."""
+    """One iteration's trace and bookkeeping: timings, and the labels its decision names."""
 
     def __init__(self, index: int) -> None:
         self.trace = IterationTrace(index)
@@ -171,6 +201,59 @@ class _Iteration:
         self.object_label: str | None = None
         self.target_label: str | None = None
         self.skill = "(invalid)"
+
+    @contextmanager
+    def timed(self, stage: str) -> Iterator[None]:
+        """Add the wall time of the ``with`` block to this iteration's ``stage``."""
+        t = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.timings[stage] = self.timings.get(stage, 0.0) + time.perf_counter() - t
+
+    def decided(self, decision: Decision, scene: MarkedScene) -> None:
+        """Record Stage 2's answer and the labels of the markers it names."""
+        self.trace.decision = decision
+        self.skill = decision.skill
+        if decision.object_id is not None:
+            self.object_label = scene.marker(decision.object_id).label
+        if decision.target_id is not None:
+            self.target_label = scene.marker(decision.target_id).label
+
+    def failed_decision(self, exc: DecisionError, scene: MarkedScene, context: DecisionContext) -> None:
+        """Record a reasoner that gave no valid answer (its attempts and calls)."""
+        self.trace.attempts, self.trace.failed_calls = exc.attempts, tuple(exc.calls)
+        self.trace.prompt = exc.calls[0].prompt if exc.calls else render_prompt(scene, context)
+
+    def record(
+        self,
+        outcome: Outcome,
+        note: str,
+        point: np.ndarray | None,
+        location: str | None,
+    ) -> tuple[HistoryEntry, StepRecord]:
+        """The history entry and step record this iteration ends with."""
+        trace = self.trace
+        error = None if outcome in ("success", "skipped") else (note or None)
+        entry = HistoryEntry(
+            trace.iteration, self.skill, self.object_label, self.target_label, outcome, note, location
+        )
+        calls = trace.calls()
+        record = StepRecord(
+            iteration=trace.iteration,
+            decision=trace.decision,
+            object_label=self.object_label,
+            target_label=self.target_label,
+            target_world=None if point is None else np.asarray(point, float),
+            outcome=outcome,
+            error=error,
+            timings_s=dict(self.timings),
+            tokens=_tokens((*calls["pointing"], *calls["reasoning"])),
+            judges={name: _outcome_dict(o) for name, o in trace.judges.items()},
+            identity=tuple(c.to_dict() for c in trace.identity),
+        )
+        trace.record = record
+        return entry, record
 
 
 class AssemblyAgent:
@@ -183,11 +266,14 @@ class AssemblyAgent:
         skills: primitive name -> skill (``pick``, ``place``, ``insert``).
         config: loop settings.
         locate: marker -> world point of the part or shaft a pick or insert acts on; defaults to the
-            object the marker lands on in the depth image (`skillpoint.perception.locate.segment_locate`).
-            A place target (a free surface point) is located by its depth alone.
+            object the marker lands on in the depth image (`skillpoint.perception.locate.segment_locate`,
+            with the cell's fixtures). A place target (a free surface point) is located by its depth.
         recorder: receives every artefact as it is produced.
-        judge: skill outcomes and task status; None: the simulator's checks (the robot must be the
-            simulator then).
+        judge: decides skill outcomes, holding and ``done``; None: the `ObservedJudge` of the robot's cell.
+        witnesses: judges whose answers are recorded beside the decision judge's, per skill and at the
+            end (in simulation the simulator's `SimJudge`); they never decide.
+        scorer: the judge whose final task status is the episode's ``success`` (None: ``judge``); the
+            benches score with the simulator's.
         events: called with the iteration index before each iteration; may change the world (a
             disturbance: a seated gear knocked off) and returns what it did, which goes to the trace
             (not to the reasoner: the loop has to notice it from the images).
@@ -203,24 +289,29 @@ class AssemblyAgent:
         locate: LocateFn | None = None,
         recorder: Recorder | None = None,
         judge: Judge | None = None,
+        witnesses: Sequence[Judge] = (),
+        scorer: Judge | None = None,
         events: Callable[[int], str | None] | None = None,
     ) -> None:
-        from skillpoint.skills.outcome import sim_judge
-
         self.robot = robot
+        self.cell = robot.cell()
         self.pointer = pointer
         self.reasoner = reasoner
         self.skills = skills
         self.config = config or AgentConfig()
-        self.locate = locate or segment_locate(window_px=self.config.depth_window_px)
+        self.locate = locate or segment_locate(window_px=self.config.depth_window_px, cell=self.cell)
         self._surface = depth_locate(self.config.depth_window_px)
         self.recorder = recorder
-        self.judge = judge or sim_judge(robot)
+        self.judge: Judge = judge or ObservedJudge(self.cell)
+        self.witnesses = tuple(witnesses)
+        self.scorer = scorer or self.judge
+        self._observer = self.judge if isinstance(self.judge, ObservedJudge) else ObservedJudge(self.cell)
         self.events = events
         self.history: list[HistoryEntry] = []
         self.holding: str | None = None
         self._steps: list[StepRecord] = []
         self._invalid_streak: tuple[str, int] = ("", 0)  # the latest invalid note, times in a row
+        self._last_scene: MarkedScene | None = None
 
     # ------------------------------------------------------------------ motions
     def _on_step(self, trace: IterationTrace | None) -> StepCallback | None:
@@ -238,16 +329,21 @@ class AssemblyAgent:
     def _grip(self) -> float:
         return CLOSE if self.holding is not None else OPEN
 
+    def _home(self) -> np.ndarray:
+        return np.asarray(self.cell.home_pose, float)
+
     def _init(self, trace: IterationTrace | None) -> None:
         """``init``: open the gripper and go home; nothing is held afterwards."""
         drive(self.robot, hold(4, OPEN), self._on_step(trace))
-        drive(self.robot, move_to(self.robot, np.asarray(C.HOME_POSE), OPEN), self._on_step(trace))
+        drive(self.robot, move_to(self.robot, self._home(), OPEN, self.cell.travel_z_m), self._on_step(trace))
         self.holding = None
 
-    def _park(self, trace: IterationTrace) -> None:
-        home = np.asarray(C.HOME_POSE)
-        if np.linalg.norm(self.robot.tcp_pose()[:3] - home[:3]) > 0.01:
-            drive(self.robot, move_to(self.robot, home, self._grip()), self._on_step(trace))
+    def _park(self, trace: IterationTrace, grip: float | None = None) -> None:
+        """Out of the camera's view (home), keeping what is held (``grip``: the command to keep)."""
+        home = self._home()
+        if self.config.park_before_observe and np.linalg.norm(self.robot.tcp_pose()[:3] - home[:3]) > 0.01:
+            grip = self._grip() if grip is None else grip
+            drive(self.robot, move_to(self.robot, home, grip, self.cell.travel_z_m), self._on_step(trace))
 
     # ------------------------------------------------------------------ loop
     def run(self) -> EpisodeResult:
@@ -276,13 +372,28 @@ class AssemblyAgent:
             if ended is not None:
                 ended_by = ended
                 break
-        success, parts = self.judge.task_status()
-        result = EpisodeResult(
-            success=success, steps=tuple(self._steps), ended_by=ended_by, part_status=parts
-        )
+        result = self._result(ended_by)
         if self.recorder is not None:
             self.recorder.on_end(result)
         return result
+
+    def _result(self, ended_by: Literal["done", "budget", "error", "stuck"]) -> EpisodeResult:
+        """Every judge's final task status; the scorer's is the episode's success."""
+        final = self.robot.scene_images()
+        markers = self._goal_markers()
+        judged = {}
+        for judge in (self.judge, *self.witnesses):
+            if judge.name not in judged:
+                judged[judge.name] = judge.task_status(final, markers)
+        success, parts = judged.get(self.scorer.name) or self.scorer.task_status(final, markers)
+        return EpisodeResult(
+            success=success,
+            steps=tuple(self._steps),
+            ended_by=ended_by,
+            part_status=parts,
+            judged={name: ok for name, (ok, _) in judged.items()},
+            scored_by=self.scorer.name,
+        )
 
     def _context(self) -> DecisionContext:
         return DecisionContext(
@@ -303,66 +414,39 @@ class AssemblyAgent:
         point: np.ndarray | None = None,
         location: str | None = None,
     ) -> None:
-        """Write the iteration's history entry and step record, and hand its trace to the recorder."""
-        trace = step.trace
+        """End the iteration: its history entry and step record, and its trace to the recorder."""
         if outcome != "invalid":
             self._invalid_streak = ("", 0)
-        error = None if outcome in ("success", "skipped") else (note or None)
-        self.history.append(
-            HistoryEntry(
-                trace.iteration, step.skill, step.object_label, step.target_label, outcome, note, location
-            )
-        )
-        calls = trace.calls()
-        record = StepRecord(
-            iteration=trace.iteration,
-            decision=trace.decision,
-            object_label=step.object_label,
-            target_label=step.target_label,
-            target_world=None if point is None else np.asarray(point, float),
-            outcome=outcome,
-            error=error,
-            timings_s=dict(step.timings),
-            tokens=_tokens((*calls["pointing"], *calls["reasoning"])),
-        )
-        trace.record = record
+        entry, record = step.record(outcome, note, point, location)
+        self.history.append(entry)
         self._steps.append(record)
         if self.recorder is not None:
-            self.recorder.on_iteration(trace)
+            self.recorder.on_iteration(step.trace)
 
     def _iteration(self, step: _Iteration) -> Literal["done", "stuck"] | None:
-        """One iteration; returns how the episode ended, or None to go on."""
-        trace, timings = step.trace, step.timings
-        with _timed(timings, "observe"):
-            if self.config.park_before_observe:
-                self._park(trace)
-            images = trace.images = self.robot.scene_images()
-        context = self._context()
-        with _timed(timings, "pointing"):
-            trace.pointing = self.pointer.point(images, context.objects, context.locations)
-        with _timed(timings, "marking"):
-            scene = trace.scene = mark(images, trace.pointing, context.objects, context.locations)
-
+        """One iteration of Algorithm 1; returns how the episode ended, or None to go on."""
+        trace, context = step.trace, self._context()
+        images = self._observe(step)  # I_object, I_current, I_goal (+ depth)
+        with step.timed("pointing"):  # Stage 1
+            points = trace.pointing = self.pointer.point(images, context.objects, context.locations)
+        if self.config.check_identity:  # the names checked against what the depth shows
+            with step.timed("identity"):
+                points = trace.pointing = self._check_identity(step, images, points)
+        with step.timed("marking"):
+            scene = trace.scene = self._last_scene = mark(images, points, context.objects, context.locations)
         try:
-            with _timed(timings, "reasoning"):
+            with step.timed("reasoning"):  # Stage 2
                 decision = self.reasoner.decide(scene, context)
         except DecisionError as exc:
-            trace.attempts, trace.failed_calls = exc.attempts, tuple(exc.calls)
-            trace.prompt = exc.calls[0].prompt if exc.calls else render_prompt(scene, context)
+            step.failed_decision(exc, scene, context)
             return self._invalid(step, str(exc))
-        trace.decision = decision
+        step.decided(decision, scene)
         trace.prompt = decision.calls[0].prompt if decision.calls else render_prompt(scene, context)
-        step.skill = decision.skill
-        if decision.object_id is not None:
-            step.object_label = scene.marker(decision.object_id).label
-        if decision.target_id is not None:
-            step.target_label = scene.marker(decision.target_id).label
 
         if decision.skill == "done":
-            self._finish(step, "skipped", "declared done")
-            return "done"
+            return self._done(step, images)
         if decision.skill == "init":
-            with _timed(timings, "skill"):
+            with step.timed("skill"):
                 self._init(trace)
             self._finish(step, "success", "back at the start pose")
             return None
@@ -371,32 +455,106 @@ class AssemblyAgent:
             return self._invalid(
                 step, f"no executor for skill {decision.skill!r}; available: {', '.join(self.skills)}"
             )
-
-        marker_id = decision.object_id if decision.skill == "pick" else decision.target_id
-        # pick and insert act on an object (a part, a shaft); place on a free surface point
-        locate = self.locate if decision.skill != "place" else self._surface
         try:
-            with _timed(timings, "locate"):
-                assert marker_id is not None  # validated: pick needs object_id, place/insert target_id
-                point = locate(scene.marker(marker_id), scene)
-                pose = approach_pose(decision.skill, point, yaw=self.robot.tcp_pose()[3])
+            with step.timed("locate"):  # marker -> 3-D point (+ the skill's z-offset)
+                point, pose = self._target(decision, scene)
         except WorkspaceError as exc:
             self._finish(step, "refused", str(exc))
             return None
-        with _timed(timings, "move"):
-            move(self.robot, pose, self._grip(), on_step=self._on_step(trace))
-        with _timed(timings, "skill"):
+        with step.timed("move"):  # Move(ID_obj[, ID_target])
+            move(
+                self.robot, pose, self._grip(), self._on_step(trace), self._workspace(), self.cell.travel_z_m
+            )
+        with step.timed("skill"):  # pi_skill(I_cam, s_t)
             skill.run(self.robot, on_step=self._on_step(trace))
+        with step.timed("judge"):
+            outcome = self._judge(step, decision, images, point)
+        self._finish(step, "success" if outcome.success else "failed", outcome.note, point, outcome.location)
+        return None
+
+    # ------------------------------------------------------------------ the stages around the models
+    def _observe(self, step: _Iteration) -> SceneImages:
+        with step.timed("observe"):
+            self._park(step.trace)
+            images = step.trace.images = self.robot.scene_images()
+        return images
+
+    def _check_identity(
+        self, step: _Iteration, images: SceneImages, points: PointingResult
+    ) -> PointingResult:
+        views = {}
+        for which in ("current", "goal"):
+            view = self._observer.view(images, which)
+            if view is not None:
+                views[which] = view
+        if not views or images.camera is None:
+            return points
+        checked, step.trace.identity = check_identity(points, views, images.camera, self.cell)
+        return checked
+
+    def _workspace(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        return tuple(self.cell.workspace_low), tuple(self.cell.workspace_high)
+
+    def _target(self, decision: Decision, scene: MarkedScene) -> tuple[np.ndarray, np.ndarray]:
+        """The located 3-D point of the marker the skill acts on, and the pose Move goes to."""
+        marker_id = decision.object_id if decision.skill == "pick" else decision.target_id
+        assert marker_id is not None  # validated: pick needs object_id, place/insert target_id
+        # pick and insert act on an object (a part, a shaft); place on a free surface point
+        locate = self.locate if decision.skill != "place" else self._surface
+        point = locate(scene.marker(marker_id), scene)
+        pose = approach_pose(decision.skill, point, self.robot.tcp_pose()[3], self._workspace())
+        return point, pose
+
+    def _judge(
+        self, step: _Iteration, decision: Decision, before: SceneImages, point: np.ndarray
+    ) -> SkillOutcome:
+        """Park, look again, and ask every judge what the skill did; the decision judge's answer counts."""
+        # keep the fingers as the skill left them: closed on whatever they stopped on, else open
+        self._park(step.trace, CLOSE if self._observer.closed(self.robot.gripper_opening()) else OPEN)
+        evidence = Evidence(
+            before=before,
+            after=self.robot.scene_images(),
+            opening_m=float(self.robot.gripper_opening()),
+            wrench=np.asarray(self.robot.wrench(), float),
+            target=np.asarray(point, float),
+        )
         intended = step.object_label if decision.skill == "pick" else self.holding
-        moved = self.holding
         target = step.target_label if decision.skill == "place" else None
-        outcome = self.judge.skill_outcome(decision.skill, intended, self.holding, target)
+        moved = self.holding
+        for judge in (self.judge, *self.witnesses):
+            step.trace.judges.setdefault(
+                judge.name, judge.skill_outcome(decision.skill, intended, self.holding, target, evidence)
+            )
+        outcome = step.trace.judges[self.judge.name]
+        view = self._observer.view(evidence.after)
+        step.trace.seen = view.describe() if view is not None else ""
         self.holding = outcome.holding
         if decision.skill != "pick":
             step.object_label = moved  # the part a place or insert moved is the one that was held
-        result = "success" if outcome.success else "failed"
-        self._finish(step, result, outcome.note, point, outcome.location)
-        return None
+        return outcome
+
+    def _goal_markers(self) -> dict[str, str]:
+        """Part label -> the shaft its goal-image marker is matched to (the goal without goal depth)."""
+        if self._last_scene is None:
+            return {}
+        goal = self._last_scene.in_image("goal")
+        parts = {m.label: m for m in goal if m.kind == "object"}
+        shafts = {m.label: m for m in goal if m.kind == "location" and m.label in self.cell.shafts}
+        return {p: s for p, s in match(parts, shafts).items() if s in self.cell.shafts}
+
+    def _done(self, step: _Iteration, images: SceneImages) -> Literal["done", "stuck"] | None:
+        """``done``: accepted when the judge sees the goal (or when confirming is off), else refused."""
+        if self.config.confirm_done and self.holding is None:
+            ok, _ = self.judge.task_status(images, self._goal_markers())
+            if not ok:
+                why = (
+                    self._observer.explain(images, self._goal_markers()) or "the judge does not see the goal"
+                )
+                return self._invalid(step, f"done refused: the observations disagree ({why})")
+        elif self.config.confirm_done:
+            return self._invalid(step, f"done refused: the gripper still holds the {self.holding}")
+        self._finish(step, "skipped", "declared done")
+        return "done"
 
     def _invalid(self, step: _Iteration, note: str) -> Literal["stuck"] | None:
         """Record an invalid decision; repeated, go back to ``init`` and look again, or end stuck."""
@@ -409,7 +567,7 @@ class AssemblyAgent:
             )
             return "stuck"
         if repeats == self.config.max_repeats:
-            with _timed(step.timings, "skill"):
+            with step.timed("skill"):
                 self._init(step.trace)  # open the gripper, go home, look again next iteration
             self._finish(step, "invalid", f"{note} (the same invalid decision {repeats} times: back to init)")
             return None

@@ -92,6 +92,8 @@ class Cell:
         max_part_z_m: nothing on the cell is higher than this (points above are the robot).
         work_area_m: (x_min, y_min, x_max, y_max) the table region the depth map covers.
         stack_levels: which parts go under which (lower label -> upper label), when parts stack.
+        holding_opening_m: (low, high) finger openings between which the gripper is closed on
+            something: below, the jaws met (nothing held); above, it is open.
     """
 
     name: str
@@ -107,6 +109,7 @@ class Cell:
     max_part_z_m: float = 0.08
     work_area_m: tuple[float, float, float, float] = (-0.5, -0.5, 0.5, 0.5)
     stack_levels: Mapping[str, str] = field(default_factory=dict)
+    holding_opening_m: tuple[float, float] = (0.002, 0.043)
 
     def __post_init__(self) -> None:
         for name, table in (("parts", self.parts), ("shafts", self.shafts)):
@@ -192,6 +195,7 @@ class Cell:
             "max_part_z_m": self.max_part_z_m,
             "work_area_m": list(self.work_area_m),
             "stack_levels": dict(self.stack_levels),
+            "holding_opening_m": list(self.holding_opening_m),
         }
 
     @classmethod
@@ -210,7 +214,7 @@ class Cell:
             }
             kwargs = {
                 k: tuple(data[k])
-                for k in ("home_pose", "workspace_low", "workspace_high", "work_area_m")
+                for k in ("home_pose", "workspace_low", "workspace_high", "work_area_m", "holding_opening_m")
                 if k in data
             }
             floats = {

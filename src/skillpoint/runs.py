@@ -11,13 +11,15 @@ from typing import TYPE_CHECKING, Any
 import torch
 
 from skillpoint import __version__
-from skillpoint.agent import AgentConfig, AssemblyAgent, IterationTrace
+from skillpoint.agent import AgentConfig, AssemblyAgent, IterationTrace, Recorder
 from skillpoint.errors import ConfigError
 from skillpoint.report.trace import RUN_FILES, TraceWriter, held_run
 from skillpoint.robot import Robot
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.oracle import SimTruth
 from skillpoint.skills import load_skills, skills_image_size
+from skillpoint.skills.observed import ObservedJudge
+from skillpoint.skills.outcome import SimJudge
 from skillpoint.stages import StageOptions, build_stages
 from skillpoint.types import EpisodeResult
 
@@ -138,6 +140,41 @@ class DisturbHook:
         return self.schedule.maybe(self.env, iteration)
 
 
+def sim_agent(
+    env: GearAssemblyEnv,
+    options: StageOptions,
+    skills: dict,
+    config: AgentConfig,
+    recorder: Recorder | None = None,
+    events: DisturbHook | None = None,
+    seed: int = 0,
+) -> AssemblyAgent:
+    """The loop on the simulated cell: its stages, its judge, the simulator as witness and scorer.
+
+    The decision judge is the `ObservedJudge` of the env's cell (``options.judge == "observed"``) or,
+    as a labelled baseline, the simulator's `SimJudge`; the simulator witnesses every skill (both
+    answers are recorded) and scores the episode.
+    """
+    truth = SimTruth(env)
+    cell = env.cell()
+    stages = build_stages(options, truth, depth_window_px=config.depth_window_px, seed=seed, cell=cell)
+    sim = SimJudge(truth)
+    judge = sim if options.judge == "sim" else ObservedJudge(cell)
+    return AssemblyAgent(
+        env,
+        stages.pointer,
+        stages.reasoner,
+        skills,
+        config,
+        locate=stages.locate,
+        recorder=recorder,
+        judge=judge,
+        witnesses=(sim,),
+        scorer=sim,
+        events=events,
+    )
+
+
 def run_episode(
     config: RunConfig,
     out: str | Path,
@@ -184,18 +221,14 @@ def run_episode(
     try:
         env.reset(seed=config.seed)
         torch.manual_seed(config.seed)  # learned skills' sampling noise: same seed, same episode
-        stages = build_stages(
-            config.stages, SimTruth(env), depth_window_px=config.agent.depth_window_px, seed=config.seed
-        )
-        agent = AssemblyAgent(
+        agent = sim_agent(
             env,
-            stages.pointer,
-            stages.reasoner,
+            config.stages,
             skills,
             config.agent,
-            locate=stages.locate,
-            recorder=recorder,
-            events=disturbances(env, config.seed, config.disturb),
+            recorder,
+            disturbances(env, config.seed, config.disturb),
+            config.seed,
         )
         return agent.run()
     finally:

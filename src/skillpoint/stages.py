@@ -24,6 +24,7 @@ from typing import Any, Literal, Protocol
 
 import numpy as np
 
+from skillpoint.cell import Cell
 from skillpoint.errors import ConfigError
 from skillpoint.perception.locate import LocateFn, depth_locate, segment_locate
 from skillpoint.perception.molmo import MolmoConfig, MolmoPointer
@@ -48,6 +49,11 @@ of what the marker labels; oracle pointer only, a baseline no real pointer has).
 LOCATE_MODES: tuple[LocateMode, ...] = ("segment", "depth", "true")
 LOCATE_LABELS = {"segment": "segment locate", "depth": "depth locate", "true": "true position"}
 """How tables and traces name each locate mode."""
+JudgeName = Literal["observed", "sim"]
+"""Who decides what a skill did: ``observed`` (the robot's observations, the default) or ``sim`` (the
+simulator's truth: a labelled baseline no real cell has)."""
+JUDGES: tuple[JudgeName, ...] = ("observed", "sim")
+JUDGE_LABELS = {"observed": "observed judge", "sim": "sim judge"}
 
 
 class GroundTruth(Protocol):
@@ -97,6 +103,9 @@ class StageOptions:
             512-px image) | mask (uniform inside the part's visible mask), then optionally +miss=R
             +confusion=R, e.g. mask+miss=0.1 (`skillpoint.perception.noise`).
         locate: how a marker becomes a 3-D point: segment | depth | true (true: oracle pointer only).
+        judge: who decides what a skill did and whether the task is done: observed (the robot's
+            gripper opening and depth images against the cell's part table) | sim (the simulator's
+            truth, a baseline).
     """
 
     pointer: str = "oracle"
@@ -118,6 +127,7 @@ class StageOptions:
     cache_mode: CacheMode = "readwrite"
     point_noise: str = "perfect"
     locate: LocateMode = "segment"
+    judge: JudgeName = "observed"
 
     def __post_init__(self) -> None:
         if self.pointer not in POINTERS:
@@ -140,6 +150,8 @@ class StageOptions:
             raise ConfigError(f"cache_mode must be one of {CACHE_MODES}, got {self.cache_mode!r}")
         if self.locate not in LOCATE_MODES:
             raise ConfigError(f"locate must be one of {', '.join(LOCATE_MODES)}, got {self.locate!r}")
+        if self.judge not in JUDGES:
+            raise ConfigError(f"judge must be one of {', '.join(JUDGES)}, got {self.judge!r}")
         if self.locate == "true" and self.pointer != "oracle":
             raise ConfigError(
                 "locate 'true' reads the simulator's true positions: oracle pointer only "
@@ -165,14 +177,17 @@ class StageOptions:
 
     @property
     def baseline(self) -> bool:
-        """Whether a baseline (no model) produced the decisions: an oracle or rule stage, true points."""
-        return self.pointer == "oracle" or self.reasoner in ("rule", "oracle")
+        """Whether a baseline (no model) produced the decisions: an oracle or rule stage, the sim judge."""
+        return self.pointer == "oracle" or self.reasoner in ("rule", "oracle") or self.judge == "sim"
 
     def label(self) -> str:
-        """The stages as tables name them, e.g. ``oracle pointer (gauss 8 px, segment locate) + rule``."""
+        """The stages as tables name them, e.g. ``oracle pointer (gauss 8 px, segment locate) + rule ...``."""
         pointer = self.pointer if self.pointer != "openai" else f"openai:{self.pointer_model or self.model}"
         reasoner = self.reasoner if not self.uses_model else f"openai:{self.model}"
-        return f"{pointer} pointer ({self.noise.label()}, {LOCATE_LABELS[self.locate]}) + {reasoner} reasoner"
+        return (
+            f"{pointer} pointer ({self.noise.label()}, {LOCATE_LABELS[self.locate]}) + {reasoner} reasoner, "
+            f"{JUDGE_LABELS[self.judge]}"
+        )
 
     def _vlm(self, model: str, base_url: str | None) -> VLMConfig:
         effort = self.reasoning_effort if self.uses_model and model == self.model else None
@@ -222,6 +237,7 @@ class StageOptions:
             "point_noise": self.point_noise,
             "point_noise_label": self.noise.label(),
             "locate": self.locate,
+            "judge": self.judge,
         }
 
 
@@ -351,6 +367,7 @@ def build_stages(
     pool: ModelPool | None = None,
     depth_window_px: int = 6,
     seed: int = 0,
+    cell: Cell | None = None,
 ) -> Stages:
     """Build Stage 1, Stage 2 and locate.
 
@@ -361,6 +378,7 @@ def build_stages(
         pool: shared model clients and local models (None: a fresh pool).
         depth_window_px: half-size of the window the ``depth`` locate reads the surface depth in.
         seed: the episode seed of the pointing-error model's draws.
+        cell: the robot's cell (the segment locate matches location markers to its fixtures only).
 
     Raises:
         ConfigError: an oracle without ground truth.
@@ -381,11 +399,12 @@ def build_stages(
     elif options.locate == "depth":
         locate = depth_locate(depth_window_px)
     else:
-        locate = segment_locate(window_px=depth_window_px)
+        locate = segment_locate(window_px=depth_window_px, cell=cell)
     return Stages(pointer, reasoner, locate)
 
 
 __all__ = [
+    "JUDGES",
     "LOCATE_MODES",
     "POINTERS",
     "REASONERS",

@@ -68,11 +68,14 @@ class SceneImages:
         images: ``"object" | "current" | "goal"`` -> (H, W, 3) uint8 RGB.
         depth: (H, W) metric depth of the current image, or None (real photos without depth).
         camera: the camera of the current image, or None.
+        goal_depth: (H, W) metric depth of the goal image, taken by the same camera (an RGB-D capture
+            of the assembled cell), or None; the observed judge reads the goal from it.
     """
 
     images: Mapping[ImageName, np.ndarray]
     depth: np.ndarray | None = None
     camera: CameraModel | None = None
+    goal_depth: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         missing = [n for n in IMAGE_NAMES if n not in self.images]
@@ -308,6 +311,9 @@ class StepRecord:
         error: the message when the outcome is not a success.
         timings_s: stage name -> seconds.
         tokens: token counts summed over the step's model calls.
+        judges: judge name -> its outcome of the skill (``success``, ``note``, ``holding``,
+            ``location``): the decision judge's and every witness's (the simulator's, in simulation).
+        identity: what the identity check changed in Stage 1's points (moved or dropped, and why).
     """
 
     iteration: int
@@ -319,6 +325,8 @@ class StepRecord:
     error: str | None = None
     timings_s: Mapping[str, float] = field(default_factory=dict)
     tokens: Mapping[str, int] = field(default_factory=dict)
+    judges: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    identity: tuple[Mapping[str, Any], ...] = ()
 
 
 @dataclass(frozen=True, eq=False)
@@ -331,10 +339,16 @@ class EpisodeResult:
         ended_by: ``"done"`` (the reasoner said so), ``"budget"`` (iteration budget spent), ``"stuck"``
             (the same invalid decision again after going back to ``init``) or ``"error"`` (a model
             server, the simulator or a skill failed; the last step says why).
-        part_status: part label -> whether it ended where the goal wants it.
+        part_status: part label -> whether it ended where the goal wants it (the scorer's reading).
+        judged: judge name -> whether it finds the task assembled at the end (the decision judge and
+            every witness), so a run in simulation says what the robot saw beside the truth.
+        scored_by: the judge ``success`` and ``part_status`` come from (``sim`` in simulation runs and
+            benches, ``observed`` on a real cell).
     """
 
     success: bool
     steps: tuple[StepRecord, ...]
     ended_by: Literal["done", "budget", "stuck", "error"]
     part_status: Mapping[str, bool] = field(default_factory=dict)
+    judged: Mapping[str, bool] = field(default_factory=dict)
+    scored_by: str = ""

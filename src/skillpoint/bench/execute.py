@@ -25,20 +25,19 @@ from typing import Any, Literal
 
 import torch
 
-from skillpoint.agent import AgentConfig, AssemblyAgent
+from skillpoint.agent import AgentConfig
 from skillpoint.bench.monolithic import MONOLITHIC_MAX_STEPS, MonolithicPolicy
 from skillpoint.bench.trials import TrialLog, output_lock, write_json
 from skillpoint.errors import ConfigError, SkillpointError
 from skillpoint.parallel import Job, run_jobs
 from skillpoint.policy.view import checkpoint_image_size
-from skillpoint.runs import check_disturb, disturbances
+from skillpoint.runs import check_disturb, disturbances, sim_agent
 from skillpoint.sim import constants as C
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
-from skillpoint.sim.oracle import SimTruth
 from skillpoint.sim.tasks import get_task
 from skillpoint.skills import load_skills, skills_image_size
 from skillpoint.skills.evaluate import HELD_OUT_SEED
-from skillpoint.stages import LOCATE_LABELS, StageOptions, build_stages
+from skillpoint.stages import LOCATE_LABELS, StageOptions
 from skillpoint.stats import format_rate, median, wilson_interval
 
 System = Literal["learned", "monolithic", "scripted"]
@@ -280,20 +279,8 @@ class _EpisodeRunner:
             env.reset(seed=seed)
             torch.manual_seed(seed)
             assert row.stages is not None
-            stages = build_stages(
-                row.stages, SimTruth(env), depth_window_px=cfg.agent.depth_window_px, seed=seed
-            )
             events = disturbances(env, seed, cfg.disturb)
-            agent = AssemblyAgent(
-                env,
-                stages.pointer,
-                stages.reasoner,
-                self.skills[spec],
-                cfg.agent,
-                locate=stages.locate,
-                events=events,
-            )
-            result = agent.run()
+            result = sim_agent(env, row.stages, self.skills[spec], cfg.agent, None, events, seed).run()
         except SkillpointError as exc:
             return {
                 "success": False,
@@ -308,6 +295,19 @@ class _EpisodeRunner:
             "ended_by": result.ended_by,
             "failed_skills": sum(s.outcome == "failed" for s in result.steps),
             "invalid": sum(s.outcome == "invalid" for s in result.steps),
+            "done_unassembled": result.ended_by == "done" and not result.success,
+            "judged": dict(result.judged),
+            # each skill's outcome by both judges: (skill, observed success, sim success, same holding)
+            "judges": [
+                [
+                    s.decision.skill,
+                    s.judges["observed"]["success"],
+                    s.judges["sim"]["success"],
+                    s.judges["observed"]["holding"] == s.judges["sim"]["holding"],
+                ]
+                for s in result.steps
+                if s.decision is not None and {"observed", "sim"} <= set(s.judges)
+            ],
             "wall_s": time.perf_counter() - t,
         }
         if events is not None:

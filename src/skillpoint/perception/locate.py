@@ -14,10 +14,11 @@ from __future__ import annotations
 
 import weakref
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from skillpoint.cell import Cell
 from skillpoint.errors import WorkspaceError
 from skillpoint.geometry import CameraModel, surface_depth
 from skillpoint.types import MarkedScene, Marker, SceneImages
@@ -145,8 +146,12 @@ def find_objects(depth: np.ndarray, camera: CameraModel, config: SegmentConfig |
     valid = np.isfinite(depth) & (depth > 0) & (depth < 10.0)
     if not valid.any():
         return SceneObjects()
-    # about one pixel per map cell: the pixel footprint at the median depth
-    stride = max(1, int(cfg.cell_m * camera.focal_px / float(np.median(depth[valid]))))
+    # about one pixel per map cell: the pixel footprint at the median depth sets the stride, and the
+    # cell size when the image is too coarse for the configured cells (a sparse map splits objects)
+    footprint_m = float(np.median(depth[valid])) / camera.focal_px
+    stride = max(1, int(cfg.cell_m / footprint_m))
+    if footprint_m > cfg.cell_m:
+        cfg = replace(cfg, cell_m=min(footprint_m * 1.05, 0.005))
     uv, pts = _back_project(depth, camera, cfg, (slice(0, h, stride), slice(0, w, stride)))
     out = SceneObjects()
     if len(pts) == 0:
@@ -297,7 +302,9 @@ def match_markers(markers: list[Marker], objects: SceneObjects, max_px: float) -
     }
 
 
-def segment_locate(config: SegmentConfig | None = None, window_px: int = 6) -> LocateFn:
+def segment_locate(
+    config: SegmentConfig | None = None, window_px: int = 6, cell: Cell | None = None
+) -> LocateFn:
     """Locate a marker at the centre of the top of the object it stands for.
 
     The current image's objects are found in its depth (`find_objects`, once per scene); the markers
@@ -307,14 +314,37 @@ def segment_locate(config: SegmentConfig | None = None, window_px: int = 6) -> L
     matched to no object (a free spot on the table) is located by its depth alone, like
     `depth_locate`. Only the depth image and the camera are read: what an RGB-D robot has.
 
+    With the cell given, its work area and height cap set the map, and a location marker is matched
+    only to an object standing at one of the cell's fixtures (a shaft, bare or with a part on it):
+    never to a part lying on the table, so a table spot beside a gear is located on the table, not on
+    the gear's hub.
+
     Args:
-        config: the height-map settings.
+        config: the height-map settings (default: the cell's, else `SegmentConfig()`).
         window_px: half-size of the window the fall-back depth is read in.
+        cell: the cell's geometry, or None.
     """
-    cfg = config or SegmentConfig()
+    if config is None:
+        config = (
+            SegmentConfig(max_height_m=cell.max_part_z_m, area_m=tuple(cell.work_area_m))
+            if cell is not None
+            else SegmentConfig()
+        )
+    cfg = config
     fallback = depth_locate(window_px)
     cache: weakref.WeakKeyDictionary[MarkedScene, tuple[SceneObjects, dict[str, dict[int, int]]]]
     cache = weakref.WeakKeyDictionary()  # per scene, found once
+
+    def fixtures_only(objects: SceneObjects) -> tuple[SceneObjects, list[int]]:
+        """The objects standing at a fixture, and their indices in ``objects``."""
+        if cell is None:
+            return objects, list(range(len(objects.points)))
+        keep = [
+            i
+            for i, p in enumerate(objects.points)
+            if cell.nearest_shaft((p[0], p[1]))[1] <= cfg.fixture_radius_m
+        ]
+        return SceneObjects([objects.pixels[i] for i in keep], [objects.points[i] for i in keep]), keep
 
     def locate(marker: Marker, scene: MarkedScene) -> np.ndarray:
         images = _source(scene)
@@ -324,9 +354,14 @@ def segment_locate(config: SegmentConfig | None = None, window_px: int = 6) -> L
             objects = find_objects(images.depth, images.camera, cfg)
             max_px = cfg.snap_px * images.depth.shape[1] / 512
             current = scene.in_image("current")
+            parts = [m for m in current if m.kind == "object"]
+            places = [
+                m for m in current if m.kind == "location" and (cell is None or m.label not in cell.spots)
+            ]
+            at_fixtures, index = fixtures_only(objects)
             matches = {
-                kind: match_markers([m for m in current if m.kind == kind], objects, max_px)
-                for kind in ("object", "location")
+                "object": match_markers(parts, objects, max_px),
+                "location": {m: index[o] for m, o in match_markers(places, at_fixtures, max_px).items()},
             }
             cache[key] = (objects, matches)
         objects, matches = cache[key]

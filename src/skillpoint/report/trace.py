@@ -65,6 +65,8 @@ def step_summary(record: StepRecord) -> dict[str, Any]:
         "error": record.error,
         "timings_s": {k: round(v, 4) for k, v in record.timings_s.items()},
         "tokens": dict(record.tokens),
+        "judges": {k: dict(v) for k, v in record.judges.items()},
+        "identity": [dict(c) for c in record.identity],
     }
 
 
@@ -135,6 +137,8 @@ class TraceWriter:
         summary["missing"] = [list(m) for m in trace.pointing.missing] if trace.pointing else []
         if trace.event:
             summary["disturbance"] = trace.event
+        if trace.seen:
+            summary["seen_after"] = trace.seen  # what the decision judge saw after the skill
         if trace.pointing is not None and trace.pointing.perturbed:  # what the pointing-error model did
             summary["pointing_error"] = [dataclasses.asdict(p) for p in trace.pointing.perturbed]
         if trace.scene is not None:
@@ -168,6 +172,8 @@ class TraceWriter:
         """Write ``episode.json``, close the video and build the HTML report."""
         body = {
             "success": result.success,
+            "scored_by": result.scored_by,
+            "judged": dict(result.judged),
             "ended_by": result.ended_by,
             "part_status": dict(result.part_status),
             "iterations": len(result.steps),

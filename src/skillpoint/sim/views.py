@@ -58,13 +58,16 @@ def object_state(env: GearAssemblyEnv) -> mujoco.MjData:
 
 
 def scene_images(env: GearAssemblyEnv) -> SceneImages:
-    """The Stage-1 images: parts (object), now (current), goal; with the current depth and camera.
+    """The Stage-1 images: parts (object), now (current), goal; with the current and goal depth and camera.
 
-    Goal and object are rendered once per episode; current and its depth once per state.
+    Goal (with its depth: the assembled cell as an RGB-D camera sees it) and object are rendered once
+    per episode; current and its depth once per state.
     """
     cache, size = env._vlm_cache, env.config.scene_size
     if "goal" not in cache:
-        cache["goal"] = env.render_camera(C.SCENE_CAMERA, size, goal_state(env))
+        goal = goal_state(env)
+        cache["goal"] = env.render_camera(C.SCENE_CAMERA, size, goal)
+        cache["goal_depth"] = env.render_camera(C.SCENE_CAMERA, size, goal, depth=True)
         cache["object"] = env.render_camera(
             C.SCENE_CAMERA, size, object_state(env), groups=(C.GROUP_PARTS, C.GROUP_BACKDROP)
         )
@@ -72,7 +75,12 @@ def scene_images(env: GearAssemblyEnv) -> SceneImages:
         cache["current"] = env.render_camera(C.SCENE_CAMERA, size)
         cache["depth"] = env.render_camera(C.SCENE_CAMERA, size, depth=True)
     images: dict[ImageName, np.ndarray] = {n: cache[n] for n in ("object", "current", "goal")}
-    return SceneImages(images=images, depth=cache["depth"], camera=env.camera_model(C.SCENE_CAMERA))
+    return SceneImages(
+        images=images,
+        depth=cache["depth"],
+        camera=env.camera_model(C.SCENE_CAMERA),
+        goal_depth=cache["goal_depth"],
+    )
 
 
 def ground_truth_points(env: GearAssemblyEnv) -> dict[ImageName, dict[str, tuple[float, float]]]:

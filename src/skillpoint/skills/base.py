@@ -10,6 +10,7 @@ import numpy as np
 
 from skillpoint.control import StepCallback, drive
 from skillpoint.robot import Robot
+from skillpoint.types import SceneImages
 
 
 @dataclass(frozen=True, eq=False)
@@ -44,6 +45,25 @@ class SkillOutcome:
     note: str
     holding: str | None = None
     location: str | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class Evidence:
+    """What the robot observed around one skill, for a judge to decide what it did.
+
+    Attributes:
+        before: the Stage-1 images (with the current depth) the skill's decision was made on.
+        after: the same, taken after the skill, with the gripper parked out of the camera's view.
+        opening_m: the finger opening after the skill, metres.
+        wrench: (6,) the wrist force (N) and torque (N m) after the skill.
+        target: (3,) the point Move went to before the skill (the located marker), or None.
+    """
+
+    before: SceneImages
+    after: SceneImages
+    opening_m: float
+    wrench: np.ndarray
+    target: np.ndarray | None = None
 
 
 class Skill(Protocol):

@@ -1,11 +1,9 @@
-"""Did a skill work? The simulator's post-condition checks (`skill_outcome`).
+"""Did a skill work, by the simulator's truth? Its post-condition checks (`skill_outcome`, `SimJudge`).
 
-In simulation the checks read the true part poses through `skillpoint.sim.oracle.SimTruth`: they are
-the simulated cell's success detector, privileged like the benches, and on a real robot a detector of
-its own (a VLM asked "is the gear seated?", or the wrist force at the end of the insertion) takes
-their place. What is held afterwards comes from `SimTruth.held_part`, the one definition of holding,
-and is what the agent records: a pick that grasped another gear than the one asked for is a failed
-pick whose note names the gear it took, and the agent then knows it holds that gear.
+The checks read the true part poses and which gear the finger pads touch through
+`skillpoint.sim.oracle.SimTruth`: the benches' scorer and a witness, privileged like the benches.
+The loop decides with its own `skillpoint.skills.observed.ObservedJudge` (the robot's observations),
+and each episode records both judges' answers per skill, so their agreement is measured.
 """
 
 from __future__ import annotations
@@ -15,7 +13,7 @@ import numpy as np
 from skillpoint.sim import constants as C
 from skillpoint.sim import predicates as P
 from skillpoint.sim.oracle import SimTruth, gear_key
-from skillpoint.skills.base import SkillOutcome
+from skillpoint.skills.base import Evidence, SkillOutcome
 
 
 def nearest_shaft(xy: tuple[float, float]) -> str:
@@ -98,23 +96,34 @@ def skill_outcome(
 
 
 class SimJudge:
-    """The simulator as the loop's judge: skill outcomes and task status from `SimTruth`.
+    """The simulator as a judge: skill outcomes and task status from `SimTruth` (privileged).
+
+    The benches' scorer, and a witness beside the loop's own `ObservedJudge`
+    (`skillpoint.skills.observed`), whose answers it is compared with; a labelled baseline when it
+    decides (``--judge sim``). It ignores the evidence: it reads the simulator's state.
 
     Args:
         truth: the simulator's privileged view.
     """
 
+    name = "sim"
+
     def __init__(self, truth: SimTruth) -> None:
         self.truth = truth
 
     def skill_outcome(
-        self, skill: str, intended: str | None, held_before: str | None, target: str | None = None
+        self,
+        skill: str,
+        intended: str | None,
+        held_before: str | None,
+        target: str | None = None,
+        evidence: Evidence | None = None,
     ) -> SkillOutcome:
         """`skill_outcome` on the simulator now."""
         return skill_outcome(self.truth, skill, intended, held_before, target)
 
-    def task_status(self) -> tuple[bool, dict[str, bool]]:
-        """(task success, part label -> seated on its goal)."""
+    def task_status(self, images: object = None, markers: object = None) -> tuple[bool, dict[str, bool]]:
+        """(task success, part label -> seated on its goal), from the simulator's state."""
         return self.truth.task_status()
 
 
@@ -122,14 +131,11 @@ def sim_judge(robot: object) -> SimJudge:
     """The simulator's judge for ``robot``.
 
     Raises:
-        ConfigError: ``robot`` is not the simulator (a real robot needs a judge of its own).
+        ConfigError: ``robot`` is not the simulator.
     """
     from skillpoint.errors import ConfigError
     from skillpoint.sim.env import GearAssemblyEnv
 
     if not isinstance(robot, GearAssemblyEnv):
-        raise ConfigError(
-            "no judge given: skill outcomes come from the simulator's checks, and this robot is not the "
-            "simulator; pass judge= (an object with skill_outcome() and task_status())"
-        )
+        raise ConfigError("the sim judge reads the simulator's state, and this robot is not the simulator")
     return SimJudge(SimTruth(robot))
