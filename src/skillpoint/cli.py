@@ -569,7 +569,7 @@ def bench_execute(
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from skillpoint.bench.execute import ExecuteConfig, render_table, run_execute
+    from skillpoint.bench.execute import ExecuteConfig, render_judges, render_table, run_execute
 
     config = ExecuteConfig(
         task=task,
@@ -591,6 +591,9 @@ def bench_execute(
         progress.update(bar, completed=sum(r.n for r in rows))
     title = f"Experiment 2 ({task}, seeds {config.first_seed}..{config.first_seed + episodes - 1})"
     Console().print(render_table(rows, title))
+    judges = render_judges(rows)
+    if judges is not None:
+        Console().print(judges)
     typer.echo(f"results: {out / 'results.json'}")
 
 

@@ -7,7 +7,7 @@ from skillpoint.bench.execute import ExecuteConfig, format_table, run_execute
 from skillpoint.data.collect import CollectConfig, collect
 from skillpoint.errors import ConfigError
 
-SCRIPTED = "rule reasoner + scripted skills (upper bound) [oracle pointer, perfect points, segment locate]"
+SCRIPTED = "rule reasoner + scripted skills (upper bound) [oracle pointer, perfect points, segment locate, observed judge]"
 
 
 def test_scripted_row_on_held_out_seeds_and_resume(tmp_path):
@@ -237,7 +237,9 @@ def test_the_console_table_names_each_rows_condition_in_its_brackets(tmp_path, f
     result = CliRunner().invoke(app, [*args, *noises], env={"COLUMNS": "250"})
     assert result.exit_code == 0, result.output
     for condition in ("perfect points", "gauss 8 px"):
-        assert f"[oracle pointer, {condition}, segment locate]" in result.output, result.output
+        assert f"[oracle pointer, {condition}, segment locate, observed judge]" in result.output, (
+            result.output
+        )
 
 
 @pytest.mark.parametrize("count", [9, -1])
@@ -270,3 +272,31 @@ def test_results_count_the_episodes_that_went_unstable(tmp_path, monkeypatch):
     run_execute(_config(3), tmp_path)
     (row,) = json.loads((tmp_path / "results.json").read_text())["rows"]
     assert (row["n"], row["errors"], row["unstable"]) == (3, 2, 1)
+
+
+def test_each_skill_is_judged_by_both_judges_and_the_table_counts_their_agreement(tmp_path):
+    """The observed judge decides, the simulator witnesses and scores; every skill's two answers are
+    in the episode's line, and results.json and the confusion table count them."""
+    from rich.console import Console
+
+    from skillpoint.bench.execute import render_judges
+
+    config = ExecuteConfig(task="gear-1", episodes=1, scene_size=256)
+    rows = run_execute(config, tmp_path)
+    rec = rows[0].episodes[0]
+    assert rec["judges"] == [["pick", True, True, True], ["insert", True, True, True]]
+    assert rec["judged"] == {"observed": True, "sim": True} and rec["done_unassembled"] is False
+    summary = json.loads((tmp_path / "results.json").read_text())["rows"][0]
+    assert summary["judge"] == "observed" and summary["done_unassembled"] == 0
+    assert summary["judges"]["skills"]["pick"] == {
+        "n": 1,
+        "agree": 1,
+        "false_success": 0,
+        "false_failure": 0,
+        "holding_differs": 0,
+    }
+    assert summary["judges"]["final"] == {"n": 1, "false_assembled": 0, "missed_assembled": 0}
+    console = Console(record=True, width=200)
+    console.print(render_judges(rows))
+    text = console.export_text()
+    assert "observed judge vs simulator" in text and "insert" in text and "1/1 (100%)" in text

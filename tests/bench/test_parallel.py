@@ -23,7 +23,7 @@ from skillpoint.skills.scripted import ScriptedSkill
 # Points anywhere in the part's mask, 30 % of them missed, drawn per episode from its seed: the three
 # episodes go differently (iterations, how they end, invalid decisions), so a record put on the wrong
 # seed, or noise drawn from anything but the episode's seed, shows.
-SCRIPTED = "rule reasoner + scripted skills (upper bound) [oracle pointer, mask + miss 30%, segment locate]"
+SCRIPTED = "rule reasoner + scripted skills (upper bound) [oracle pointer, mask + miss 30%, segment locate, observed judge]"
 EXECUTE = ExecuteConfig(
     task="gear-1",
     episodes=3,

@@ -37,7 +37,7 @@ from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.tasks import get_task
 from skillpoint.skills import load_skills, skills_image_size
 from skillpoint.skills.evaluate import HELD_OUT_SEED
-from skillpoint.stages import LOCATE_LABELS, StageOptions
+from skillpoint.stages import JUDGE_LABELS, LOCATE_LABELS, StageOptions
 from skillpoint.stats import format_rate, median, wilson_interval
 
 System = Literal["learned", "monolithic", "scripted"]
@@ -72,6 +72,7 @@ class RowSpec:
             "point_noise_label": o.noise.label(),
             "locate": o.locate,
             "locate_label": LOCATE_LABELS[o.locate],
+            "judge": o.judge,
             "reasoner": o.reasoner,
             "model": o.model if o.uses_model else None,
             # a baseline produced the row: a non-model stage, or the scripted skills
@@ -144,6 +145,7 @@ class ExecuteConfig:
             for noise in self.noises:
                 stages = replace(o, point_noise=noise)
                 where = f"{o.pointer} pointer, {stages.noise.label()}, {LOCATE_LABELS[o.locate]}"
+                where += f", {JUDGE_LABELS[o.judge]}"
                 if self.disturb:
                     where += f", {self.disturb} disturbance" + ("s" if self.disturb > 1 else "")
                 rows.append(RowSpec(system, f"{reasoner} + {what} [{where}]", stages))
@@ -221,6 +223,38 @@ class Row:
             ),
             "median_wall_s": _median([e["wall_s"] for e in self.episodes if "wall_s" in e]),
             "median_iterations": _median([e["iterations"] for e in self.episodes if "iterations" in e]),
+            # episodes that ended on an accepted done while the task was not assembled (the scorer's truth)
+            "done_unassembled": sum(bool(e.get("done_unassembled")) for e in self.episodes),
+            "judges": self.judge_agreement(),
+        }
+
+    def judge_agreement(self) -> dict[str, Any]:
+        """The observed judge against the simulator's, over every skill of the row's episodes.
+
+        Per skill: ``agree`` (same success), ``false_success`` (observed says it worked, the simulator
+        says not), ``false_failure`` (the reverse), ``holding_differs`` (they name another held part),
+        and ``n``; ``final`` counts the episodes whose end state the observed judge calls assembled
+        where the simulator does not (``false_assembled``) and the reverse (``missed_assembled``).
+        """
+        per: dict[str, dict[str, int]] = {}
+        for e in self.episodes:
+            for skill, observed, sim, same_holding in e.get("judges", []):
+                c = per.setdefault(
+                    skill, {"n": 0, "agree": 0, "false_success": 0, "false_failure": 0, "holding_differs": 0}
+                )
+                c["n"] += 1
+                c["agree"] += observed == sim
+                c["false_success"] += observed and not sim
+                c["false_failure"] += sim and not observed
+                c["holding_differs"] += not same_holding
+        judged = [e["judged"] for e in self.episodes if {"observed", "sim"} <= set(e.get("judged", {}))]
+        return {
+            "skills": per,
+            "final": {
+                "n": len(judged),
+                "false_assembled": sum(j["observed"] and not j["sim"] for j in judged),
+                "missed_assembled": sum(j["sim"] and not j["observed"] for j in judged),
+            },
         }
 
 
@@ -485,3 +519,50 @@ def render_table(rows: list[Row], title: str) -> Any:
     for row in cells[1:]:
         table.add_row(*(Text(c) for c in row))
     return table
+
+
+def render_judges(rows: list[Row]) -> Any | None:
+    """The observed judge's confusion table against the simulator's, per row and skill (None: no data).
+
+    One line per row and skill: outcomes compared, agreement, false successes (the observed judge
+    says the skill worked, the simulator says not: what would make the loop move on wrongly), false
+    failures, held-part disagreements; and per row the episodes that ended ``done`` unassembled.
+    """
+    from rich.table import Table
+    from rich.text import Text
+
+    table = Table(title=Text("observed judge vs simulator, per skill (the simulator scores)"))
+    for head in (
+        "row",
+        "skill",
+        "outcomes",
+        "agree",
+        "false success",
+        "false failure",
+        "holding differs",
+        "done unassembled",
+    ):
+        table.add_column(Text(head))
+    lines = 0
+    for r in rows:
+        agreement = r.judge_agreement()["skills"]
+        unassembled = sum(bool(e.get("done_unassembled")) for e in r.episodes)
+        for skill, c in sorted(agreement.items()):
+            n = c["n"]
+            table.add_row(
+                *(
+                    Text(x)
+                    for x in (
+                        r.label,
+                        skill,
+                        str(n),
+                        format_rate(c["agree"], n),
+                        format_rate(c["false_success"], n),
+                        format_rate(c["false_failure"], n),
+                        str(c["holding_differs"]),
+                        str(unassembled),
+                    )
+                )
+            )
+            lines += 1
+    return table if lines else None
