@@ -62,7 +62,7 @@ def test_spots_are_free_in_view_and_points_on_the_table(misplaced_env):
             assert np.linalg.norm(st.pos[:2] - (x, y)) >= C.GEARS[gear].tip_radius + 0.02
 
 
-def test_a_spot_mask_is_the_8_mm_disc_on_the_table_around_its_point(misplaced_env):
+def test_a_spot_mask_is_its_tape_square_on_the_table(misplaced_env):
     misplaced_env.reset(seed=1)
     scene = misplaced_env.scene_images()
     cam = scene.camera
@@ -72,25 +72,55 @@ def test_a_spot_mask_is_the_8_mm_disc_on_the_table_around_its_point(misplaced_en
     assert not set(SPOTS) & set(part_masks(misplaced_env, "object"))
     for label, point in misplaced_env.table_spots().items():
         rows, cols = np.nonzero(masks[label])
-        # At 128 px the table is ~4 mm a pixel: an 8 mm disc covers a handful of pixels.
-        assert 2 <= rows.size <= 40, rows.size
+        # At 128 px the table is ~4 mm a pixel: a 30 mm square covers a few tens of pixels.
+        assert 20 <= rows.size <= 120, rows.size
         # The rendered depth (the renderer's, not the mask's ray maths) puts every mask pixel on the
-        # table within the disc, give or take one pixel (4 mm).
+        # table inside the square, give or take one pixel (4 mm).
         uv = np.stack([cols, rows], axis=1).astype(float)
         world = cam.pixel_to_world(uv, scene.depth[rows, cols])
         assert np.abs(world[:, 2]).max() < 0.002
-        assert np.linalg.norm(world[:, :2] - point[:2], axis=1).max() < C.SPOT_MASK_RADIUS_M + 0.004
+        assert np.abs(world[:, :2] - point[:2]).max() < C.SPOT_SQUARE_M / 2 + 0.004
         u, v = misplaced_env.ground_truth_points()["current"][label]
         assert masks[label][round(v), round(u)]
 
 
-def test_spots_are_not_drawn_on_the_images(misplaced_env):
-    misplaced_env.reset(seed=1)
-    with_spots = misplaced_env.scene_images().images["current"].copy()
-    bare = dataclasses.replace(misplaced_env.layout, table_spots={})
-    misplaced_env.reset(seed=1, options={"layout": bare})
-    np.testing.assert_array_equal(misplaced_env.scene_images().images["current"], with_spots)
-    assert misplaced_env.location_labels() == ("left shaft", "middle shaft", "right shaft")
+def test_each_spot_is_marked_on_the_images_as_a_tape_square_with_its_letter():
+    """At 512 px: the tape's yellow at every edge of each square, the letter's ink inside it, on the
+    current and the goal image; a layout without spots shows neither."""
+    env = GearAssemblyEnv(
+        EnvConfig(task="gear-3-misplaced", scene_size=(512, 512), render_policy_cameras=False)
+    )
+    try:
+        env.reset(seed=1)
+        images = env.scene_images()
+        cam = images.camera
+        half = (C.SPOT_SQUARE_M - C.SPOT_TAPE_M) / 2  # the tape's centre line
+
+        def pixel(image, x, y):
+            uv, _ = cam.world_to_pixel(np.array([[x, y, 0.0]]))
+            return image[round(uv[0, 1]), round(uv[0, 0])].astype(int)
+
+        for name in ("current", "goal"):
+            image = images.images[name]
+            for label, (x, y, _) in env.table_spots().items():
+                for dx, dy in ((0, half), (0, -half), (half, 0), (-half, 0)):
+                    r, g, b = pixel(image, x + dx, y + dy)
+                    assert r > 150 and g > 110 and b < 90, (name, label, (dx, dy), (r, g, b))  # yellow tape
+                # every letter has ink in its middle row's first column (A: 11111, B: 11110, C: 10000)
+                ink = pixel(image, x - 2 * C.SPOT_GLYPH_PX_M, y)
+                assert ink.max() < 70, (name, label, ink)
+                table = pixel(image, x + 0.02 + C.SPOT_SQUARE_M / 2, y)  # beside the square: the table
+                assert table.min() > 90 and abs(table[0] - table[2]) < 30
+        spots = list(env.table_spots().values())
+        bare = dataclasses.replace(env.layout, table_spots={})
+        env.reset(seed=1, options={"layout": bare})
+        plain = env.scene_images().images["current"]
+        for x, y, _ in spots:  # where the squares were: bare table now
+            r, g, b = pixel(plain, x, y + half)
+            assert not (r > 150 and g > 110 and b < 90)
+        assert env.location_labels() == ("left shaft", "middle shaft", "right shaft")
+    finally:
+        env.close()
 
 
 def test_variants_without_spots_have_none(small_env):

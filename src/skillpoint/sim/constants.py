@@ -128,8 +128,20 @@ SPOT_CLEARANCE_M = GEARS["large"].tip_radius + 0.015
 gear (tip radius 30 mm) put down on it, with the 15 mm the fingers need between parts."""
 SPOT_SPACING_M = 2 * GEARS["large"].tip_radius + 0.015
 """Least distance between two table spots, m: two large gears put down on them stay 15 mm apart."""
-SPOT_MASK_RADIUS_M = 0.008
-"""Radius of a table spot's disc in the part masks (the mask point-noise draws inside it), m."""
+SPOT_SQUARE_M = 0.030
+"""Side of the tape square that marks a table spot on the table, m (a real cell tapes its spots)."""
+SPOT_TAPE_M = 0.003
+"""Width of the tape, m."""
+SPOT_TAPE_THICK_M = 0.0004
+"""Thickness of the tape (and of the printed letter): far below what the depth image splits off, m."""
+SPOT_GLYPH_PX_M = 0.0022
+"""Side of one cell of a spot letter's 5x7 glyph, m (the letter is 11 x 15 mm, inside the square)."""
+
+
+def spot_body(index: int) -> str:
+    """MJCF body name of the marking of the ``index``-th table spot (A, B, C)."""
+    return f"spot_marking_{index}"
+
 
 # --- MJCF names --------------------------------------------------------------------------------
 GRIPPER_JOINTS = ("gripper_x", "gripper_y", "gripper_z", "gripper_yaw")

@@ -72,6 +72,7 @@ class EnvConfig:
             distractor=spec.distractor,
             scene_size=self.scene_size,
             policy_size=self.policy_size,
+            table_spots=spec.table_spots,
         )
 
 
@@ -178,6 +179,7 @@ class GearAssemblyEnv(gym.Env):
         self.data = mujoco.MjData(self.model)
         self._n_substeps = max(1, round(1.0 / (self.config.control_hz * self.model.opt.timestep)))
         self._ids = self._lookup_ids()
+        self._spot_bodies = [self.model.body(C.spot_body(i)).id for i in range(self.task.table_spots)]
         self._renderers: dict[tuple[int, int, bool], mujoco.Renderer] = {}
         self._goal_data = mujoco.MjData(self.model)
         self._object_data = mujoco.MjData(self.model)
@@ -275,6 +277,9 @@ class GearAssemblyEnv(gym.Env):
             # A gear that starts on a shaft is centred on it with its bottom face on the plate top.
             z = C.PLATE_TOP_Z if key in layout.initial_shafts else 0.0
             self._set_free(d, self._ids.gear_qpos[key], (x, y, z), yaw)
+        for i, body in enumerate(self._spot_bodies):  # the tape markings onto the episode's spots
+            spots = list(layout.table_spots.values())
+            m.body_pos[body] = (*spots[i], 0.0) if i < len(spots) else (0.0, 0.0, -1.0)
         if self._ids.distractor_qpos is not None and layout.distractor_pose is not None:
             x, y, yaw = layout.distractor_pose
             self._set_free(d, self._ids.distractor_qpos, (x, y, 0.0), yaw)

@@ -72,6 +72,8 @@ class SceneConfig:
         distractor: add a spacer block that is not part of the task.
         scene_size: (width, height) of the VLM scene camera images.
         policy_size: (width, height) of the policy cameras (wrist, front, side).
+        table_spots: how many table spot markings the model holds (a tape square with its letter
+            each, moved onto the episode's spots at reset).
     """
 
     gears: tuple[str, ...] = ("small", "medium", "large")
@@ -79,6 +81,7 @@ class SceneConfig:
     distractor: bool = False
     scene_size: tuple[int, int] = (512, 512)
     policy_size: tuple[int, int] = (96, 96)
+    table_spots: int = 0
 
     def __post_init__(self) -> None:
         unknown = [g for g in self.gears if g not in C.PARTS]
@@ -165,6 +168,8 @@ def _assets(spec: mujoco.MjSpec) -> None:
     spec.add_material(name="gripper_dark", rgba=[0.15, 0.15, 0.17, 1], specular=0.3)
     spec.add_material(name="gripper_light", rgba=[0.70, 0.71, 0.73, 1], specular=0.5)
     spec.add_material(name="backdrop", rgba=[0.62, 0.63, 0.64, 1], specular=0.0)
+    spec.add_material(name="tape", rgba=[0.95, 0.78, 0.12, 1], specular=0.1)
+    spec.add_material(name="ink", rgba=[0.08, 0.08, 0.10, 1], specular=0.0)
     for key in C.PARTS:
         spec.add_material(name=f"gear_{key}", rgba=list(C.PARTS[key].rgba), specular=0.4, shininess=0.4)
 
@@ -230,6 +235,44 @@ def _add_fixture(spec: mujoco.MjSpec) -> None:
         name="backdrop", type=mujoco.mjtGeom.mjGEOM_BOX, size=[1.5, 1.5, 0.001], pos=[0, 0, -0.0011]
     )
     _visual(backdrop, C.GROUP_BACKDROP, material="backdrop")
+
+
+SPOT_GLYPHS: dict[str, tuple[str, ...]] = {
+    "A": ("01110", "10001", "10001", "11111", "10001", "10001", "10001"),
+    "B": ("11110", "10001", "10001", "11110", "10001", "10001", "11110"),
+    "C": ("01111", "10000", "10000", "10000", "10000", "10000", "01111"),
+}
+"""5x7 glyphs of the spot letters, top row first (as read from the scene camera, which looks at +y)."""
+
+
+def _add_spot_markings(spec: mujoco.MjSpec, count: int) -> None:
+    """``count`` table spot markings: a tape square with its letter printed inside.
+
+    Each is on its own joint-less body, parked below the table until reset moves it onto the episode's
+    spot. Visual only, and flatter than anything the depth image splits off: a real cell's tape.
+    """
+    from skillpoint.sim.tasks import SPOT_NAMES
+
+    half, tape, thick, px = C.SPOT_SQUARE_M / 2, C.SPOT_TAPE_M / 2, C.SPOT_TAPE_THICK_M / 2, C.SPOT_GLYPH_PX_M
+    for i in range(count):
+        body = spec.worldbody.add_body(name=C.spot_body(i), pos=[0.0, 0.0, -1.0])
+        for x, y, sx, sy in (
+            (0, half - tape, half, tape),
+            (0, tape - half, half, tape),
+            (half - tape, 0, tape, half),
+            (tape - half, 0, tape, half),
+        ):
+            edge = body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[sx, sy, thick], pos=[x, y, thick])
+            _visual(edge, C.GROUP_FIXTURE, material="tape")
+        for r, row in enumerate(SPOT_GLYPHS[SPOT_NAMES[i]]):
+            for c, ink in enumerate(row):
+                if ink == "1":
+                    cell = body.add_geom(
+                        type=mujoco.mjtGeom.mjGEOM_BOX,
+                        size=[px / 2, px / 2, thick],
+                        pos=[(c - 2) * px, (3 - r) * px, thick],
+                    )
+                    _visual(cell, C.GROUP_FIXTURE, material="ink")
 
 
 def _annulus_inertia(mass: float, r_in: float, r_out: float, height: float) -> tuple[float, float, float]:
@@ -502,6 +545,8 @@ def build_spec(config: SceneConfig) -> mujoco.MjSpec:
         _add_gear(spec, C.PARTS[key], bore, i)
     if config.distractor:
         _add_distractor(spec)
+    if config.table_spots:
+        _add_spot_markings(spec, config.table_spots)
     _add_gripper(spec)
     _add_actuators(spec)
     _add_sensors(spec)

@@ -4,8 +4,9 @@
 shaft; ``object`` shows the parts alone in a row on a neutral backdrop (same intrinsics). Both are
 rendered from scratch copies of the state, never by moving the real one, and cached per episode.
 `ground_truth_points` projects where every part and shaft really is, for the ``oracle`` pointer and
-scene packs. Table spots (variants with ``table_spots``) are named places on the table, not drawn: they
-have ground-truth pixels on the current and goal images and a small disc in `part_masks`.
+scene packs. Table spots (variants with ``table_spots``) are marked on the table as a real cell marks
+them, a yellow tape square with the spot's letter inside (`skillpoint.sim.scene`), seen in the
+current and goal images; their ground-truth pixel is the square's centre and their mask the square.
 """
 
 from __future__ import annotations
@@ -136,11 +137,11 @@ def _label_of_geom(env: GearAssemblyEnv) -> dict[int, str]:
     return out
 
 
-def spot_disc(env: GearAssemblyEnv, centre: np.ndarray, radius_m: float = C.SPOT_MASK_RADIUS_M) -> np.ndarray:
-    """(H, W) bool: the scene-camera pixels whose ray meets the table top within ``radius_m`` of ``centre``.
+def spot_square(env: GearAssemblyEnv, centre: np.ndarray, side_m: float = C.SPOT_SQUARE_M) -> np.ndarray:
+    """(H, W) bool: the scene-camera pixels whose ray meets the table top inside a spot's tape square.
 
     Every pixel's ray is intersected with the plane z = 0; what stands on the table in front of the
-    disc is not taken out (a spot is a place, and a gear put on it still marks it).
+    square is not taken out (a spot is a place, and a gear put on it still marks it).
     """
     cam = env.camera_model(C.SCENE_CAMERA)
     v, u = np.mgrid[0 : cam.height, 0 : cam.width]
@@ -149,7 +150,7 @@ def spot_disc(env: GearAssemblyEnv, centre: np.ndarray, radius_m: float = C.SPOT
     with np.errstate(divide="ignore", invalid="ignore"):
         t = -cam.position[2] / ray[:, 2]  # (H*W,) the depth where the ray meets z = 0
     hit = cam.position + t[:, None] * ray  # (H*W, 3)
-    near = (t > 0) & (np.linalg.norm(hit[:, :2] - np.asarray(centre)[:2], axis=1) <= radius_m)
+    near = (t > 0) & (np.abs(hit[:, :2] - np.asarray(centre)[:2]).max(axis=1) <= side_m / 2)
     return near.reshape(cam.height, cam.width)
 
 
@@ -158,7 +159,7 @@ def part_masks(
 ) -> dict[str, np.ndarray]:
     """The visible mask of every part and shaft in one Stage-1 image (the simulator's segmentation).
 
-    Table spots (current and goal images) get the disc of `spot_disc` instead of a segment.
+    Table spots (current and goal images) get their tape square (`spot_square`) instead of a segment.
 
     Args:
         env: the environment.
@@ -184,5 +185,5 @@ def part_masks(
     if image != "object":
         for label, point in env.table_spots().items():
             if labels is None or label in labels:
-                masks[label] = spot_disc(env, point)
+                masks[label] = spot_square(env, point)
     return masks
