@@ -357,6 +357,13 @@ def collect(
     task: TaskOpt = "gear-3-shuffled",
     image_size: Annotated[int, typer.Option(help="Policy camera size (square), pixels.")] = 96,
     noise_xy: Annotated[float, typer.Option(help="+- Move-target noise in x and y, metres.")] = 0.02,
+    search_fraction: Annotated[
+        float,
+        typer.Option(
+            help="insert: share of demonstrations whose expert aims 3-6 mm off the shaft, is blocked on "
+            "its tip and finds it with a force-guided spiral search."
+        ),
+    ] = 0.0,
     workers: WorkersOpt = 1,
     ray: RayOpt = None,
 ) -> None:
@@ -374,6 +381,7 @@ def collect(
         task=task,
         image_size=image_size,
         noise=HandoverNoise(xy_m=noise_xy),
+        search_fraction=search_fraction,
     )
     columns = (TextColumn(f"collect {skill}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     passed_over: dict[str, list[int]] = {"skipped": [], "failed": [], "unstable": []}

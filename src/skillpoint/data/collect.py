@@ -64,6 +64,11 @@ class CollectConfig:
         image_size: policy camera size (square), pixels.
         noise: the Move-target noise the skill must correct (ignored for ``task``).
         max_pre_assembled: up to this many other gears are assembled before a primitive's episode.
+        search_fraction: the share of ``insert`` demonstrations in which the expert aims the bore
+            off the shaft by `search_aim_m` (as a real cell's perception would), so that the insert is
+            blocked on the tip and the expert's force-guided spiral search finds the shaft: the
+            demonstrations then show what to do from the state a misaligned learned insert meets.
+        search_aim_m: (min, max) of that aim error, metres, in a random direction.
     """
 
     skill: CollectSkill = "pick"
@@ -73,6 +78,8 @@ class CollectConfig:
     image_size: int = 96
     noise: HandoverNoise = field(default_factory=HandoverNoise)
     max_pre_assembled: int = 2
+    search_fraction: float = 0.0
+    search_aim_m: tuple[float, float] = (0.003, 0.006)
 
     def __post_init__(self) -> None:
         if self.skill not in ("pick", "place", "insert", "task"):
@@ -81,6 +88,11 @@ class CollectConfig:
             raise ConfigError(f"episodes must be in [1, 100000], got {self.episodes}")
         if not 16 <= self.image_size <= 512:
             raise ConfigError(f"image_size must be in [16, 512], got {self.image_size}")
+        if not 0.0 <= self.search_fraction <= 1.0:
+            raise ConfigError(f"search_fraction must be in [0, 1], got {self.search_fraction}")
+        lo, hi = self.search_aim_m
+        if not 0.0 <= lo <= hi <= 0.009:
+            raise ConfigError(f"search_aim_m must be 0 <= min <= max <= 9 mm, got {self.search_aim_m}")
 
     def to_json(self) -> dict:
         """The resolved config stored with the demonstrations.
@@ -100,7 +112,13 @@ def _episode(
     if config.skill == "task":
         return ScriptedExpert(env).task(), None
     start = start_skill(env, config.skill, rng, config.noise, config.max_pre_assembled)
-    return padded(expert_actions(env, config.skill), get_skill_spec(config.skill).steps, env), start.gear
+    aim = np.zeros(2)
+    if config.skill == "insert" and config.search_fraction > 0:  # drawn after the start: seeds keep theirs
+        search, angle, r = rng.random(), rng.uniform(0, 2 * np.pi), rng.uniform(*config.search_aim_m)
+        if search < config.search_fraction:
+            aim = r * np.array([np.cos(angle), np.sin(angle)])
+    actions = expert_actions(env, config.skill, aim_offset_m=aim)
+    return padded(actions, get_skill_spec(config.skill).steps, env), start.gear
 
 
 def _succeeded(env: GearAssemblyEnv, config: CollectConfig, gear: str | None) -> bool:

@@ -45,6 +45,14 @@ class ExpertConfig:
         lift_m: how far pick lifts the gear above its grasp height.
         contact_force_n: insert stops pushing when the wrist feels the plate: the tared vertical
             force drops below minus this (the held gear's weight reads about +0.4 N).
+        search: when the insert is blocked above the seat (the bore on the shaft's tip), search for
+            the shaft on a spiral before releasing (a real cell's force-guided search; the expert
+            then needs no exact alignment).
+        blocked_m: the gear is blocked when its bottom stops more than this above the plate.
+        search_radius_m: how far the spiral circles out (past the worst aim error it recovers from).
+        search_pitch_m: spiral pitch: less than the capture radius (~4 mm), so it passes near the axis.
+        search_step_m: advance along the spiral per step.
+        search_press_m: how far below the blocked height the tool is commanded while searching.
     """
 
     gain: float = 0.8
@@ -55,6 +63,12 @@ class ExpertConfig:
     release_steps: int = 4
     lift_m: float = 0.07
     contact_force_n: float = 1.5
+    search: bool = True
+    blocked_m: float = 0.004
+    search_radius_m: float = 0.009
+    search_pitch_m: float = 0.003
+    search_step_m: float = 0.002
+    search_press_m: float = 0.003
 
 
 Action = np.ndarray
@@ -169,10 +183,16 @@ class ScriptedExpert:
         tip = self.env.shaft_tip(shaft)
         return np.array([tip[0], tip[1], tip[2] + z_offset_m + grasp_above, tcp[3]])
 
-    def insert(self, gear: str, shaft: str) -> Iterator[Action]:
-        """Insert the held ``gear`` onto ``shaft`` until seated, release it and back off."""
+    def insert(
+        self, gear: str, shaft: str, aim_offset_m: tuple[float, float] = (0.0, 0.0)
+    ) -> Iterator[Action]:
+        """Insert the held ``gear`` onto ``shaft`` until seated, release it and back off.
+
+        ``aim_offset_m`` aims the bore that far off the shaft's axis (x, y): a set-up for the state a
+        misaligned insert leaves (the gear resting on the shaft's tip); the default aims true.
+        """
         cfg = self.config
-        shaft_xy = P.shaft_xy(shaft)
+        shaft_xy = P.shaft_xy(shaft) + np.asarray(aim_offset_m, float)
         tip_z = C.PLATE_TOP_Z + C.SHAFT_HEIGHT
 
         def aligned_target(gear_bottom_z: float) -> np.ndarray:
@@ -189,6 +209,7 @@ class ScriptedExpert:
             return aligned_target(tip_z)[:2]
 
         grasp_above = self.env.tcp_pose()[2] - self.env.gear_states()[gear].pos[2]
+        tcp_yaw = self.env.tcp_pose()[3]
         yield from self._servo(
             bore_goal,
             tip_z + 0.004 + grasp_above,
@@ -197,14 +218,46 @@ class ScriptedExpert:
             z_speed_m=0.008,
             guard_tol_m=0.004,
         )
-        for _ in range(30):
-            if self.env.wrench()[2] < -cfg.contact_force_n:
-                break
-            yield self._action(aligned_target(C.PLATE_TOP_Z - 0.003), CLOSE, max_step_m=cfg.insert_speed_m)
+        yield from self._press_down(aligned_target)
+        if cfg.search and self.env.tcp_pose()[2] - grasp_above > C.PLATE_TOP_Z + cfg.blocked_m:
+            # blocked above the seat: the bore sits on the shaft's tip. Search for it blind, from the
+            # wrist alone: press lightly while circling out on a spiral until the gear drops.
+            yield from self._spiral_search(grasp_above)
+            yield from self._press_down(
+                lambda z: np.array([*self.env.tcp_pose()[:2], z + grasp_above, tcp_yaw])
+            )
         yield from self.hold(cfg.release_steps, OPEN)
         up = self.env.tcp_pose()
         up[2] += 0.06
         yield from self._reach(up, OPEN, max_steps=15)
+
+    def _press_down(self, target: Callable[[float], np.ndarray]) -> Iterator[Action]:
+        """Descend slowly toward the plate (``target(gear bottom z)``) until the wrist feels contact."""
+        cfg = self.config
+        for _ in range(30):
+            if self.env.wrench()[2] < -cfg.contact_force_n:
+                return
+            yield self._action(target(C.PLATE_TOP_Z - 0.003), CLOSE, max_step_m=cfg.insert_speed_m)
+
+    def _spiral_search(self, grasp_above: float) -> Iterator[Action]:
+        """Circle out from where the gear was blocked, pressing down, until the tool drops.
+
+        The tool drops when the bore finds the shaft; the spiral stops at `ExpertConfig.search_radius_m`.
+        It reads only the tool's pose.
+        """
+        cfg, ecfg = self.config, self.env.config
+        start = self.env.tcp_pose()
+        blocked_z = start[2]
+        theta, radius = 0.0, 0.0
+        while radius < cfg.search_radius_m:
+            if self.env.tcp_pose()[2] < blocked_z - cfg.blocked_m:
+                return  # it went down: on the shaft
+            # advance about search_step_m along the spiral r = pitch * theta / (2 pi)
+            theta += cfg.search_step_m / max(radius, cfg.search_step_m)
+            radius = cfg.search_pitch_m * theta / (2 * np.pi)
+            xy = start[:2] + radius * np.array([np.cos(theta), np.sin(theta)])
+            target = np.array([*xy, blocked_z - cfg.search_press_m, start[3]])
+            yield self._action(target, CLOSE, max_step_m=ecfg.max_delta_m)
 
     def place(self, gear: str, xy: np.ndarray, surface_z: float = 0.0) -> Iterator[Action]:
         """Put the held ``gear`` down at ``xy`` on a surface at height ``surface_z``, release, back off."""

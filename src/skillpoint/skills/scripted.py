@@ -29,8 +29,14 @@ REACH_M = 0.035
 """How far from the gripper a scripted skill will look for its gear or shaft (a few cm of Move error)."""
 
 
-def expert_actions(env: GearAssemblyEnv, skill: str) -> Iterator[np.ndarray]:
-    """The expert's actions for ``skill`` from the current state, acting on what is nearest."""
+def expert_actions(
+    env: GearAssemblyEnv, skill: str, aim_offset_m: np.ndarray | tuple[float, float] = (0.0, 0.0)
+) -> Iterator[np.ndarray]:
+    """The expert's actions for ``skill`` from the current state, acting on what is nearest.
+
+    ``aim_offset_m``: an insert aims the bore this far off the shaft (it is then blocked on the tip
+    and searches for the shaft; `skillpoint.sim.expert.ScriptedExpert.insert`).
+    """
     expert = ScriptedExpert(env)
     tcp = env.tcp_pose()
     held = env.held_gear()
@@ -50,7 +56,7 @@ def expert_actions(env: GearAssemblyEnv, skill: str) -> Iterator[np.ndarray]:
         shaft = nearest_shaft(tcp[:2])
         if held is None or np.linalg.norm(P.shaft_xy(shaft) - tcp[:2]) > REACH_M:
             return chain(expert.hold(2, CLOSE if held else OPEN), expert.hold(6, OPEN))
-        return expert.insert(held, shaft)
+        return expert.insert(held, shaft, tuple(aim_offset_m))
     if skill == "place":
         if held is None:
             return expert.hold(6, OPEN)
