@@ -11,13 +11,22 @@ from skillpoint import control
 from skillpoint.control import StepCallback
 from skillpoint.errors import WorkspaceError
 from skillpoint.robot import Robot
-from skillpoint.sim import constants as C
 from skillpoint.skills.spec import get_skill_spec
 
 Workspace = tuple[tuple[float, float, float], tuple[float, float, float]]
 """(low, high) corners of the box the tool centre point may be driven in, world metres."""
-SIM_WORKSPACE: Workspace = (C.WORKSPACE_LOW, C.WORKSPACE_HIGH)
-"""The simulated cell's box (`skillpoint.cell.Cell.workspace_low` / ``high`` on the loop path)."""
+
+
+def sim_workspace() -> Workspace:
+    """The simulated cell's box, the default where no box is given.
+
+    The loop passes its robot's (`skillpoint.cell.Cell.workspace_low` / ``high``); the simulator's
+    constants are imported only here, so the loop path never loads the simulator package (a client of
+    a remote robot has no MuJoCo).
+    """
+    from skillpoint.sim import constants as C
+
+    return (C.WORKSPACE_LOW, C.WORKSPACE_HIGH)
 
 
 def check_workspace(pose: np.ndarray, workspace: Workspace | None = None) -> None:
@@ -27,7 +36,7 @@ def check_workspace(pose: np.ndarray, workspace: Workspace | None = None) -> Non
         pose: (x, y, z[, yaw]) the target.
         workspace: (low, high) of the box; None: the simulated cell's.
     """
-    low, high = workspace or SIM_WORKSPACE
+    low, high = workspace or sim_workspace()
     xyz = np.asarray(pose, float)[:3]
     lo, hi = np.asarray(low), np.asarray(high)
     if not np.all(np.isfinite(xyz)) or np.any(xyz < lo) or np.any(xyz > hi):
