@@ -70,6 +70,16 @@ class SimulationError(SkillpointError):
     """
 
 
+class RobotError(SkillpointError):
+    """A robot behind a server failed or refused: the message names the robot (its address) and the fault.
+
+    Raised by `skillpoint.remote.RemoteRobot` when the server cannot be reached, stops answering
+    within the client's timeout, closes the connection (killed, crashed), restarted under the
+    client, speaks another protocol version, or refuses a motion (an emergency stop). The episode
+    ends with ``ended_by: "error"``; its trace is kept.
+    """
+
+
 class PolicyError(SkillpointError):
     """A learned policy produced a non-finite action (NaN or Inf); it is never sent to the robot."""
 
