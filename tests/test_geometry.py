@@ -53,3 +53,35 @@ def test_surface_depth_ignores_the_hole():
     assert surface_depth(depth, 20, 20, window=6) == pytest.approx(0.5)
     with pytest.raises(ValueError):
         surface_depth(depth, 50, 20)
+
+
+def test_a_calibrated_camera_with_distortion_projects_and_back_projects_consistently():
+    """fx != fy, an off-centre principal point and OpenCV distortion: a world point goes to a pixel
+    and back to itself through its planar depth; distortion moves the pixel by a few pixels."""
+    import math
+
+    import numpy as np
+
+    from skillpoint.geometry import CameraModel
+
+    rotation = np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])  # looks along +y
+    plain = CameraModel.pinhole("c", 640, 480, 600.0, 590.0, 331.5, 236.0, [0, -0.5, 0.2], rotation)
+    bent = CameraModel.pinhole(
+        "c", 640, 480, 600.0, 590.0, 331.5, 236.0, [0, -0.5, 0.2], rotation, (-0.2, 0.05, 0.001, -0.002)
+    )
+    assert plain.intrinsics.tolist() == [[600.0, 0.0, 331.5], [0.0, 590.0, 236.0], [0.0, 0.0, 1.0]]
+    assert math.isclose(plain.fovy_deg, 2 * math.degrees(math.atan(240 / 590)))
+    points = np.array([[0.0, 0.0, 0.2], [0.15, 0.1, 0.05], [-0.2, 0.3, 0.0]])
+    for cam in (plain, bent):
+        uv, depth = cam.world_to_pixel(points)
+        np.testing.assert_allclose(cam.pixel_to_world(uv, depth), points, atol=1e-6)
+    uv0, _ = plain.world_to_pixel(points[:1])
+    np.testing.assert_allclose(uv0[0], (331.5, 236.0))  # the optical axis hits the principal point
+    shift = np.abs(bent.world_to_pixel(points[2:])[0] - plain.world_to_pixel(points[2:])[0]).max()
+    assert 1.0 < shift < 60.0
+    back = CameraModel.from_dict(bent.to_dict())
+    np.testing.assert_allclose(back.world_to_pixel(points)[0], bent.world_to_pixel(points)[0])
+    half = bent.resized(320, 240)
+    np.testing.assert_allclose(
+        half.world_to_pixel(points)[0], (bent.world_to_pixel(points)[0] + 0.5) / 2 - 0.5
+    )

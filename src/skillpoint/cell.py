@@ -14,11 +14,20 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
+import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from skillpoint.errors import ConfigError
+from skillpoint.geometry import CameraModel
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
 
 
 @dataclass(frozen=True)
@@ -73,6 +82,12 @@ class Shaft:
     radius_m: float
     tip_z_m: float
 
+    def __post_init__(self) -> None:
+        if len(self.xy_m) != 2 or not all(math.isfinite(v) for v in self.xy_m):
+            raise ConfigError(f"shaft {self.label!r}: xy_m must be two finite numbers, got {self.xy_m!r}")
+        if not 0 < self.radius_m < 0.1:
+            raise ConfigError(f"shaft {self.label!r}: radius_m must be in (0, 0.1), got {self.radius_m}")
+
 
 @dataclass(frozen=True)
 class Cell:
@@ -94,6 +109,8 @@ class Cell:
         stack_levels: which parts go under which (lower label -> upper label), when parts stack.
         holding_opening_m: (low, high) finger openings between which the gripper is closed on
             something: below, the jaws met (nothing held); above, it is open.
+        camera: the scene camera (the Stage-1 images and their depth): intrinsics and extrinsics,
+            or None when the robot reports its own with every image.
     """
 
     name: str
@@ -110,6 +127,7 @@ class Cell:
     work_area_m: tuple[float, float, float, float] = (-0.5, -0.5, 0.5, 0.5)
     stack_levels: Mapping[str, str] = field(default_factory=dict)
     holding_opening_m: tuple[float, float] = (0.002, 0.043)
+    camera: CameraModel | None = None
 
     def __post_init__(self) -> None:
         for name, table in (("parts", self.parts), ("shafts", self.shafts)):
@@ -196,6 +214,7 @@ class Cell:
             "work_area_m": list(self.work_area_m),
             "stack_levels": dict(self.stack_levels),
             "holding_opening_m": list(self.holding_opening_m),
+            **({"camera": self.camera.to_dict()} if self.camera is not None else {}),
         }
 
     @classmethod
@@ -203,17 +222,24 @@ class Cell:
         """Inverse of `to_dict`; a missing or malformed field is a `ConfigError` naming it."""
         try:
             parts = {
-                k: PartGeometry(label=k, **{f: v[f] for f in ("radius_m", "height_m", "hub_radius_m")})
+                k: PartGeometry(
+                    label=k,
+                    **{f: float(v[f]) for f in ("radius_m", "height_m", "hub_radius_m")},
+                    rim_height_m=float(v.get("rim_height_m", 0.0)),
+                )
                 for k, v in data["parts"].items()
             }
             shafts = {
                 k: Shaft(
-                    label=k, xy_m=tuple(v["xy_m"]), radius_m=float(v["radius_m"]), tip_z_m=float(v["tip_z_m"])
+                    label=k,
+                    xy_m=tuple(float(x) for x in v["xy_m"]),
+                    radius_m=float(v["radius_m"]),
+                    tip_z_m=float(v["tip_z_m"]),
                 )
                 for k, v in data["shafts"].items()
             }
             kwargs = {
-                k: tuple(data[k])
+                k: tuple(float(v) for v in data[k])
                 for k in ("home_pose", "workspace_low", "workspace_high", "work_area_m", "holding_opening_m")
                 if k in data
             }
@@ -222,8 +248,10 @@ class Cell:
                 for k in ("table_z_m", "base_z_m", "travel_z_m", "max_part_z_m")
                 if k in data
             }
+            camera = CameraModel.from_dict(data["camera"]) if data.get("camera") is not None else None
             return cls(
                 name=str(data.get("name", "cell")),
+                camera=camera,
                 parts=parts,
                 shafts=shafts,
                 spots={k: tuple(v) for k, v in data.get("spots", {}).items()},
@@ -232,6 +260,95 @@ class Cell:
                 **floats,
             )
         except KeyError as exc:
-            raise ConfigError(f"cell description lacks the field {exc}") from None
-        except (TypeError, ValueError) as exc:
-            raise ConfigError(f"cell description has a malformed field: {exc}") from None
+            raise ConfigError(f"the cell description lacks the field {exc}") from None
+        except (TypeError, ValueError, AttributeError) as exc:
+            raise ConfigError(f"the cell description has a malformed field: {exc}") from None
+
+
+CELL_FIELDS = (
+    "name",
+    "parts",
+    "shafts",
+    "spots",
+    "table_z_m",
+    "base_z_m",
+    "home_pose",
+    "workspace_low",
+    "workspace_high",
+    "travel_z_m",
+    "max_part_z_m",
+    "work_area_m",
+    "stack_levels",
+    "holding_opening_m",
+    "camera",
+)
+"""The top-level keys of a cell file."""
+
+
+def load_cell(path: str | Path) -> Cell:
+    """Read a cell file (TOML, the layout `save_cell` writes; docs/REAL_CELL.md describes it).
+
+    Raises:
+        ConfigError: no such file, invalid TOML, an unknown or missing field, or a value the cell
+            refuses; the message names the file and the field.
+    """
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(
+            f"no cell file at {path}; write one with: skillpoint sim cell-file --out {path}"
+        ) from None
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigError(f"{path} is not a readable TOML cell file: {exc}") from None
+    unknown = sorted(set(data) - set(CELL_FIELDS))
+    if unknown:
+        raise ConfigError(f"{path}: unknown field(s) {unknown}; a cell file has {', '.join(CELL_FIELDS)}")
+    try:
+        return Cell.from_dict(data)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+
+
+def save_cell(cell: Cell, path: str | Path) -> Path:
+    """Write ``cell`` as a TOML cell file (atomically: a temporary file renamed into place)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    data = cell.to_dict()
+    lines = [
+        "# skillpoint cell file: the geometry of one robot cell (metres, radians, world frame: +z up).",
+        "# camera.rotation is world-from-camera, columns = the camera's x, y, z axes; the camera looks",
+        "# along -z with +y up (MuJoCo's convention); fx fy cx cy in pixels; distortion = OpenCV's",
+        "# (k1, k2, p1, p2, k3).",
+    ]
+    tables = {k: v for k, v in data.items() if isinstance(v, dict)}
+    lines += [f"{k} = {_toml(v)}" for k, v in data.items() if k not in tables]
+    for name, table in tables.items():
+        nested = {k: v for k, v in table.items() if isinstance(v, dict)}
+        if not nested:
+            lines += ["", f"[{name}]", *(f"{_key(k)} = {_toml(v)}" for k, v in table.items())]
+        for key, sub in nested.items():
+            lines += ["", f"[{name}.{_key(key)}]"]
+            lines += [f"{_key(k)} = {_toml(v)}" for k, v in sub.items() if k != "label"]
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+    return path
+
+
+def _key(key: str) -> str:
+    """A TOML key: bare when it can be, quoted otherwise (``"small gear"``)."""
+    return key if key.replace("_", "").replace("-", "").isalnum() else _toml(key)
+
+
+def _toml(value: Any) -> str:
+    """One TOML value of a cell file: a number, a string, a bool, or a (nested) list of them."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(float(value)) if isinstance(value, float) else str(value)
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml(v) for v in value) + "]"
+    raise ConfigError(f"a cell file cannot hold {type(value).__name__} values")

@@ -34,7 +34,9 @@ bench_app = typer.Typer(
     help="The paper's experiments: primitive selection and execution.", no_args_is_help=True
 )
 data_app = typer.Typer(help="Demonstration datasets: export for other tools.", no_args_is_help=True)
+sim_app = typer.Typer(help="The simulated cell: describe it as a real cell would.", no_args_is_help=True)
 app.add_typer(scenes_app, name="scenes")
+app.add_typer(sim_app, name="sim")
 app.add_typer(bench_app, name="bench")
 app.add_typer(data_app, name="data")
 
@@ -257,6 +259,27 @@ def scenes_render(
 
     for path in render_scene(task, seed, out, scene_size=scene_size, policy_size=policy_size):
         typer.echo(path)
+
+
+@sim_app.command("cell-file")
+def sim_cell_file(
+    out: Annotated[Path, typer.Option(help="The cell file to write (TOML).")],
+    task: TaskOpt = "gear-3",
+    seed: Annotated[int, typer.Option(help="Episode seed (the table spots are drawn per episode).")] = 0,
+    scene_size: Annotated[int, typer.Option(help="Scene camera size (square), pixels.")] = 512,
+) -> None:
+    """Write the simulated cell's geometry as a cell file: what a real cell writes for its own."""
+    from skillpoint.cell import save_cell
+    from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
+
+    env = GearAssemblyEnv(
+        EnvConfig(task=task, scene_size=(scene_size, scene_size), render_policy_cameras=False)
+    )
+    try:
+        env.reset(seed=seed)
+        typer.echo(save_cell(env.cell(), out))
+    finally:
+        env.close()
 
 
 @scenes_app.command("export")
@@ -507,6 +530,20 @@ def run(
             "report.html); other files in --out stay."
         ),
     ] = False,
+    cell: Annotated[
+        Path | None,
+        typer.Option(help="Cell file (TOML) whose geometry the loop uses instead of the robot's own."),
+    ] = None,
+    object_image: Annotated[
+        Path | None, typer.Option(help="Photo of the parts alone, instead of the robot's object image.")
+    ] = None,
+    goal_image: Annotated[
+        Path | None, typer.Option(help="Photo of the assembled cell from the scene camera.")
+    ] = None,
+    goal_depth: Annotated[
+        Path | None,
+        typer.Option(help="The goal's depth map, same camera: .npy metres or 16-bit PNG millimetres."),
+    ] = None,
 ) -> None:
     """Run the assembly loop once: trace, episode video and HTML report in --out.
 
@@ -523,6 +560,10 @@ def run(
         video_size=video_size,
         scene_size=scene_size,
         disturb=disturb,
+        cell_file=cell,
+        object_image=object_image,
+        goal_image=goal_image,
+        goal_depth=goal_depth,
     )
     result = run_episode(config, out, echo=typer.echo, overwrite=overwrite)
     verdict = "assembled" if result.success else "not assembled"

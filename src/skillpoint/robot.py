@@ -13,6 +13,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from skillpoint.cell import Cell
+from skillpoint.photos import Photos
 from skillpoint.types import CameraView, SceneImages
 
 StepResult = tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]
@@ -106,3 +107,44 @@ class Robot(Protocol):
     def close(self) -> None:
         """Release the robot (stop, disconnect); idempotent."""
         ...
+
+
+class WithCell:
+    """A `Robot` whose cell and task images come from files: a cell file and photos (a real cell's).
+
+    Everything else goes to the wrapped robot.
+
+    Args:
+        robot: the robot.
+        cell: the cell to report instead of the robot's own (a cell file), or None.
+        photos: goal / object images (and goal depth) to put in every `Robot.scene_images`.
+    """
+
+    def __init__(self, robot: Robot, cell: Cell | None = None, photos: Photos | None = None) -> None:
+        self._robot = robot
+        self._cell = cell
+        self._photos = photos or Photos()
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._robot, name)
+
+    def cell(self) -> Cell:
+        """The cell file's cell, else the robot's."""
+        return self._cell if self._cell is not None else self._robot.cell()
+
+    def scene_images(self) -> SceneImages:
+        """The robot's current image and depth, with the photographed goal and object images."""
+        own = self._robot.scene_images()
+        p = self._photos
+        images = dict(own.images)
+        if p.object is not None:
+            images["object"] = p.object
+        if p.goal is not None:
+            images["goal"] = p.goal
+        goal_depth = (
+            p.goal_depth if p.goal_depth is not None else (None if p.goal is not None else own.goal_depth)
+        )
+        camera = (
+            own.camera if own.camera is not None else (self._cell.camera if self._cell is not None else None)
+        )
+        return SceneImages(images=images, depth=own.depth, camera=camera, goal_depth=goal_depth)

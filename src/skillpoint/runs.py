@@ -12,9 +12,11 @@ import torch
 
 from skillpoint import __version__
 from skillpoint.agent import AgentConfig, AssemblyAgent, IterationTrace, Recorder
+from skillpoint.cell import load_cell
 from skillpoint.errors import ConfigError
+from skillpoint.photos import load_photos
 from skillpoint.report.trace import RUN_FILES, TraceWriter, held_run
-from skillpoint.robot import Robot
+from skillpoint.robot import Robot, WithCell
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.oracle import SimTruth
 from skillpoint.skills import load_skills, skills_image_size
@@ -41,6 +43,11 @@ class RunConfig:
         video_size: episode video size (square), 0 for no video.
         disturb: disturbances between iterations (`skillpoint.sim.disturb.DisturbSchedule`, seeded
             by the episode seed): a seated gear knocked off, or a table gear moved; 0: none.
+        cell_file: a cell file whose geometry the loop uses instead of the robot's own
+            (`skillpoint.cell.load_cell`).
+        object_image: a photo of the parts alone, used instead of the robot's object image.
+        goal_image: a photo of the assembled cell from the scene camera, instead of the robot's.
+        goal_depth: the goal's depth map (``.npy`` metres or 16-bit PNG millimetres, same camera).
     """
 
     task: str = "gear-3"
@@ -51,6 +58,10 @@ class RunConfig:
     scene_size: int = 512
     video_size: int = 320
     disturb: int = 0
+    cell_file: Path | None = None
+    object_image: Path | None = None
+    goal_image: Path | None = None
+    goal_depth: Path | None = None
 
     def __post_init__(self) -> None:
         check_disturb(self.disturb)
@@ -65,6 +76,11 @@ class RunConfig:
             "max_iterations": self.agent.max_iterations,
             "scene_size": self.scene_size,
             "disturb": self.disturb,
+            **{
+                k: str(getattr(self, k))
+                for k in ("cell_file", "object_image", "goal_image", "goal_depth")
+                if getattr(self, k) is not None
+            },
             "skillpoint": __version__,
             "python": platform.python_version(),
         }
@@ -148,20 +164,23 @@ def sim_agent(
     recorder: Recorder | None = None,
     events: DisturbHook | None = None,
     seed: int = 0,
+    robot: Robot | None = None,
 ) -> AssemblyAgent:
     """The loop on the simulated cell: its stages, its judge, the simulator as witness and scorer.
 
     The decision judge is the `ObservedJudge` of the env's cell (``options.judge == "observed"``) or,
     as a labelled baseline, the simulator's `SimJudge`; the simulator witnesses every skill (both
-    answers are recorded) and scores the episode.
+    answers are recorded) and scores the episode. ``robot``: what the loop sees of the env (e.g. the
+    env with a cell file and photos, `skillpoint.robot.WithCell`); default the env itself.
     """
     truth = SimTruth(env)
-    cell = env.cell()
+    robot = robot or env
+    cell = robot.cell()
     stages = build_stages(options, truth, depth_window_px=config.depth_window_px, seed=seed, cell=cell)
     sim = SimJudge(truth)
     judge = sim if options.judge == "sim" else ObservedJudge(cell)
     return AssemblyAgent(
-        env,
+        robot,
         stages.pointer,
         stages.reasoner,
         skills,
@@ -207,6 +226,10 @@ def run_episode(
         )
     skills = load_skills(config.skills)  # a missing checkpoint is named with the commands that make it
     image_size = skills_image_size(config.skills)
+    # a cell file and photos are read, and checked, before anything is built or moves
+    cell = load_cell(config.cell_file) if config.cell_file is not None else None
+    size = (config.scene_size, config.scene_size)
+    photos = load_photos(config.object_image, config.goal_image, config.goal_depth, size)
     env = GearAssemblyEnv(
         EnvConfig(
             task=config.task,
@@ -221,6 +244,9 @@ def run_episode(
     try:
         env.reset(seed=config.seed)
         torch.manual_seed(config.seed)  # learned skills' sampling noise: same seed, same episode
+        given = cell is not None or any(
+            x is not None for x in (photos.goal, photos.object, photos.goal_depth)
+        )
         agent = sim_agent(
             env,
             config.stages,
@@ -229,6 +255,7 @@ def run_episode(
             recorder,
             disturbances(env, config.seed, config.disturb),
             config.seed,
+            WithCell(env, cell, photos) if given else env,
         )
         return agent.run()
     finally:

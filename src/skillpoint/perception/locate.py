@@ -212,7 +212,16 @@ _RAYS: dict[tuple, np.ndarray] = {}
 
 
 def _rays(camera: CameraModel) -> np.ndarray:
-    key = (camera.width, camera.height, camera.fovy_deg, camera.position.tobytes(), camera.rotation.tobytes())
+    key = (
+        camera.width,
+        camera.height,
+        camera.fovy_deg,
+        camera.focal_xy,
+        camera.principal_point,
+        camera.distortion,
+        camera.position.tobytes(),
+        camera.rotation.tobytes(),
+    )
     rays = _RAYS.get(key)
     if rays is None:
         if len(_RAYS) > 16:

@@ -685,6 +685,7 @@ class GearAssemblyEnv(gym.Env):
             max_part_z_m=0.08,
             work_area_m=(-C.TABLE_HALF[0], -C.TABLE_HALF[1], C.TABLE_HALF[0], C.TABLE_HALF[1]),
             stack_levels=dict(self.stack_order()),
+            camera=self.camera_model(C.SCENE_CAMERA),
         )
 
     def table_spots(self) -> dict[str, np.ndarray]:

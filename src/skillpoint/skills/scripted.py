@@ -96,7 +96,8 @@ class ScriptedSkill:
         Raises:
             ConfigError: ``robot`` is not the simulator.
         """
-        if not isinstance(robot, GearAssemblyEnv):
+        sim = getattr(robot, "unwrapped", robot)  # the env behind a wrapper (a cell file, photos)
+        if not isinstance(sim, GearAssemblyEnv):
             raise ConfigError("scripted skills read the simulator's true state: they run in simulation only")
         spec = get_skill_spec(self.name)
-        return execute(robot, padded(expert_actions(robot, self.name), spec.steps, robot), on_step)
+        return execute(sim, padded(expert_actions(sim, self.name), spec.steps, sim), on_step)
