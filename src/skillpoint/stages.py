@@ -2,7 +2,8 @@
 
 `StageOptions` holds every choice a command takes (names, models, servers, sampling, cache); the CLI
 declares its options from these fields. `build_stages(options, truth)` turns them into a `Stages`
-through two registries that map a name to a builder function:
+through two registries that map a name to a builder function of one `StageContext` (the options,
+the ground truth, the model pool, the sample index):
 
 - `POINTERS`: ``oracle`` (ground-truth pixels from ``truth``), ``molmo`` (local Molmo), ``openai`` (any
   OpenAI-compatible VLM asked for points);
@@ -281,8 +282,25 @@ class ModelPool:
             return self._molmo[model_id]
 
 
-PointerBuilder = Callable[[StageOptions, "GroundTruth | None", ModelPool, int], Pointer]
-ReasonerBuilder = Callable[[StageOptions, "GroundTruth | None", ModelPool, int], Reasoner]
+@dataclass(frozen=True)
+class StageContext:
+    """What a stage builder may read; each builder takes the fields it needs.
+
+    Attributes:
+        options: the command's stage choices and model settings.
+        truth: what the oracles read (the simulator, a scene pack); None where there is none.
+        pool: the shared model clients and local models.
+        sample: the trial index (repeated trials of one request are distinct response-cache entries).
+    """
+
+    options: StageOptions
+    truth: GroundTruth | None
+    pool: ModelPool
+    sample: int = 0
+
+
+PointerBuilder = Callable[[StageContext], Pointer]
+ReasonerBuilder = Callable[[StageContext], Reasoner]
 
 
 def _need_truth(truth: GroundTruth | None, what: str) -> GroundTruth:
@@ -291,50 +309,42 @@ def _need_truth(truth: GroundTruth | None, what: str) -> GroundTruth:
     return truth
 
 
-def _oracle_pointer(
-    options: StageOptions, truth: GroundTruth | None, pool: ModelPool, sample: int
-) -> Pointer:
-    source = _need_truth(truth, "pointer")
+def _oracle_pointer(context: StageContext) -> Pointer:
+    source = _need_truth(context.truth, "pointer")
     if not source.ground_truth_points():
         raise ConfigError("the oracle pointer needs ground-truth points (this scene has none)")
     return OraclePointer(source.ground_truth_points)
 
 
-def _molmo_pointer(options: StageOptions, truth: GroundTruth | None, pool: ModelPool, sample: int) -> Pointer:
-    return pool.molmo(options.pointer_model)
+def _molmo_pointer(context: StageContext) -> Pointer:
+    return context.pool.molmo(context.options.pointer_model)
 
 
-def _openai_pointer(
-    options: StageOptions, truth: GroundTruth | None, pool: ModelPool, sample: int
-) -> Pointer:
+def _openai_pointer(context: StageContext) -> Pointer:
+    options = context.options
     vlm = options.pointer_vlm()
     assert vlm is not None
     config = OpenAIPointerConfig(vlm=vlm, format=options.point_format)
-    return OpenAIPointer(config, client=pool.client(vlm), sample=sample)
+    return OpenAIPointer(config, client=context.pool.client(vlm), sample=context.sample)
 
 
-def _rule_reasoner(
-    options: StageOptions, truth: GroundTruth | None, pool: ModelPool, sample: int
-) -> Reasoner:
+def _rule_reasoner(context: StageContext) -> Reasoner:
     return RuleReasoner()
 
 
-def _oracle_reasoner(
-    options: StageOptions, truth: GroundTruth | None, pool: ModelPool, sample: int
-) -> Reasoner:
-    source = _need_truth(truth, "reasoner")
+def _oracle_reasoner(context: StageContext) -> Reasoner:
+    source = _need_truth(context.truth, "reasoner")
     source.answer(DecisionContext("", (), ()))  # a pack without an accepted skill is refused now
     return OracleReasoner(source.answer)
 
 
-def _openai_reasoner(
-    options: StageOptions, truth: GroundTruth | None, pool: ModelPool, sample: int
-) -> Reasoner:
+def _openai_reasoner(context: StageContext) -> Reasoner:
+    options = context.options
     vlm = options.reasoner_vlm()
     assert vlm is not None
     config = OpenAIReasonerConfig(vlm=vlm, votes=options.votes, max_reasks=options.max_reasks)
     # trial t's votes are cache samples t * votes ... t * votes + votes - 1
-    return OpenAIReasoner(config, client=pool.client(vlm), sample=sample * options.votes)
+    return OpenAIReasoner(config, client=context.pool.client(vlm), sample=context.sample * options.votes)
 
 
 POINTERS: dict[str, PointerBuilder] = {
@@ -342,14 +352,14 @@ POINTERS: dict[str, PointerBuilder] = {
     "molmo": _molmo_pointer,
     "openai": _openai_pointer,
 }
-"""Stage-1 builders by name: (options, ground truth, model pool, sample index) -> a `Pointer`."""
+"""Stage-1 builders by name: a `StageContext` -> a `Pointer`."""
 
 REASONERS: dict[str, ReasonerBuilder] = {
     "openai": _openai_reasoner,
     "rule": _rule_reasoner,
     "oracle": _oracle_reasoner,
 }
-"""Stage-2 builders by name: (options, ground truth, model pool, sample index) -> a `Reasoner`."""
+"""Stage-2 builders by name: a `StageContext` -> a `Reasoner`."""
 
 
 def _true_locate(truth: GroundTruth) -> LocateFn:
@@ -385,7 +395,8 @@ def build_stages(
     """
     options = options or StageOptions()
     pool = pool or ModelPool()
-    pointer = POINTERS[options.pointer](options, truth, pool, sample)
+    context = StageContext(options, truth, pool, sample)
+    pointer = POINTERS[options.pointer](context)
     noise = options.noise
     if noise.active:
         masks = None
@@ -393,7 +404,7 @@ def build_stages(
             masks = _need_truth(truth, "point noise 'mask'").part_masks
             masks("current")  # refuse now a truth without masks (a scene pack without masks.npz)
         pointer = NoisyPointer(pointer, noise, seed=seed, masks=masks)
-    reasoner = REASONERS[options.reasoner](options, truth, pool, sample)
+    reasoner = REASONERS[options.reasoner](context)
     if options.locate == "true":
         locate = _true_locate(_need_truth(truth, "locate ('true')"))
     elif options.locate == "depth":
@@ -411,6 +422,7 @@ __all__ = [
     "GroundTruth",
     "LocateMode",
     "ModelPool",
+    "StageContext",
     "StageOptions",
     "Stages",
     "build_stages",
