@@ -1,12 +1,14 @@
-"""Per-iteration overhead of the loop, excluding model time: render, mark, prompt, locate (both modes).
+"""Per-iteration overhead of the loop, excluding model time: render, point, check, mark, locate, judge.
 
     python benchmarks/loop_overhead.py --repeats 30
 
-Renders the current image and depth (the goal and object images are rendered once per episode and
-cached), projects the ground-truth points (the oracle pointer's work, ~zero model time), draws the
-markers, renders the Stage-2 prompt a model would receive, and locates the chosen marker with
-the depth image: the segment locate (the default: the objects found in the depth image) and the
-depth locate (the seed's). Prints medians (ms) per stage and their sum.
+Renders the current image and depth (the goal and object images, and the goal's depth map read
+against the cell, are once per episode), projects the ground-truth points (the oracle pointer's
+work, ~zero model time), checks every point against the object it lands on (the identity check:
+the depth image's objects are found here, once per image), draws the markers, renders the Stage-2
+prompt a model would receive, locates the chosen marker (the segment locate: the same objects), and
+reads the cell from the depth image as the observed judge does after a skill. The depth locate (the
+seed's) is timed beside it, out of the total. Prints medians (ms) per stage and their sum.
 """
 
 from __future__ import annotations
@@ -19,11 +21,23 @@ from rich.console import Console
 from rich.table import Table
 
 from skillpoint.perception import OraclePointer, mark
+from skillpoint.perception.identity import check_identity
 from skillpoint.perception.locate import depth_locate, segment_locate
 from skillpoint.reasoning import render_prompt
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
+from skillpoint.skills.observed import ObservedJudge
 from skillpoint.stats import median
 from skillpoint.types import DecisionContext
+
+STAGES = (
+    "render current + depth",
+    "point (oracle)",
+    "identity check",
+    "mark",
+    "prompt",
+    "locate (segment, default)",
+    "judge (read the cell)",
+)
 
 
 def main() -> None:
@@ -34,34 +48,40 @@ def main() -> None:
     size = (args.scene_size, args.scene_size)
     env = GearAssemblyEnv(EnvConfig(task="gear-3", scene_size=size, render_policy_cameras=False))
     env.reset(seed=0)
-    env.scene_images()  # goal and object images: once per episode
+    cell = env.cell()
+    judge = ObservedJudge(cell)
+    first = env.scene_images()  # goal and object images: once per episode, and the goal's reading
+    goal_view = judge.view(first, "goal")
     pointer = OraclePointer(env.ground_truth_points)
-    depth, segment = depth_locate(), segment_locate()
+    depth, segment = depth_locate(), segment_locate(cell=cell)
     context = DecisionContext(env.instruction(), env.object_labels(), env.location_labels())
-    times: dict[str, list[float]] = {
-        k: []
-        for k in ("render current + depth", "point (oracle)", "mark", "prompt", "locate (segment, default)")
-    }
+    times: dict[str, list[float]] = {k: [] for k in STAGES}
     depth_ms: list[float] = []  # the seed's locate, beside the default (not in the total)
     for i in range(args.repeats):
         env.step(env.action_space.sample() * 0.1)  # a new state: the current image must be rendered again
-        t0 = time.perf_counter()
+        t = [time.perf_counter()]
         images = env.scene_images()
-        t1 = time.perf_counter()
+        t.append(time.perf_counter())
         points = pointer.point(images, context.objects, context.locations)
-        t2 = time.perf_counter()
+        t.append(time.perf_counter())
+        points, _ = check_identity(
+            points, {"current": judge.view(images), "goal": goal_view}, images.camera, cell
+        )
+        t.append(time.perf_counter())
         scene = mark(images, points, context.objects, context.locations)
-        t3 = time.perf_counter()
+        t.append(time.perf_counter())
         render_prompt(scene, context)
-        t4 = time.perf_counter()
+        t.append(time.perf_counter())
         marker = scene.in_image("current")[i % 3]
-        segment(marker, scene)  # a new scene: its objects are found again
+        segment(marker, scene)
+        t.append(time.perf_counter())
+        judge.view(env.scene_images())  # the judge's reading after a skill (here: the same state)
+        t.append(time.perf_counter())
         t5 = time.perf_counter()
         depth(marker, scene)
         depth_ms.append((time.perf_counter() - t5) * 1e3)
-        for key, dt in zip(times, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4), strict=True):
-            dt_ms = dt * 1e3
-            times[key].append(dt_ms)
+        for key, a, b in zip(STAGES, t, t[1:], strict=False):
+            times[key].append((b - a) * 1e3)
     env.close()
     table = Table(
         title=f"loop overhead per iteration, {args.repeats} repeats, scene {size[0]}x{size[1]} (median ms)"

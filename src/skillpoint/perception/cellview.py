@@ -32,7 +32,7 @@ import numpy as np
 
 from skillpoint.cell import Cell
 from skillpoint.geometry import CameraModel
-from skillpoint.perception.locate import SceneObjects, SegmentConfig, find_objects
+from skillpoint.perception.locate import SceneObjects, SegmentConfig, objects_of
 
 
 @dataclass(frozen=True)
@@ -158,7 +158,7 @@ def view_cell(
     """
     cfg = config or CellViewConfig()
     if objects is None:
-        objects = find_objects(depth, camera, segment_config(cell))
+        objects = objects_of(depth, camera, segment_config(cell))
     sightings: list[Sighting] = []
     for i in range(len(objects.points)):
         sightings.extend(_read(objects, i, cell, cfg))

@@ -233,6 +233,24 @@ def _rays(camera: CameraModel) -> np.ndarray:
     return rays
 
 
+_RECENT: list[tuple[weakref.ref, tuple, SceneObjects]] = []
+"""The last few (depth image, settings, its objects): the loop finds one current image's objects once,
+for the identity check, the locate and the judge."""
+
+
+def objects_of(depth: np.ndarray, camera: CameraModel, config: SegmentConfig | None = None) -> SceneObjects:
+    """`find_objects`, remembered for the same depth array (the same object, not an equal copy)."""
+    cfg = config or SegmentConfig()
+    key = (cfg, camera.width, camera.height, camera.position.tobytes(), camera.rotation.tobytes())
+    for ref, k, objects in _RECENT:
+        if ref() is depth and k == key:
+            return objects
+    objects = find_objects(depth, camera, cfg)
+    _RECENT.insert(0, (weakref.ref(depth), key, objects))
+    del _RECENT[4:]
+    return objects
+
+
 def _back_project(
     depth: np.ndarray, camera: CameraModel, cfg: SegmentConfig, window: tuple[slice, slice]
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -360,7 +378,7 @@ def segment_locate(
         assert images.depth is not None and images.camera is not None
         key = scene
         if key not in cache:
-            objects = find_objects(images.depth, images.camera, cfg)
+            objects = objects_of(images.depth, images.camera, cfg)
             max_px = cfg.snap_px * images.depth.shape[1] / 512
             current = scene.in_image("current")
             parts = [m for m in current if m.kind == "object"]
