@@ -356,6 +356,33 @@ def _add_distractor(spec: mujoco.MjSpec) -> None:
     vis.mass = 0
 
 
+def _box_pair(
+    body: mujoco.MjsBody,
+    name: str,
+    size: list[float],
+    pos: list[float],
+    *,
+    mass: float,
+    friction: float,
+    material: str,
+    priority: int = 0,
+    condim: int = 3,
+    quat: list[float] | None = None,
+) -> mujoco.MjsGeom:
+    """A collision box and its visual twin (the same box, drawn with ``material``) on ``body``.
+
+    The collision box carries the name, the mass and the contact parameters; the twin has no contacts
+    and sits in the gripper's visual group.
+    """
+    placement = {"type": mujoco.mjtGeom.mjGEOM_BOX, "size": size, "pos": pos}
+    if quat is not None:
+        placement["quat"] = quat
+    box = body.add_geom(name=name, **placement, mass=mass)
+    _contact(box, friction=friction, priority=priority, condim=condim)
+    _visual(body.add_geom(**placement), C.GROUP_GRIPPER, material=material)
+    return box
+
+
 def _add_gripper(spec: mujoco.MjSpec) -> None:
     lo, hi = C.WORKSPACE_LOW, C.WORKSPACE_HIGH
     base = spec.worldbody.add_body(name="gripper", pos=[0, 0, 0], gravcomp=1.0)
@@ -384,12 +411,15 @@ def _add_gripper(spec: mujoco.MjSpec) -> None:
     flange = ft.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.026, 0.03], pos=[0, 0, 0.054], mass=0.1)
     _visual(flange, C.GROUP_GRIPPER, material="gripper_light")
 
-    palm = ft.add_geom(
-        name="palm", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.014, 0.034, 0.011], pos=[0, 0, -0.015], mass=0.15
+    _box_pair(
+        ft,
+        "palm",
+        [0.014, 0.034, 0.011],
+        [0, 0, -0.015],
+        mass=0.15,
+        friction=FRICTION["palm"],
+        material="gripper_dark",
     )
-    _contact(palm, friction=FRICTION["palm"])
-    palm_vis = ft.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.014, 0.034, 0.011], pos=[0, 0, -0.015])
-    _visual(palm_vis, C.GROUP_GRIPPER, material="gripper_dark")
     # Camera bracket from the palm back to the wrist camera.
     cam_local = np.asarray(WRIST_CAMERA.pos) - np.array([0, 0, 0.06])
     bracket = ft.add_geom(
@@ -438,24 +468,29 @@ def _add_gripper(spec: mujoco.MjSpec) -> None:
             quat = [math.cos(angle / 2), 0.0, 0.0, math.sin(angle / 2)]
             size = [w / math.cos(a) / 2, t / 2, fz]
             pos = [sx * cx, sign * cy, -fz]
-            face = finger.add_geom(
-                name=f"pad_{side}{k}",
-                type=mujoco.mjtGeom.mjGEOM_BOX,
-                size=size,
-                pos=pos,
+            _box_pair(
+                finger,
+                f"pad_{side}{k}",
+                size,
+                pos,
                 quat=quat,
                 mass=0.01,
+                friction=FRICTION["finger_v"],
+                priority=PRIORITY["finger"],
+                condim=4,
+                material="steel",
             )
-            _contact(face, friction=FRICTION["finger_v"], priority=PRIORITY["finger"], condim=4)
-            face_vis = finger.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=size, pos=pos, quat=quat)
-            _visual(face_vis, C.GROUP_GRIPPER, material="steel")
         plate_pos = [0, sign * (w * math.tan(a) + t + fy), -fz]
-        plate = finger.add_geom(
-            name=f"plate_{side}", type=mujoco.mjtGeom.mjGEOM_BOX, size=[fx, fy, fz], pos=plate_pos, mass=0.03
+        _box_pair(
+            finger,
+            f"plate_{side}",
+            [fx, fy, fz],
+            plate_pos,
+            mass=0.03,
+            friction=FRICTION["finger_plate"],
+            priority=PRIORITY["finger"],
+            material="gripper_light",
         )
-        _contact(plate, friction=FRICTION["finger_plate"], priority=PRIORITY["finger"])
-        plate_vis = finger.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[fx, fy, fz], pos=plate_pos)
-        _visual(plate_vis, C.GROUP_GRIPPER, material="gripper_light")
 
     spec.add_exclude(bodyname1="gripper", bodyname2="ft_body")
 
