@@ -21,6 +21,8 @@ LAYERS: list[tuple[str, ...]] = [
     ("skills", "data.collect", "scenepack"),
     # building the stages, the loop
     ("stages", "agent"),
+    # a robot behind a server: the client (the loop on a served robot) and the server
+    ("remote",),
     # what runs the loop: one run, the experiments, the report, the demo
     ("decide", "runs", "report", "bench", "demo"),
     # the command line
