@@ -1,10 +1,14 @@
-"""One traced run of the loop in the simulator: what `skillpoint run`, the demo and the benches call."""
+"""One traced run of the loop in the simulator: what `skillpoint run`, the demo and the benches call.
+
+With a robot link (``--robot tcp://HOST:PORT``) the same loop and trace run against a served robot
+(`skillpoint.remote`); nothing of the simulator is imported on that path.
+"""
 
 from __future__ import annotations
 
 import platform
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -15,18 +19,18 @@ from skillpoint.agent import AgentConfig, AssemblyAgent, IterationTrace, Recorde
 from skillpoint.cell import load_cell
 from skillpoint.errors import ConfigError
 from skillpoint.photos import load_photos
+from skillpoint.remote.link import RobotLink
 from skillpoint.report.trace import RUN_FILES, TraceWriter, held_run
 from skillpoint.robot import Robot, WithCell
-from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
-from skillpoint.sim.oracle import SimTruth
 from skillpoint.skills import load_skills, skills_image_size
 from skillpoint.skills.observed import ObservedJudge
-from skillpoint.skills.outcome import SimJudge
 from skillpoint.stages import StageOptions, build_stages
 from skillpoint.types import EpisodeResult
 
 if TYPE_CHECKING:
+    from skillpoint.photos import Photos
     from skillpoint.sim.disturb import DisturbSchedule
+    from skillpoint.sim.env import GearAssemblyEnv
 
 
 @dataclass(frozen=True)
@@ -34,8 +38,9 @@ class RunConfig:
     """One episode of the loop.
 
     Attributes:
-        task: simulated task variant.
-        seed: episode seed.
+        task: simulated task variant; None: gear-3, or with a robot link the served robot's.
+        seed: episode seed; None: 0, or with a robot link the served episode as it is (a seed resets
+            the served simulator to it, over its privileged channel).
         stages: Stage-1/Stage-2 choices and model settings.
         skills: ``scripted`` or ``learned:DIR``.
         agent: loop settings.
@@ -48,10 +53,11 @@ class RunConfig:
         object_image: a photo of the parts alone, used instead of the robot's object image.
         goal_image: a photo of the assembled cell from the scene camera, instead of the robot's.
         goal_depth: the goal's depth map (``.npy`` metres or 16-bit PNG millimetres, same camera).
+        link: the robot: the simulator in this process, or one served at an address.
     """
 
-    task: str = "gear-3"
-    seed: int = 0
+    task: str | None = "gear-3"
+    seed: int | None = 0
     stages: StageOptions = field(default_factory=StageOptions)
     skills: str = "scripted"
     agent: AgentConfig = field(default_factory=AgentConfig)
@@ -62,9 +68,13 @@ class RunConfig:
     object_image: Path | None = None
     goal_image: Path | None = None
     goal_depth: Path | None = None
+    link: RobotLink = field(default_factory=RobotLink)
 
     def __post_init__(self) -> None:
         check_disturb(self.disturb)
+        if not self.link.remote:  # in process, nothing is served to take the task or seed from
+            object.__setattr__(self, "task", self.task or "gear-3")
+            object.__setattr__(self, "seed", 0 if self.seed is None else self.seed)
 
     def meta(self) -> dict[str, Any]:
         """What ``run.json`` records."""
@@ -119,6 +129,8 @@ def check_disturb(events: int) -> None:
     Raises:
         ConfigError: ``events`` is negative or above `skillpoint.sim.disturb.MAX_EVENTS` (5).
     """
+    if events == 0:  # always allowed; and the simulator (MuJoCo) is not loaded to say so
+        return
     from skillpoint.sim.disturb import MAX_EVENTS
 
     if not 0 <= events <= MAX_EVENTS:
@@ -155,6 +167,10 @@ class DisturbHook:
         """Disturb before ``iteration`` if an event is due; its note, or None."""
         return self.schedule.maybe(self.env, iteration)
 
+    def notes(self) -> list[str]:
+        """What the disturbances did, in order."""
+        return [e.note for e in self.schedule.events]
+
 
 def sim_agent(
     env: GearAssemblyEnv,
@@ -173,6 +189,9 @@ def sim_agent(
     answers are recorded) and scores the episode. ``robot``: what the loop sees of the env (e.g. the
     env with a cell file and photos, `skillpoint.robot.WithCell`); default the env itself.
     """
+    from skillpoint.sim.oracle import SimTruth
+    from skillpoint.skills.outcome import SimJudge
+
     truth = SimTruth(env)
     robot = robot or env
     cell = robot.cell()
@@ -224,12 +243,16 @@ def run_episode(
             f"{out} already holds a run ({held}); use another --out, or --overwrite to replace it "
             f"(that removes only the run's own {owned})"
         )
-    skills = load_skills(config.skills)  # a missing checkpoint is named with the commands that make it
-    image_size = skills_image_size(config.skills)
     # a cell file and photos are read, and checked, before anything is built or moves
     cell = load_cell(config.cell_file) if config.cell_file is not None else None
     size = (config.scene_size, config.scene_size)
     photos = load_photos(config.object_image, config.goal_image, config.goal_depth, size)
+    if config.link.remote:
+        return _run_remote(config, Path(out), echo, cell, photos)
+    from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
+
+    skills = load_skills(config.skills)  # a missing checkpoint is named with the commands that make it
+    image_size = skills_image_size(config.skills)
     env = GearAssemblyEnv(
         EnvConfig(
             task=config.task,
@@ -261,3 +284,53 @@ def run_episode(
     finally:
         writer.close()
         env.close()
+
+
+def _run_remote(
+    config: RunConfig, out: Path, echo: Callable[[str], None] | None, cell: Any, photos: Photos
+) -> EpisodeResult:
+    """The episode on a served robot: the same loop and trace through `skillpoint.remote`.
+
+    A robot fault (`RobotError`) ends the episode with ``ended_by: "error"``, the fault named in the
+    trace, the video and report kept; Ctrl-C sends the robot a hold, records the same, and re-raises.
+    """
+    from skillpoint.errors import RobotError
+    from skillpoint.remote.loop import RemoteSession, RobotRecorder, fault_result, needs_of, remote_agent
+
+    session = RemoteSession(config.link)
+    try:
+        needs = needs_of(config.stages, config.skills, config.disturb)
+        seed = session.start(task=config.task, scene_size=config.scene_size, needs=needs, seed=config.seed)
+        skills = session.skills(config.skills)
+        served = session.robot.served
+        resolved = replace(config, task=(served.task if served else None) or config.task, seed=seed)
+        meta = {**resolved.meta(), "robot": session.meta()}
+        writer = TraceWriter(out, meta, video_size=(config.video_size,) * 2 if config.video_size else None)
+        recorder = RobotRecorder(_Echo(writer, echo) if echo else writer, session.robot, out, session.meta())
+        scorer = "sim" if session.truth is not None else "observed"
+        try:
+            torch.manual_seed(seed)  # learned skills' sampling noise: same seed, same episode
+            given = cell is not None or any(
+                x is not None for x in (photos.goal, photos.object, photos.goal_depth)
+            )
+            robot = WithCell(session.robot, cell, photos) if given else session.robot
+            events = session.disturbances(seed, config.disturb)
+            agent = remote_agent(session, config.stages, skills, config.agent, recorder, events, seed, robot)
+            try:
+                return agent.run()
+            except RobotError as exc:  # it escaped the agent: its first motion, or the final look
+                result = fault_result(recorder, f"RobotError: {exc}", scorer)
+                recorder.on_end(result)
+                return result
+            except KeyboardInterrupt:
+                held = session.robot.hold("interrupted (Ctrl-C) in the client")
+                answer = "the server acknowledged a hold" if held else "a hold was sent, with no answer"
+                message = (
+                    f"RobotError: robot {session.robot.address}: interrupted (Ctrl-C) in the client; {answer}"
+                )
+                recorder.on_end(fault_result(recorder, message, scorer))
+                raise
+        finally:
+            writer.close()
+    finally:
+        session.close()
