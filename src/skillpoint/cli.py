@@ -18,6 +18,8 @@ from skillpoint.agent import AgentConfig
 from skillpoint.cli_options import options_from
 from skillpoint.errors import SkillpointError
 from skillpoint.policy.config import TrainConfig
+from skillpoint.remote.link import RobotLink
+from skillpoint.remote.server import ServeConfig
 from skillpoint.stages import StageOptions
 
 app = typer.Typer(
@@ -39,6 +41,12 @@ app.add_typer(scenes_app, name="scenes")
 app.add_typer(sim_app, name="sim")
 app.add_typer(bench_app, name="bench")
 app.add_typer(data_app, name="data")
+robot_app = typer.Typer(
+    help="Serve a robot cell over the network (the Robot protocol behind the server's safety limits); "
+    "stop it, resume it, ask its status.",
+    no_args_is_help=True,
+)
+app.add_typer(robot_app, name="robot")
 
 
 def _fail(message: str, code: int) -> None:
@@ -86,8 +94,10 @@ def main(argv: list[str] | None = None) -> None:
 OutDir = Annotated[Path, typer.Option("--out", help="Output directory.")]
 
 
-def _known_task(name: str) -> str:
-    """Typer callback: a task variant name, or a usage error listing the valid ones."""
+def _known_task(name: str | None) -> str | None:
+    """Typer callback: a task variant name, or a usage error listing the valid ones (None passes)."""
+    if name is None:
+        return None
     from skillpoint.sim.tasks import get_task
 
     try:
@@ -108,6 +118,8 @@ stage_options = options_from("stages", StageOptions, names=STAGE_NAMES)
 """Stage 1 / Stage 2 choices, model servers, sampling and cache (`skillpoint.stages.StageOptions`)."""
 loop_options = options_from("loop", AgentConfig)
 """The loop's settings (`skillpoint.agent.AgentConfig`)."""
+link_options = options_from("link", RobotLink, names={"robot_timeout_s": "--robot-timeout"})
+"""The robot a command drives: in process, or served (`skillpoint.remote.RobotLink`)."""
 
 
 # --- Stage 1 and Stage 2 on one scene pack ------------------------------------------------------
@@ -512,12 +524,26 @@ DisturbOpt = Annotated[
 @app.command()
 @stage_options
 @loop_options
+@link_options
 def run(
     out: OutDir,
     stages: StageOptions,
     loop: AgentConfig,
-    task: TaskOpt = "gear-3",
-    seed: Annotated[int, typer.Option(help="Episode seed.")] = 0,
+    link: RobotLink,
+    task: Annotated[
+        str | None,
+        typer.Option(
+            help="Task variant (see `skillpoint tasks`); default gear-3, with --robot the served one.",
+            callback=_known_task,
+        ),
+    ] = None,
+    seed: Annotated[
+        int | None,
+        typer.Option(
+            help="Episode seed; default 0. With --robot, the served episode as it is; a seed resets "
+            "the served simulator to it (over its privileged channel)."
+        ),
+    ] = None,
     skills: SkillsOpt = "scripted",
     video_size: Annotated[int, typer.Option(help="Episode video size in pixels (0: no video).")] = 320,
     scene_size: SceneSizeOpt = 512,
@@ -564,6 +590,7 @@ def run(
         object_image=object_image,
         goal_image=goal_image,
         goal_depth=goal_depth,
+        link=link,
     )
     result = run_episode(config, out, echo=typer.echo, overwrite=overwrite)
     verdict = "assembled" if result.success else "not assembled"
@@ -587,10 +614,12 @@ RayOpt = Annotated[
 @bench_app.command("execute")
 @options_from("stages", StageOptions, names=STAGE_NAMES, exclude=("point_noise",))
 @loop_options
+@link_options
 def bench_execute(
     out: OutDir,
     stages: StageOptions,
     loop: AgentConfig,
+    link: RobotLink,
     task: TaskOpt = "gear-3",
     episodes: Annotated[int, typer.Option(help="Held-out episodes per row (seeds from 100000).")] = 50,
     skills: Annotated[str | None, typer.Option(help="learned:DIR for the proposed system's row.")] = None,
@@ -631,6 +660,7 @@ def bench_execute(
         agent=loop,
         scene_size=scene_size,
         disturb=disturb,
+        link=link,
     )
     total = episodes * len(config.rows())
     columns = (TextColumn("bench execute"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
@@ -644,6 +674,85 @@ def bench_execute(
     if judges is not None:
         Console().print(judges)
     typer.echo(f"results: {out / 'results.json'}")
+
+
+# --- a robot behind a server ----------------------------------------------------------------------
+
+AddressArg = Annotated[str, typer.Argument(help="The robot server, tcp://HOST:PORT.")]
+
+
+@robot_app.command("serve")
+@options_from("config", ServeConfig)
+def robot_serve(
+    config: ServeConfig,
+    sim: Annotated[
+        bool,
+        typer.Option(
+            "--sim",
+            help="Serve the simulated cell (a real cell serves its driver with "
+            "skillpoint.remote.server.RobotServer).",
+        ),
+    ] = False,
+    task: TaskOpt = "gear-3",
+    seed: Annotated[int, typer.Option(help="Seed of the first episode.")] = 0,
+    scene_size: SceneSizeOpt = 512,
+    policy_size: Annotated[int, typer.Option(help="Policy camera size (square), pixels.")] = 96,
+) -> None:
+    """Serve a robot's Robot protocol on --address until Ctrl-C (the simulator's truth: privileged)."""
+    import logging
+    import signal
+    import threading
+
+    from skillpoint.errors import ConfigError
+    from skillpoint.remote.server import serve_sim
+
+    if not sim:
+        raise ConfigError(
+            "only the simulated cell can be served from the command line (--sim); a real cell wraps its "
+            "driver (a skillpoint.robot.Robot) in skillpoint.remote.server.RobotServer"
+        )
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    server = serve_sim(task, seed, config, scene_size=scene_size, policy_size=policy_size)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())  # a clean hold and close on kill -TERM
+    where = f"privileged channel on {config.privileged_at}" if config.privileged else "no privileged channel"
+    server.serve(
+        stop,
+        on_ready=lambda: typer.echo(f"serving sim:{task} (seed {seed}) on {config.address}, {where}"),
+    )
+
+
+@robot_app.command("stop")
+def robot_stop(address: AddressArg) -> None:
+    """Emergency stop: the server holds the robot and refuses every motion until `robot resume`."""
+    from skillpoint.remote.client import emergency_stop
+
+    state = emergency_stop(address)
+    typer.echo(
+        f"emergency stop engaged on {address} (since {state['at']}): motion is refused until "
+        f"'skillpoint robot resume {address}'"
+    )
+
+
+@robot_app.command("resume")
+def robot_resume(address: AddressArg) -> None:
+    """Release the emergency stop: the server accepts motion again."""
+    from skillpoint.remote.client import resume
+
+    was = resume(address)
+    typer.echo(
+        f"emergency stop released on {address}" if was else f"no emergency stop was engaged on {address}"
+    )
+
+
+@robot_app.command("status")
+def robot_status(address: AddressArg) -> None:
+    """The server's state: what it serves, emergency stop, holds, steps limited by its safety layer."""
+    import json
+
+    from skillpoint.remote.client import control
+
+    typer.echo(json.dumps(control(address, "status"), indent=2))
 
 
 @app.command()
