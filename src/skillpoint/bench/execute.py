@@ -11,7 +11,10 @@ locate mode, the reasoner, and whether a baseline did. Episodes run in this proc
 processes (``workers``) or on Ray, with the same results for the same seeds. Each episode's outcome
 is appended to ``episodes.jsonl`` as soon as it ends (`skillpoint.bench.trials.TrialLog`, keyed by
 (row, seed)), so an interrupted bench continues where it stopped; ``results.json`` holds the summary
-table of the requested seeds.
+table of the requested seeds. With a robot link (``--robot``) the loop's rows run on a served
+simulator, one episode at a time: each episode starts with a handshake and a reset to its seed (over
+the privileged channel, which also scores it); a robot fault fails that episode with its reason, and
+the bench goes on with the next.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from skillpoint.bench.trials import TrialLog, output_lock, write_json
 from skillpoint.errors import ConfigError, SkillpointError
 from skillpoint.parallel import Job, run_jobs
 from skillpoint.policy.view import checkpoint_image_size
+from skillpoint.remote.link import RobotLink
 from skillpoint.runs import check_disturb, disturbances, sim_agent
 from skillpoint.sim import constants as C
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
@@ -99,6 +103,7 @@ class ExecuteConfig:
         scene_size: scene camera size for the VLM images.
         disturb: seeded disturbances per loop episode (a seated gear knocked off, a table gear
             moved; `skillpoint.sim.disturb`); 0: none. The monolithic policy gets none.
+        link: the robot the loop's rows run on: the simulator in this process, or a served one.
     """
 
     task: str = "gear-3"
@@ -113,10 +118,16 @@ class ExecuteConfig:
     monolithic_max_steps: int = MONOLITHIC_MAX_STEPS
     scene_size: int = 256
     disturb: int = 0
+    link: RobotLink = field(default_factory=RobotLink)
 
     def __post_init__(self) -> None:
         if self.episodes < 1:
             raise ConfigError(f"episodes must be >= 1, got {self.episodes}")
+        if self.link.remote and self.monolithic:
+            raise ConfigError(
+                "--robot runs the loop's rows on the served robot; the monolithic baseline runs on the "
+                "simulator in this process: leave out --monolithic, or --robot"
+            )
         check_disturb(self.disturb)
         if self.skills is not None and not self.skills.startswith("learned:"):
             raise ConfigError(f"skills must be learned:DIR for the proposed row, got {self.skills!r}")
@@ -171,6 +182,9 @@ class ExecuteConfig:
         data["noises"] = list(self.noises)
         data["monolithic"] = list(self.monolithic)
         data.update(data.pop("agent"))  # the loop's settings at the top level, as the CLI names them
+        link = data.pop("link")
+        if self.link.remote:  # a bench in process keeps the config.json it always had
+            data.update(link)
         data.pop("episodes")
         return data
 
@@ -271,6 +285,7 @@ class _EpisodeRunner:
         self.envs: dict[int, GearAssemblyEnv] = {}
         self.skills: dict[str, dict[str, Any]] = {}
         self.monolithic: dict[str, MonolithicPolicy] = {}
+        self.session: Any = None  # the served robot (`skillpoint.remote.loop.RemoteSession`), if any
 
     def _env(self, size: int) -> GearAssemblyEnv:
         if size not in self.envs:
@@ -284,6 +299,25 @@ class _EpisodeRunner:
     def close(self) -> None:
         for env in self.envs.values():
             env.close()
+        if self.session is not None:
+            self.session.close()  # the server holds the robot
+            self.session = None
+
+    def _remote(self, spec: str, stages: StageOptions, seed: int) -> tuple[Any, Any]:
+        """One loop episode on the served robot: handshake, reset to ``seed``, run; (result, events)."""
+        from skillpoint.remote.loop import RemoteSession, needs_of, remote_agent
+
+        cfg = self.config
+        if self.session is None:
+            self.session = RemoteSession(cfg.link)
+        session = self.session
+        # the scorer reads the simulator: every bench episode needs the privileged channel
+        needs = ["the bench's scorer", *needs_of(stages, spec, cfg.disturb)]
+        session.start(task=cfg.task, scene_size=cfg.scene_size, needs=needs, seed=seed)
+        torch.manual_seed(seed)
+        events = session.disturbances(seed, cfg.disturb)
+        agent = remote_agent(session, stages, session.skills(spec), cfg.agent, None, events, seed)
+        return agent.run(), events
 
     def run(self, label: str, seed: int) -> dict[str, Any]:
         """One episode of row ``label`` on ``seed``: success, per-part status and what it took.
@@ -307,14 +341,17 @@ class _EpisodeRunner:
                 success, parts, steps = self.monolithic[row.checkpoint].run(env)
                 return {"success": success, "parts": parts, "steps": steps, "wall_s": time.perf_counter() - t}
             spec = cfg.skills if row.system == "learned" and cfg.skills else "scripted"
-            if spec not in self.skills:
-                self.skills[spec] = load_skills(spec)
-            env = self._env(skills_image_size(spec))
-            env.reset(seed=seed)
-            torch.manual_seed(seed)
             assert row.stages is not None
-            events = disturbances(env, seed, cfg.disturb)
-            result = sim_agent(env, row.stages, self.skills[spec], cfg.agent, None, events, seed).run()
+            if cfg.link.remote:
+                result, events = self._remote(spec, row.stages, seed)
+            else:
+                if spec not in self.skills:
+                    self.skills[spec] = load_skills(spec)
+                env = self._env(skills_image_size(spec))
+                env.reset(seed=seed)
+                torch.manual_seed(seed)
+                events = disturbances(env, seed, cfg.disturb)
+                result = sim_agent(env, row.stages, self.skills[spec], cfg.agent, None, events, seed).run()
         except SkillpointError as exc:
             return {
                 "success": False,
@@ -345,7 +382,9 @@ class _EpisodeRunner:
             "wall_s": time.perf_counter() - t,
         }
         if events is not None:
-            record["disturbances"] = [e.note for e in events.schedule.events]
+            record["disturbances"] = events.notes()
+        if self.session is not None:
+            record["robot_server"] = self.session.robot.server_id
         if result.ended_by == "error" and result.steps:
             record["error"] = result.steps[-1].error
         return record
@@ -436,6 +475,10 @@ def run_execute(
             into it (`skillpoint.bench.trials.output_lock`).
     """
     out = Path(out)
+    if config.link.remote and (workers > 1 or ray):
+        raise ConfigError(
+            "--robot runs one episode at a time on the one served robot: leave out --workers and --ray"
+        )
     with output_lock(out, "bench execute"):  # one bench per --out, from opening the log to results
         return _run_execute(config, out, on_episode, workers, ray)
 
@@ -476,8 +519,10 @@ def _run_execute(
             runner.close()
         _RUNNERS.clear()
         # Only the requested seeds count, once each, in seed order (not the order they ran in).
+        robot = {"robot": config.link.robot} if config.link.remote else {}
         rows = {
-            r.label: Row(r.label, meta={**r.meta(config.skills), "disturb": config.disturb}) for r in specs
+            r.label: Row(r.label, meta={**r.meta(config.skills), "disturb": config.disturb, **robot})
+            for r in specs
         }
         for seed in seeds:
             for label in labels:
