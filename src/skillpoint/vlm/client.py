@@ -177,12 +177,21 @@ class _Outcome:
 
 
 @dataclass(frozen=True)
-class _Transient:
-    """A failure worth another attempt: what happened, what to do if it keeps happening."""
+class _Failure:
+    """A failed attempt, classified (`VLMClient._classify`).
 
-    reason: str
-    hint: str
-    retry_after_s: float = 0.0
+    Attributes:
+        retryable: whether another attempt may succeed (a transient failure).
+        message: a transient failure: what happened (the give-up message adds the attempts and the
+            hint); any other: the whole error message.
+        hint: what to do if a transient failure keeps happening.
+        wait_s: how long the server asked to wait (``Retry-After``), s; 0 when it did not say.
+    """
+
+    retryable: bool
+    message: str
+    hint: str = ""
+    wait_s: float = 0.0
 
 
 class VLMClient:
@@ -372,7 +381,7 @@ class VLMClient:
     def _request(
         self, turns: Sequence[Turn], schema: JsonSchema | None, system: str | None, params: Mapping[str, Any]
     ) -> _Outcome:
-        """Send one logical request: bounded retries, structured-output fallback, error translation."""
+        """Send one logical request: send, classify a failure, back off; the structured-output fallback."""
         sdk = self._client()
         openai = self._openai
         cfg = self.config
@@ -390,49 +399,66 @@ class VLMClient:
                 kwargs["response_format"] = schema.response_format()
             try:
                 response = sdk.chat.completions.create(**kwargs)
-            except openai.APIStatusError as exc:
-                status = exc.status_code
-                if status in (400, 422) and use_schema and cfg.structured_output == "auto":
+            except (openai.APIError, ValueError) as exc:  # a body that is not JSON comes as ValueError
+                if use_schema and self._rejects_schema(exc):
                     self._structured = False
-                    note = f"server rejected response_format ({status}); asked for JSON in the text"
+                    note = f"server rejected response_format ({exc.status_code}); asked for JSON in the text"
                     log.warning("%s: %s", cfg.server, note)
                     notes.append(note)
                     continue
-                if not (status in _RETRY_STATUS or status >= 500):
-                    raise BackendUnavailableError(self.scrub(self._refused(exc))) from None
-                failure = _status_failure(exc)
-            except openai.APITimeoutError:
-                failure = _Transient(
-                    f"no answer within {cfg.timeout_s:g} s",
-                    "raise --timeout (VLMConfig.timeout_s) or use a smaller model",
-                )
-            except openai.APIConnectionError as exc:
-                if _tls_failure(exc):
-                    raise BackendUnavailableError(
-                        self.scrub(
-                            f"{cfg.server}: the TLS handshake failed ({_cause_text(exc)}); a local server "
-                            "(vLLM, Ollama) usually speaks plain http://: check the scheme of --base-url, "
-                            "or the server's certificate"
-                        )
-                    ) from None
-                failure = _connection_failure(exc)
-            except openai.APIError as exc:
-                raise BackendUnavailableError(
-                    self.scrub(f"{cfg.server} sent an unusable response: {_message(exc)}")
-                ) from None
-            except ValueError as exc:  # the SDK lets a body that is not JSON through as JSONDecodeError
-                raise BackendUnavailableError(self.scrub(_not_json_message(cfg.server, exc))) from None
+                failure = self._classify(exc)
             else:
                 return self._read_response(response, render_text(sent, system), notes)
+            if not failure.retryable:
+                raise BackendUnavailableError(self.scrub(failure.message)) from None
             if attempt >= cfg.max_retries:
-                gave_up = f"{cfg.server} ({cfg.model}): {failure.reason} after {attempt + 1} attempt(s)"
+                gave_up = f"{cfg.server} ({cfg.model}): {failure.message} after {attempt + 1} attempt(s)"
                 raise BackendUnavailableError(self.scrub(f"{gave_up}; {failure.hint}")) from None
-            delay = min(cfg.max_backoff_s, max(cfg.backoff_s * 2**attempt, failure.retry_after_s))
-            note = self.scrub(f"attempt {attempt + 1}: {failure.reason}; retried after {delay:.2f} s")
+            delay = min(cfg.max_backoff_s, max(cfg.backoff_s * 2**attempt, failure.wait_s))
+            note = self.scrub(f"attempt {attempt + 1}: {failure.message}; retried after {delay:.2f} s")
             notes.append(note)
             log.warning("%s: %s", cfg.server, note)
             time.sleep(delay)
             attempt += 1
+
+    def _rejects_schema(self, exc: Exception) -> bool:
+        """Whether a server refused ``response_format`` (400/422) and JSON-in-text may be asked instead."""
+        return (
+            isinstance(exc, self._openai.APIStatusError)
+            and exc.status_code in (400, 422)
+            and self.config.structured_output == "auto"
+        )
+
+    def _classify(self, exc: Exception) -> _Failure:
+        """What a failed attempt means: whether to retry, the message, and the server's wait.
+
+        Retried: 408, 409, 429 and 5xx, timeouts, refused or dropped connections. Not retried: any
+        other status (`_refused`), a failed TLS handshake, and a body that is not a chat completion.
+        """
+        openai = self._openai
+        cfg = self.config
+        if isinstance(exc, openai.APIStatusError):
+            if exc.status_code in _RETRY_STATUS or exc.status_code >= 500:
+                return _status_failure(exc)
+            return _Failure(False, self._refused(exc))
+        if isinstance(exc, openai.APITimeoutError):
+            return _Failure(
+                True,
+                f"no answer within {cfg.timeout_s:g} s",
+                "raise --timeout (VLMConfig.timeout_s) or use a smaller model",
+            )
+        if isinstance(exc, openai.APIConnectionError):
+            if _tls_failure(exc):
+                return _Failure(
+                    False,
+                    f"{cfg.server}: the TLS handshake failed ({_cause_text(exc)}); a local server "
+                    "(vLLM, Ollama) usually speaks plain http://: check the scheme of --base-url, "
+                    "or the server's certificate",
+                )
+            return _connection_failure(exc)
+        if isinstance(exc, openai.APIError):
+            return _Failure(False, f"{cfg.server} sent an unusable response: {_message(exc)}")
+        return _Failure(False, _not_json_message(cfg.server, exc))
 
     def _refused(self, exc: Any) -> str:
         """The message for a status that is not retried (the request itself is wrong)."""
@@ -528,14 +554,15 @@ def _message(exc: Exception) -> str:
     return str(exc)[:300]
 
 
-def _status_failure(exc: Any) -> _Transient:
+def _status_failure(exc: Any) -> _Failure:
     """A retried status (408, 409, 429, 5xx): what it was and what to do if it persists."""
     status = exc.status_code
     said = _message(exc)
     retry_after = _retry_after_s(exc)
     if status == 429:
         wait = f", retry-after {retry_after:g} s" if retry_after else ""
-        return _Transient(
+        return _Failure(
+            True,
             f"HTTP 429 (rate limited{wait}: {said})",
             "you are rate limited: wait, lower --votes, or use the cache (--cache)",
             retry_after,
@@ -550,7 +577,7 @@ def _status_failure(exc: Any) -> _Transient:
         hint = "the server is overloaded or still loading the model: wait and try again"
     else:
         hint = "the server keeps failing: check its logs, or try again later"
-    return _Transient(reason, hint, retry_after)
+    return _Failure(True, reason, hint, retry_after)
 
 
 def _causes(exc: BaseException) -> list[BaseException]:
@@ -579,23 +606,26 @@ def _tls_failure(exc: BaseException) -> bool:
 _INCOMPLETE = re.compile(r"received (\d+) bytes, expected (\d+)")
 
 
-def _connection_failure(exc: BaseException) -> _Transient:
+def _connection_failure(exc: BaseException) -> _Failure:
     """A connection that failed or dropped: refused or unreachable, closed unanswered, or cut mid-body."""
     text = " ".join(str(c) for c in _causes(exc))
     if "complete message body" in text or "incomplete" in text.lower():
         got = _INCOMPLETE.search(text)
         size = f" after {got.group(1)} of {got.group(2)} bytes" if got else ""
-        return _Transient(
+        return _Failure(
+            True,
             f"the reply was cut off mid-body (the connection closed{size})",
             "the server or a proxy in front of it dropped the connection mid-reply: check their logs "
             "and their response size and time limits",
         )
     if "without sending a response" in text or "disconnected" in text.lower():
-        return _Transient(
+        return _Failure(
+            True,
             "the server closed the connection without answering",
             "it may have crashed on the request (check its logs), or --base-url is not its HTTP address",
         )
-    return _Transient(
+    return _Failure(
+        True,
         f"connection failed ({_cause_text(exc)})",
         "is the server running and is --base-url right (it should end in /v1)?",
     )
