@@ -174,10 +174,6 @@ def find_objects(depth: np.ndarray, camera: CameraModel, config: SegmentConfig |
     labels, _ = ndimage.label(joined, structure=np.ones((3, 3)))
     cell_label = np.where(raised, labels, 0)
     point_label = cell_label[ij[:, 0], ij[:, 1]]  # (N,)
-    # a footprint's area counts the raised cells nobody saw (behind its hub, in its shadow): each goes
-    # to the object nearest it, within 5 cells
-    distance, nearest_obj = ndimage.distance_transform_edt(labels == 0, return_indices=True)
-    footprint = np.where(up & (distance <= 5), labels[tuple(nearest_obj)], 0)
     for obj, box in enumerate(ndimage.find_objects(labels), 1):
         region = labels[box] == obj
         if region.sum() * cfg.cell_m**2 < cfg.min_area_m2:
@@ -201,10 +197,31 @@ def find_objects(depth: np.ndarray, camera: CameraModel, config: SegmentConfig |
         ground = float(np.median(floor[box][region]))
         out.pixels.append(buv[sel])
         out.points.append(_axis_top(xyz, ground, cfg))
-        out.radii.append(float(np.sqrt((footprint == obj).sum() / np.pi)) * cfg.cell_m)
+        out.radii.append(_footprint_radius(labels, up, box, obj, cfg.cell_m))
         out.floors.append(ground)
         out.clouds.append(xyz)
     return out
+
+
+def _footprint_radius(
+    labels: np.ndarray, up: np.ndarray, box: tuple[slice, slice], obj: int, cell_m: float
+) -> float:
+    """The radius of the disc with the area of object ``obj``'s footprint, metres.
+
+    The footprint counts the raised cells nobody saw (behind its hub, in its shadow) that are nearer
+    this object than any other, within 5 cells.
+    """
+    from scipy import ndimage
+
+    grow = 5
+    area = (
+        slice(max(0, box[0].start - grow), box[0].stop + grow),
+        slice(max(0, box[1].start - grow), box[1].stop + grow),
+    )
+    local = labels[area]
+    distance, nearest = ndimage.distance_transform_edt(local == 0, return_indices=True)
+    mine = (local[tuple(nearest)] == obj) & up[area] & (distance <= grow)
+    return float(np.sqrt(mine.sum() / np.pi)) * cell_m
 
 
 _RAYS: dict[tuple, np.ndarray] = {}
