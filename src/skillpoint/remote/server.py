@@ -197,6 +197,7 @@ class RobotServer:
         self.held = False
         self.counts = {"steps": 0, "limited": 0, "holds": 0, "watchdog_holds": 0, "privileged_requests": 0}
         self._last_motion: float | None = None
+        self._hold_reasons: list[str] = []  # the latest holds, newest last (for status)
         self._moving = False
         self._workspace: tuple[tuple[float, ...], tuple[float, ...]] | None = None
         self._sockets: dict[str, Any] = {}
@@ -452,6 +453,7 @@ class RobotServer:
             "episode": self.episode,
             "estop": self.estop,
             "held": self.held,
+            "hold_reasons": list(self._hold_reasons),
             "since_last_motion_s": last,
             "privileged": self.config.privileged_at if self.privileged is not None else None,
             **self.counts,
@@ -472,6 +474,7 @@ class RobotServer:
         if callable(hold):
             hold()
         self.counts["holds"] += 1
+        self._hold_reasons = [*self._hold_reasons[-9:], reason]
         if not self.held:
             log.info("holding: %s", reason)
         self.held = True

@@ -284,6 +284,16 @@ class Channel:
                             f"the server closed the connection during '{op}' (was it killed, or did it "
                             "crash?)"
                         )
+                    if self._lost_at is not None:  # a session-free request is idempotent: send it again
+                        lost = self._lost_at  # (on a fresh socket) to whatever answers at the address
+                        self.reset()
+                        sock, monitor = self._open()
+                        self._lost_at = lost
+                        sock.send(pack(message))
+                        poller = zmq.Poller()
+                        poller.register(sock, zmq.POLLIN)
+                        poller.register(monitor, zmq.POLLIN)
+                        continue
                 if sock in ready:
                     raw = sock.recv()
                     break
