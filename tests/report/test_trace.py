@@ -52,6 +52,9 @@ def test_a_run_writes_its_trace_video_and_a_self_contained_report(env, tmp_path)
     assert page.count("data:image/jpeg;base64,") == 9  # three marked images per iteration, embedded
     assert "[rule baseline]" in page and "success" in page
     assert 'src="http' not in page  # nothing fetched from the network
+    assert 'src="data:video/mp4;base64,' in page  # the video too: the page stands alone
+    assert "scored by the observed judge (observed: assembled)" in page
+    assert "seen after the skill</th><td>the medium gear seated on the middle shaft" in page
 
 
 def test_a_half_written_trace_still_renders_as_incomplete(tmp_path):

@@ -1,8 +1,10 @@
-"""Turn a run directory into one self-contained HTML page (images embedded; opens offline).
+"""Turn a run directory into one self-contained HTML page (images and the video embedded; opens offline).
 
 For each iteration the page shows the three marked images, the decision with its marker labels, the
-reasoner's rationale, the 3-D target, the outcome and the timings; at the top, the run's settings and
-result, and the episode video (``episode.mp4`` beside the page).
+reasoner's rationale, what the identity check changed in Stage 1's points, the 3-D target, the
+outcome as each judge saw it and the timings; at the top, the run's settings and result (who scored
+it, and both judges' verdicts), and the episode video (``episode.mp4``, embedded as a data URL when
+it is small enough, else linked beside the page).
 """
 
 from __future__ import annotations
@@ -19,6 +21,9 @@ from PIL import Image
 
 from skillpoint.types import IMAGE_NAMES
 from skillpoint.vlm.secrets import scrub_env
+
+VIDEO_EMBED_MAX_BYTES = 8_000_000
+"""Videos up to this size are embedded in the page; larger ones are linked (``episode.mp4``)."""
 
 _CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,sans-serif;margin:24px;color:#1b1f24;background:#f6f7f9}
@@ -107,6 +112,28 @@ def _step_html(step_dir: Path) -> str:
     noise = [p for p in summary.get("pointing_error") or [] if p.get("image") == "current"]
     if noise:
         rows.append(("pointing error (current image)", esc("; ".join(_perturbation(p) for p in noise))))
+    checks = summary.get("identity") or []
+    if checks:
+        rows.append(
+            (
+                "identity check",
+                "<br>".join(esc(f"{c['image']}: {c['label']} {c['action']}: {c['reason']}") for c in checks),
+            )
+        )
+    judges = summary.get("judges") or {}
+    if len(judges) > 1 or (judges and "observed" not in judges):
+        rows.append(
+            (
+                "judges",
+                "<br>".join(
+                    f'{esc(name)}: <span class="{"ok" if o.get("success") else "bad"}">'
+                    f"{esc(str(o.get('note')))}</span>"
+                    for name, o in judges.items()
+                ),
+            )
+        )
+    if summary.get("seen_after"):
+        rows.append(("seen after the skill", esc(str(summary["seen_after"]))))
     timings = summary.get("timings_s") or {}
     if timings:
         rows.append(("timings (s)", esc(", ".join(f"{k} {v:.2f}" for k, v in timings.items()))))
@@ -144,6 +171,15 @@ def render_report(run_dir: str | Path) -> Path:
             f'<span class="{"ok" if ok else "bad"}">{"success" if ok else "not assembled"}</span>'
             f" (ended by {esc(str(episode.get('ended_by')))} after {episode.get('iterations')} iterations)"
         )
+        judged = episode.get("judged") or {}
+        if episode.get("scored_by"):
+            status += f"; scored by the {esc(str(episode['scored_by']))} judge"
+        if judged:
+            status += (
+                " ("
+                + ", ".join(f"{esc(k)}: {'assembled' if v else 'not assembled'}" for k, v in judged.items())
+                + ")"
+            )
         parts = episode.get("part_status") or {}
         if parts:
             status += "<br>" + ", ".join(
@@ -154,11 +190,17 @@ def render_report(run_dir: str | Path) -> Path:
     settings = "".join(
         f"<tr><th>{esc(str(k))}</th><td><code>{esc(v)}</code></td></tr>" for k, v in shown.items()
     )
-    video = (
-        '<video src="episode.mp4" controls width="480"></video>'
-        if (run_dir / "episode.mp4").is_file()
-        else ""
-    )
+    video = ""
+    mp4 = run_dir / "episode.mp4"
+    if mp4.is_file():
+        # embedded (the page stands alone) unless it is too big for a page; then linked beside it
+        src = (
+            "data:video/mp4;base64," + base64.b64encode(mp4.read_bytes()).decode("ascii")
+            if mp4.stat().st_size <= VIDEO_EMBED_MAX_BYTES
+            else "episode.mp4"
+        )
+        video = f'<video src="{src}" controls width="480"></video>'
+
     steps = "".join(_step_html(d) for d in sorted((run_dir / "steps").glob("[0-9][0-9][0-9]")) if d.is_dir())
     title = f"skillpoint run: {esc(str(meta.get('task', '')))} seed {esc(str(meta.get('seed', '')))}"
     page = (
