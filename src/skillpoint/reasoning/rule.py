@@ -143,6 +143,152 @@ def _last_put(history: Sequence[HistoryEntry]) -> dict[str, HistoryEntry]:
     return last
 
 
+@dataclass(frozen=True)
+class _Reading:
+    """One reading of the scene: what the three rules decide from, built once per decision (`_read`).
+
+    Attributes:
+        parts: the task's parts, in its order.
+        current: part label -> its marker on the current image.
+        places: fixture (shaft) label -> its marker on the current image.
+        spots: table spot label -> its marker on the current image.
+        seen: the parts with a marker on the current image, the held one left out.
+        spacing: the shaft spacing on the current image, px.
+        goal_of: part -> its goal shaft (parts whose goal cannot be told are left out).
+        where: seen part -> the shaft it is at, or `TABLE`.
+        state: part -> ``finished``, ``unknown``, or why it is not finished.
+        taken: shaft -> the part that takes it now (finished on it, or sitting on it).
+        below: upper part -> the part that goes under it first.
+    """
+
+    parts: list[str]
+    current: dict[str, Marker]
+    places: dict[str, Marker]
+    spots: dict[str, Marker]
+    seen: dict[str, Marker]
+    spacing: float
+    goal_of: dict[str, str]
+    where: dict[str, str]
+    state: dict[str, str]
+    taken: dict[str, str]
+    below: dict[str, str]
+
+    def taken_by_other(self, part: str) -> bool:
+        """Whether another part takes ``part``'s goal shaft (a part under it on that shaft does not)."""
+        return self.taken.get(self.goal_of.get(part, ""), part) not in (part, self.below.get(part))
+
+    def waits(self, part: str) -> bool:
+        """Whether a part that goes under ``part`` is not finished yet."""
+        return part in self.below and self.state.get(self.below[part]) != "finished"
+
+    def blocking(self, part: str) -> str | None:
+        """The part whose goal shaft ``part`` sits on, or None."""
+        return next(
+            (p for p in self.parts if p != part and self.goal_of.get(p) == self.where.get(part)), None
+        )
+
+
+def _read(scene: MarkedScene, context: DecisionContext, config: RuleConfig) -> _Reading:
+    """Read the scene once, in the module docstring's order: goal, where, finished, order dependencies.
+
+    Raises:
+        DecisionError: no location marker on the current image, or no part marker on the goal image.
+    """
+    spot_names = set(context.spots)
+    current = _first_by_label(scene.in_image("current"), "object")
+    goal = _first_by_label(scene.in_image("goal"), "object")
+    located = _first_by_label(scene.in_image("current"), "location")
+    places = {k: m for k, m in located.items() if k not in spot_names}  # the fixtures
+    spots = {k: m for k, m in located.items() if k in spot_names}
+    goal_located = _first_by_label(scene.in_image("goal"), "location")
+    goal_places = {**places, **{k: m for k, m in goal_located.items() if k not in spot_names}}
+    if not places:
+        raise DecisionError(f"{TAG} the current image has no location marker to act at")
+    parts = list(context.objects)
+    if not any(o in goal for o in parts):
+        raise DecisionError(f"{TAG} no part has a marker on the goal image; nothing to compare")
+    under = dict(context.under)  # lower part -> the part on top of it
+    last = _last_put(context.history)
+
+    # goal: the goal image's parts matched to its shafts
+    goal_of = match({o: goal[o] for o in parts if o in goal and o not in under}, goal_places)
+    for o in parts:  # a goal the pointer missed this time: where our own insert of it was aimed
+        put = last.get(o)
+        aimed = put is not None and put.outcome == "success" and put.location == put.target_label
+        if o not in goal_of and aimed and put is not None and put.location:
+            goal_of[o] = put.location
+    for lower, upper in under.items():  # a hidden lower part's goal: its upper part's shaft
+        if upper in goal_of:
+            goal_of[lower] = goal_of[upper]
+
+    # where: the current image's parts matched to its shafts, or to the table
+    spacing = _spacing(places, scene)
+    seen = {o: current[o] for o in parts if o in current and o != context.holding}
+    where = match(seen, places, table_cost=config.table_frac * spacing)
+
+    # finished: our own inserts first, then the picture
+    far = config.knocked_frac * spacing
+    state = {o: _state(last.get(o), seen.get(o), where.get(o), goal_of.get(o), places, far) for o in parts}
+
+    # order dependencies: a part that goes under another
+    for lower, upper in under.items():
+        hidden = lower not in current and lower not in last and where.get(upper) == goal_of.get(upper)
+        if state.get(lower) == "unknown" and hidden and upper in seen:
+            # no marker anywhere and nothing in the history: it can only be under its upper part,
+            # which sits on its goal (a single frame, e.g. a scene pack, has no history to say so)
+            state[lower] = "finished"
+        if state.get(upper) == "finished" and state.get(lower) != "finished":
+            state[upper] = f"the {lower} must go under it first"
+
+    # what each shaft is taken by now (a part finished on it, or one sitting on it)
+    taken = {where[o]: o for o in seen if where[o] != TABLE}
+    taken.update({goal_of[o]: o for o in parts if state[o] == "finished" and o in goal_of})
+    below = {upper: lower for lower, upper in under.items()}
+    return _Reading(parts, current, places, spots, seen, spacing, goal_of, where, state, taken, below)
+
+
+def _state(
+    put: HistoryEntry | None,
+    marker: Marker | None,
+    at: str | None,
+    goal: str | None,
+    places: dict[str, Marker],
+    far_px: float,
+) -> str:
+    """One part's state: ``finished``, ``unknown``, or why it is not finished.
+
+    Args:
+        put: its latest insert or place in the history.
+        marker: its marker on the current image (None: not seen, or held).
+        at: where it is matched to (a shaft or `TABLE`; None when not seen).
+        goal: its goal shaft (None: cannot be told).
+        places: the shafts' markers on the current image.
+        far_px: a seated part's marker farther than this from its shaft was knocked off.
+    """
+    if put is not None and put.outcome == "success" and put.skill == "insert" and put.location:
+        # Where our own insert left it, as its outcome check saw it; the markers only say
+        # whether it has been knocked off since.
+        on = put.location
+        if marker is not None and on in places and _dist(marker, places[on]) > far_px:
+            return f"its marker is far from the {on} it was seated on (knocked off?)"
+        if goal is None:
+            return "unknown"
+        if on != goal:
+            return f"it went onto the {on}; its goal is the {goal}"
+        return "finished"
+    if put is not None and put.outcome == "failed":
+        return (
+            f"its last {put.skill} failed ({put.note or 'not seated'})" if marker is not None else "unknown"
+        )
+    if marker is None or goal is None:
+        return "unknown"
+    if at == goal:
+        return "finished"
+    if at == TABLE:
+        return "it is on the table"
+    return f"it is at the {at}, its goal is the {goal}"
+
+
 class RuleReasoner:
     """Stage 2 without a model (see the module docstring).
 
@@ -161,67 +307,22 @@ class RuleReasoner:
         Raises:
             DecisionError: the markers do not allow a decision (a needed marker is missing).
         """
-        cfg = self.config
-        spot_names = set(context.spots)
-        current = _first_by_label(scene.in_image("current"), "object")
-        goal = _first_by_label(scene.in_image("goal"), "object")
-        located = _first_by_label(scene.in_image("current"), "location")
-        places = {k: m for k, m in located.items() if k not in spot_names}  # the fixtures
-        spots = {k: m for k, m in located.items() if k in spot_names}
-        goal_located = _first_by_label(scene.in_image("goal"), "location")
-        goal_places = {**places, **{k: m for k, m in goal_located.items() if k not in spot_names}}
-        if not places:
-            raise DecisionError(f"{TAG} the current image has no location marker to act at")
-        parts = list(context.objects)
-        if not any(o in goal for o in parts):
-            raise DecisionError(f"{TAG} no part has a marker on the goal image; nothing to compare")
-        under = dict(context.under)  # lower part -> the part on top of it
-        below = {upper: lower for lower, upper in under.items()}
-        goal_of = match({o: goal[o] for o in parts if o in goal and o not in under}, goal_places)
-        last = _last_put(context.history)
-        for o in parts:  # a goal the pointer missed this time: where our own insert of it was aimed
-            put = last.get(o)
-            aimed = put is not None and put.outcome == "success" and put.location == put.target_label
-            if o not in goal_of and aimed and put is not None and put.location:
-                goal_of[o] = put.location
-        for lower, upper in under.items():  # a hidden lower part's goal: its upper part's shaft
-            if upper in goal_of:
-                goal_of[lower] = goal_of[upper]
+        r = _read(scene, context, self.config)
 
-        spacing = _spacing(places, scene)
-        seen = {o: current[o] for o in parts if o in current and o != context.holding}
-        where = match(seen, places, table_cost=cfg.table_frac * spacing)
-        state = self._states(parts, seen, where, goal_of, last, places, spacing)
-        for lower, upper in under.items():
-            hidden = lower not in current and lower not in last and where.get(upper) == goal_of.get(upper)
-            if state.get(lower) == "unknown" and hidden and upper in seen:
-                # no marker anywhere and nothing in the history: it can only be under its upper part,
-                # which sits on its goal (a single frame, e.g. a scene pack, has no history to say so)
-                state[lower] = "finished"
-            if state.get(upper) == "finished" and state.get(lower) != "finished":
-                state[upper] = f"the {lower} must go under it first"
-        # what each shaft is taken by now (a part finished on it, or one sitting on it)
-        taken = {where[o]: o for o in seen if where[o] != TABLE}
-        taken.update({goal_of[o]: o for o in parts if state[o] == "finished" and o in goal_of})
-
-        def taken_by_other(o: str) -> bool:  # a part under it on its shaft does not take its goal
-            return taken.get(goal_of.get(o, ""), o) not in (o, below.get(o))
-
-        def waits(o: str) -> bool:
-            return o in below and state.get(below[o]) != "finished"
-
+        # 1. Holding a part: insert (or place) it at its goal shaft; put it down first while blocked.
         if context.holding is not None:
             held = context.holding
-            reason = None
-            if taken_by_other(held):
-                reason = f"is taken by the {taken[goal_of[held]]}"
-            elif waits(held):
-                reason = f"waits for the {below[held]}, which goes on first"
-            return self._put(held, current, goal_of, places, spots, seen, spacing, reason)
+            blocked = None
+            if r.taken_by_other(held):
+                blocked = f"is taken by the {r.taken[r.goal_of[held]]}"
+            elif r.waits(held):
+                blocked = f"waits for the {r.below[held]}, which goes on first"
+            return self._put(r, held, blocked)
 
-        pending = [o for o in parts if state[o] not in ("finished", "unknown")]
+        # 2. Gripper empty, every part finished: done.
+        pending = [o for o in r.parts if r.state[o] not in ("finished", "unknown")]
         if not pending:
-            unknown = [o for o in parts if state[o] == "unknown"]
+            unknown = [o for o in r.parts if r.state[o] == "unknown"]
             if unknown:
                 raise DecisionError(
                     f"{TAG} cannot tell whether the {', '.join(unknown)} is finished: its marker is missing "
@@ -233,100 +334,51 @@ class RuleReasoner:
                 target_id=None,
                 rationale=f"{TAG} every part is on its goal shaft (and no insert of it failed since): done.",
             )
-        blocking = {
-            o: next((p for p in parts if p != o and goal_of.get(p) == where.get(o)), None) for o in pending
-        }
-        # a part on another's goal comes off first; of those, one whose own goal is free goes straight home
-        order = sorted(
-            pending, key=lambda o: (blocking[o] is None, waits(o), taken_by_other(o), parts.index(o))
+
+        # 3. Pick an unfinished part with a marker: first one that sits on another part's goal shaft
+        # (it blocks that part), then one that waits for no part under it, then one whose own goal is
+        # free (it goes straight home), then the task's order.
+        choice = min(
+            pending,
+            key=lambda o: (r.blocking(o) is None, r.waits(o), r.taken_by_other(o), r.parts.index(o)),
         )
-        choice = order[0]
+        blocker = r.blocking(choice)
         why = (
-            f"it sits on the {where[choice]}, the goal of the {blocking[choice]}"
-            if blocking[choice] is not None
-            else state[choice]
+            f"it sits on the {r.where[choice]}, the goal of the {blocker}"
+            if blocker is not None
+            else r.state[choice]
         )
+        marker = r.current[choice]
         return Decision(
             skill="pick",
-            object_id=current[choice].id,
+            object_id=marker.id,
             target_id=None,
-            rationale=f"{TAG} the {choice} [{current[choice].id}] is not finished ({why}): pick it.",
+            rationale=f"{TAG} the {choice} [{marker.id}] is not finished ({why}): pick it.",
         )
 
-    def _states(
-        self,
-        parts: list[str],
-        seen: dict[str, Marker],
-        where: dict[str, str],
-        goal_of: dict[str, str],
-        last: dict[str, HistoryEntry],
-        places: dict[str, Marker],
-        spacing: float,
-    ) -> dict[str, str]:
-        """Each part's state: ``finished``, ``unknown``, or why it is not finished."""
-        state: dict[str, str] = {}
-        for o in parts:
-            put = last.get(o)
-            if put is not None and put.outcome == "success" and put.skill == "insert" and put.location:
-                # Where our own insert left it, as its outcome check saw it; the markers only say
-                # whether it has been knocked off since.
-                on = put.location
-                far = self.config.knocked_frac * spacing
-                if o in seen and on in places and _dist(seen[o], places[on]) > far:
-                    state[o] = f"its marker is far from the {on} it was seated on (knocked off?)"
-                elif o not in goal_of:
-                    state[o] = "unknown"
-                elif on != goal_of[o]:
-                    state[o] = f"it went onto the {on}; its goal is the {goal_of[o]}"
-                else:
-                    state[o] = "finished"
-            elif put is not None and put.outcome == "failed":
-                state[o] = (
-                    f"its last {put.skill} failed ({put.note or 'not seated'})" if o in seen else "unknown"
-                )
-            elif o not in seen or o not in goal_of:
-                state[o] = "unknown"
-            elif where[o] == goal_of.get(o):
-                state[o] = "finished"
-            elif where[o] == TABLE:
-                state[o] = "it is on the table"
-            else:
-                state[o] = f"it is at the {where[o]}, its goal is the {goal_of.get(o)}"
-        return state
-
-    def _put(
-        self,
-        held: str,
-        current: dict[str, Marker],
-        goal_of: dict[str, str],
-        places: dict[str, Marker],
-        spots: dict[str, Marker],
-        seen: dict[str, Marker],
-        spacing: float,
-        blocked: str | None,
-    ) -> Decision:
+    def _put(self, r: _Reading, held: str, blocked: str | None) -> Decision:
         """Holding ``held``: insert it on its goal shaft, or put it down on a free spot while blocked.
 
         ``blocked`` says why it cannot go on yet (its goal is taken, or a part that goes under it is not
         finished); None: it can.
         """
         cfg = self.config
-        shaft = goal_of.get(held)
-        if shaft is None or shaft not in places:
+        shaft = r.goal_of.get(held)
+        if shaft is None or shaft not in r.places:
             raise DecisionError(
                 f"{TAG} holding the {held}, but its goal "
                 + ("has no marker on the goal image" if shaft is None else f"{shaft} has no marker now")
             )
-        part = current.get(held)
+        part = r.current.get(held)
         object_id = part.id if part is not None else None
-        if blocked is not None and spots:
+        if blocked is not None and r.spots:
             free = [
                 k
-                for k, m in spots.items()
-                if all(_dist(m, p) > cfg.table_frac * spacing for p in seen.values())
+                for k, m in r.spots.items()
+                if all(_dist(m, p) > cfg.table_frac * r.spacing for p in r.seen.values())
             ]
             if free:
-                spot = spots[free[0]]
+                spot = r.spots[free[0]]
                 return Decision(
                     skill="place",
                     object_id=object_id,
@@ -339,9 +391,9 @@ class RuleReasoner:
         return Decision(
             skill=cfg.held_skill,
             object_id=object_id,
-            target_id=places[shaft].id,
+            target_id=r.places[shaft].id,
             rationale=(
                 f"{TAG} holding the {held}; on the goal image it sits on the {shaft}: "
-                f"{cfg.held_skill} it at [{places[shaft].id}]."
+                f"{cfg.held_skill} it at [{r.places[shaft].id}]."
             ),
         )
