@@ -6,7 +6,8 @@ marking and Stage 2 on one pack (`skillpoint.decide.decide_pack`) and scores the
 pack's ``accept`` (`skillpoint.scenepack.score_decision`). A reasoner that gives no valid decision
 counts as wrong, with its error recorded. The table is the paper's Table 1: rows are the packs'
 ``environment`` ("sim", "real-1", ...), columns are (pointer + reasoner) x the packs' ``question``
-(Pick, Insert), cells ``k/n (p%)`` with the Wilson 95 % interval.
+(Pick, Insert), cells ``k/n (p%)`` with the Wilson 95 % interval; its model and its renderings are
+`skillpoint.bench.select_table`, this module is the loop that fills it (`run_select`).
 
 The output directory::
 
@@ -34,19 +35,20 @@ import json
 import logging
 import re
 import zlib
-from collections.abc import Callable, Iterable, Mapping, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+from contextlib import closing
 from dataclasses import dataclass, field, replace
+from functools import partial
 from pathlib import Path
 from typing import Any
 
+from skillpoint.bench.select_table import FORMAT, SelectResults, markdown_table, render_table
 from skillpoint.bench.trials import TrialLog, output_lock, write_json
 from skillpoint.decide import PackDecision, PackStages, decide_pack, write_pack_decision
 from skillpoint.errors import BackendUnavailableError, ConfigError, MissingExtraError
-from skillpoint.primitives import PRIMITIVES
 from skillpoint.scenepack import ScenePackSpec, find_scene_packs, load_scene_pack, read_spec
 from skillpoint.stages import POINTERS, REASONERS, StageOptions
-from skillpoint.stats import format_rate, median, wilson_interval
 from skillpoint.types import IMAGE_NAMES
 from skillpoint.vlm.profiles import is_reasoning_model
 from skillpoint.vlm.secrets import scrub_env
@@ -58,8 +60,6 @@ TRIALS_FILE = "trials.jsonl"
 RESULTS_FILE = "results.json"
 TABLE_FILE = "table.md"
 TRACES_DIR = "traces"
-FORMAT = 1
-"""Version of ``bench.json``, ``trials.jsonl`` and ``results.json``."""
 
 BASELINES: dict[str, str] = {
     "rule": "baseline: geometric rule on the marker table, no model",
@@ -302,22 +302,6 @@ def discover_packs(roots: Iterable[str | Path]) -> list[PackRef]:
     return packs
 
 
-def question_order(questions: Iterable[str]) -> tuple[str, ...]:
-    """The table's question columns: pick, place, insert, done, then any other primitive.
-
-    The paper's Pick and Insert, with the questions the richer tasks add, in the order they come.
-    """
-    first = ("pick", "place", "insert", "done")
-    order = [*first, *(p for p in PRIMITIVES if p not in first)]
-    present = set(questions)
-    return tuple(q for q in order if q in present)
-
-
-def environment_order(environments: Iterable[str]) -> tuple[str, ...]:
-    """``sim`` first, then the others alphabetically (``real-1``, ``real-2``, ...)."""
-    return tuple(sorted(set(environments), key=lambda e: (e != "sim", e)))
-
-
 def slug(text: str) -> str:
     """A directory name for a column id (``openai:Qwen/Qwen2.5-VL`` -> ``openai_Qwen_Qwen2.5-VL``)."""
     return re.sub(r"[^A-Za-z0-9._+-]+", "_", text).strip("_") or "column"
@@ -382,183 +366,6 @@ def _open_output(out: Path, columns: Sequence[Column], packs: Sequence[PackRef])
         )
     write_json(path, state)
     return trial_log
-
-
-@dataclass(frozen=True)
-class Cell:
-    """One table cell: k right out of n trials.
-
-    Attributes:
-        k: trials scored right.
-        n: trials finished.
-        errors: trials without a valid decision (counted wrong, included in n).
-        expected: trials requested.
-    """
-
-    k: int
-    n: int
-    errors: int
-    expected: int
-
-    @property
-    def rate(self) -> float | None:
-        """k/n, None when nothing finished."""
-        return self.k / self.n if self.n else None
-
-    @property
-    def interval(self) -> tuple[float, float]:
-        """Wilson 95 % interval of the rate."""
-        return wilson_interval(self.k, self.n)
-
-    def text(self) -> str:
-        """``k/n (p%) [lo-hi]``, ``-`` when nothing finished."""
-        return format_rate(self.k, self.n, interval=True) if self.n else "-"
-
-    def to_json(self) -> dict[str, Any]:
-        """The cell in ``results.json``."""
-        lo, hi = self.interval
-        return {
-            "k": self.k,
-            "n": self.n,
-            "rate": self.rate,
-            "wilson95": [round(lo, 4), round(hi, 4)],
-            "errors": self.errors,
-            "expected": self.expected,
-            "text": self.text(),
-        }
-
-
-@dataclass(frozen=True)
-class SelectResults:
-    """The finished trials of one request, and the table they make.
-
-    Attributes:
-        columns: the column groups, in order.
-        packs: the packs.
-        trials_per_pack: trials requested per pack and column.
-        records: every finished trial of the request (column, pack, trial, decision, score, ...).
-        unavailable: column id -> why its remaining trials were skipped (server unreachable, ...).
-        config: the request as JSON.
-    """
-
-    columns: tuple[Column, ...]
-    packs: tuple[PackRef, ...]
-    trials_per_pack: int
-    records: tuple[dict[str, Any], ...]
-    unavailable: Mapping[str, str] = field(default_factory=dict)
-    config: Mapping[str, Any] = field(default_factory=dict)
-
-    @property
-    def environments(self) -> tuple[str, ...]:
-        """The table's rows."""
-        return environment_order(p.environment for p in self.packs)
-
-    @property
-    def questions(self) -> tuple[str, ...]:
-        """The sub-columns of every column group."""
-        return question_order(p.question for p in self.packs)
-
-    @property
-    def expected(self) -> int:
-        """Trials requested in all."""
-        return len(self.columns) * len(self.packs) * self.trials_per_pack
-
-    @property
-    def complete(self) -> bool:
-        """Whether every requested trial has finished."""
-        return len(self.records) == self.expected
-
-    def cell(self, environment: str, column: str, question: str) -> Cell | None:
-        """The cell, or None when no pack has this environment and question."""
-        packs = [p for p in self.packs if p.environment == environment and p.question == question]
-        if not packs:
-            return None
-        ids = {p.id for p in packs}
-        rows = [r for r in self.records if r["column"] == column and r["pack"] in ids]
-        return Cell(
-            k=sum(bool(r["correct"]) for r in rows),
-            n=len(rows),
-            errors=sum(r["decision"] is None for r in rows),
-            expected=len(packs) * self.trials_per_pack,
-        )
-
-    def column_summary(self, column: str) -> dict[str, Any]:
-        """Median latency and summed tokens of a column's finished trials."""
-        rows = [r for r in self.records if r["column"] == column]
-        tokens = {k: sum(int(r["tokens"].get(k, 0)) for r in rows) for k in ("prompt_tokens", "total_tokens")}
-        return {
-            "trials": len(rows),
-            "median_latency_s": round(median(r["latency_s"] for r in rows), 4) if rows else None,
-            "tokens": tokens,
-            "unavailable": self.unavailable.get(column),
-        }
-
-    def to_json(self) -> dict[str, Any]:
-        """``results.json``: config, columns, per-cell k/n with intervals, every trial."""
-        table: dict[str, Any] = {}
-        for env in self.environments:
-            table[env] = {}
-            for column in self.columns:
-                table[env][column.id] = {}
-                for q in self.questions:
-                    cell = self.cell(env, column.id, q)
-                    table[env][column.id][q] = None if cell is None else cell.to_json()
-        packs: dict[str, dict[str, int]] = {}
-        for p in self.packs:
-            packs.setdefault(p.environment, {}).setdefault(p.question, 0)
-            packs[p.environment][p.question] += 1
-        return {
-            "format": FORMAT,
-            "experiment": "select",
-            "complete": self.complete,
-            "trials_finished": len(self.records),
-            "trials_expected": self.expected,
-            "config": dict(self.config),
-            "environments": list(self.environments),
-            "questions": list(self.questions),
-            "columns": [{**c.to_json(), **self.column_summary(c.id)} for c in self.columns],
-            "packs": packs,
-            "table": table,
-            "trials": sorted(self.records, key=lambda r: (r["column"], r["pack"], r["trial"])),
-        }
-
-
-def render_table(results: SelectResults) -> Any:
-    """The paper's Table 1 as a rich table (rows: environments; columns: column x question)."""
-    from rich.table import Table
-    from rich.text import Text
-
-    table = Table(
-        title="Experiment 1: primitive selection, k/n (p%) [Wilson 95 %]",
-        caption=Text("; ".join(f"{c.id}: {c.description}" for c in results.columns)),
-        show_lines=True,
-    )
-    table.add_column("Env.")
-    for column in results.columns:
-        for q in results.questions:
-            table.add_column(Text(f"{column.header()}\n{q.capitalize()}"), justify="center", overflow="fold")
-    for env in results.environments:
-        cells = []
-        for column in results.columns:
-            for q in results.questions:
-                cell = results.cell(env, column.id, q)
-                cells.append(Text("" if cell is None else cell.text()))
-        table.add_row(Text(env), *cells)
-    return table
-
-
-def markdown_table(results: SelectResults) -> str:
-    """The table as Markdown (one header row: ``column Question``)."""
-    heads = [f"{c.header()} {q.capitalize()}" for c in results.columns for q in results.questions]
-    lines = ["| Env. | " + " | ".join(heads) + " |", "|---|" + "---|" * len(heads)]
-    for env in results.environments:
-        cells = []
-        for column in results.columns:
-            for q in results.questions:
-                cell = results.cell(env, column.id, q)
-                cells.append("" if cell is None else cell.text())
-        lines.append(f"| {env} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
 
 
 def _record(column: Column, pack: PackRef, trial: int, result: PackDecision, trace: str) -> dict[str, Any]:
@@ -635,81 +442,94 @@ def run_select(config: SelectConfig, out: str | Path, on_trial: OnTrial | None =
             except ConfigError as exc:
                 raise ConfigError(f"column {column.id} cannot run on pack {pack.path}: {exc}") from None
     with output_lock(out, "bench select"):  # one bench per --out, from opening the log to results
-        return _run_select(config, out, on_trial, packs, columns, stages)
-
-
-def _run_select(
-    config: SelectConfig,
-    out: Path,
-    on_trial: OnTrial | None,
-    packs: list[PackRef],
-    columns: tuple[Column, ...],
-    stages: dict[str, PackStages],
-) -> SelectResults:
-    trial_log = _open_output(out, columns, packs)
-    jobs = [
-        (t, column, pack)
-        for t in range(config.trials)
-        for column in columns
-        for pack in packs
-        if (column.id, pack.id, t) not in trial_log
-    ]
-    total = len(columns) * len(packs) * config.trials
-    unavailable: dict[str, str] = {}
-
-    def run_one(job: tuple[int, Column, PackRef]) -> dict[str, Any] | None:
-        t, column, pack = job
-        if column.id in unavailable:
-            return None
-        spec, images = load_scene_pack(pack.path)
-        stage = stages[column.id]
+        trial_log = _open_output(out, columns, packs)
+        jobs = [
+            (t, column, pack)
+            for t in range(config.trials)
+            for column in columns
+            for pack in packs
+            if (column.id, pack.id, t) not in trial_log
+        ]
+        total = len(columns) * len(packs) * config.trials
+        unavailable: dict[str, str] = {}  # column id -> why its remaining trials are skipped
+        run = partial(_run_trial, stages=stages, out=out, unavailable=unavailable)
         try:
-            built = stage.build(spec, t, seed=zlib.crc32(f"{pack.id}/{t}".encode()), directory=pack.path)
-            result = decide_pack(spec, images, built.pointer, built.reasoner)
-        except _UNAVAILABLE as exc:
-            if column.id not in unavailable:
-                unavailable[column.id] = str(exc)
-                log.info("column %s unavailable, its remaining trials are skipped: %s", column.id, exc)
-            return None
-        trace = Path(TRACES_DIR, slug(column.id), pack.id, f"trial-{t:02d}").as_posix()
-        write_pack_decision(
-            out / trace,
-            result,
-            column=column.id,
-            pack=pack.id,
-            scene=str(pack.path),
-            trial=t,
-            environment=pack.environment,
-            baseline=column.baseline,
-            **column.options.settings(),
-        )
-        return _record(column, pack, t, result, trace)
+            with closing(_as_finished(run, jobs, config.workers)) as finished:
+                for record in finished:
+                    if record is None:  # its column is unavailable
+                        continue
+                    trial_log.append(record)
+                    if on_trial is not None:
+                        on_trial(record, _count(trial_log, columns, packs, config.trials), total)
+        finally:
+            results = _results(config, columns, packs, trial_log, unavailable)
+            write_json(out / RESULTS_FILE, results.to_json())
+            (out / TABLE_FILE).write_text(scrub_env(markdown_table(results)), encoding="utf-8")
+        return results
 
-    def finish(record: dict[str, Any] | None) -> None:
-        if record is not None:
-            trial_log.append(record)
-            if on_trial is not None:
-                on_trial(record, _count(trial_log, columns, packs, config.trials), total)
 
+Job = tuple[int, Column, PackRef]
+"""One trial to run: (trial index, column, pack)."""
+
+
+def _run_trial(
+    job: Job, *, stages: Mapping[str, PackStages], out: Path, unavailable: dict[str, str]
+) -> dict[str, Any] | None:
+    """Run one trial and write its trace; its record for ``trials.jsonl``.
+
+    Returns:
+        The record, or None when its column is unavailable: its model backend failed at request time,
+        in this trial or an earlier one (``unavailable``, shared by the workers, says why).
+    """
+    t, column, pack = job
+    if column.id in unavailable:
+        return None
+    spec, images = load_scene_pack(pack.path)
+    stage = stages[column.id]
     try:
-        if config.workers == 1:
-            for job in jobs:
-                finish(run_one(job))
-        else:
-            pool = ThreadPoolExecutor(max_workers=config.workers, thread_name_prefix="bench")
-            try:
-                pending: set[Future[dict[str, Any] | None]] = {pool.submit(run_one, j) for j in jobs}
-                while pending:
-                    done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                    for future in done:
-                        finish(future.result())
-            finally:
-                pool.shutdown(wait=False, cancel_futures=True)
+        built = stage.build(spec, t, seed=zlib.crc32(f"{pack.id}/{t}".encode()), directory=pack.path)
+        result = decide_pack(spec, images, built.pointer, built.reasoner)
+    except _UNAVAILABLE as exc:
+        if column.id not in unavailable:
+            unavailable[column.id] = str(exc)
+            log.info("column %s unavailable, its remaining trials are skipped: %s", column.id, exc)
+        return None
+    trace = Path(TRACES_DIR, slug(column.id), pack.id, f"trial-{t:02d}").as_posix()
+    write_pack_decision(
+        out / trace,
+        result,
+        column=column.id,
+        pack=pack.id,
+        scene=str(pack.path),
+        trial=t,
+        environment=pack.environment,
+        baseline=column.baseline,
+        **column.options.settings(),
+    )
+    return _record(column, pack, t, result, trace)
+
+
+def _as_finished(
+    run: Callable[[Job], dict[str, Any] | None], jobs: Sequence[Job], workers: int
+) -> Iterator[dict[str, Any] | None]:
+    """Each job's result as it finishes: one at a time in this thread, or ``workers`` at once.
+
+    One worker runs the jobs here, in order, so Ctrl-C stops the trial in flight at once. More run on
+    a thread pool (model requests are slow); when the caller stops (closes this generator, or a job
+    raises), the jobs not yet started are cancelled.
+    """
+    if workers == 1:
+        yield from map(run, jobs)
+        return
+    pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="bench")
+    try:
+        pending = {pool.submit(run, job) for job in jobs}
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in done:
+                yield future.result()
     finally:
-        results = _results(config, columns, packs, trial_log, unavailable)
-        write_json(out / RESULTS_FILE, results.to_json())
-        (out / TABLE_FILE).write_text(scrub_env(markdown_table(results)), encoding="utf-8")
-    return results
+        pool.shutdown(wait=False, cancel_futures=True)
 
 
 def _count(trial_log: TrialLog, columns: Sequence[Column], packs: Sequence[PackRef], trials: int) -> int:
@@ -752,3 +572,27 @@ def _results(
         unavailable=dict(unavailable),
         config=request,
     )
+
+
+__all__ = [
+    "BASELINES",
+    "BENCH_FILE",
+    "FORMAT",
+    "RESULTS_FILE",
+    "TABLE_FILE",
+    "TRACES_DIR",
+    "TRIALS_FILE",
+    "Column",
+    "OnTrial",
+    "PackRef",
+    "ReasonerSpec",
+    "SelectConfig",
+    "SelectResults",
+    "TrialKey",
+    "TrialLog",
+    "discover_packs",
+    "markdown_table",
+    "render_table",
+    "run_select",
+    "slug",
+]
