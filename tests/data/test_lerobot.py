@@ -437,17 +437,17 @@ def old_export(tmp_path):
 
 
 def test_an_overwrite_interrupted_before_the_new_dataset_moved_in_keeps_the_old_one(old_export, monkeypatch):
-    from skillpoint.data import lerobot
+    from skillpoint.data.lerobot import export
 
     store, root = old_export
-    real = lerobot.os.replace
+    real = export.os.replace
 
     def interrupted(src, dst):
         if Path(src).name.endswith(".partial"):  # the finished new dataset is about to move in
             raise KeyboardInterrupt
         real(src, dst)
 
-    monkeypatch.setattr(lerobot.os, "replace", interrupted)
+    monkeypatch.setattr(export.os, "replace", interrupted)
     with pytest.raises(KeyboardInterrupt):
         export_lerobot(store.path, root, robot_type="new", overwrite=True)
     assert _robot_type(root) == "old" and open_lerobot(root).n_episodes == 2
@@ -457,17 +457,17 @@ def test_an_overwrite_interrupted_before_the_new_dataset_moved_in_keeps_the_old_
 def test_an_overwrite_interrupted_while_deleting_the_old_dataset_has_the_new_one_in_place(
     old_export, monkeypatch
 ):
-    from skillpoint.data import lerobot
+    from skillpoint.data.lerobot import export
 
     store, root = old_export
-    real = lerobot.shutil.rmtree
+    real = export.shutil.rmtree
 
     def interrupted(path, *args, **kwargs):
         if Path(path).name.endswith(".old"):
             raise KeyboardInterrupt
         real(path, *args, **kwargs)
 
-    monkeypatch.setattr(lerobot.shutil, "rmtree", interrupted)
+    monkeypatch.setattr(export.shutil, "rmtree", interrupted)
     with pytest.raises(KeyboardInterrupt):
         export_lerobot(store.path, root, robot_type="new", overwrite=True)
     assert _robot_type(root) == "new"
