@@ -505,12 +505,17 @@ def serve_sim(
     policy_size: int = 96,
 ) -> RobotServer:
     """A server of the simulated cell: a reset `GearAssemblyEnv`, its privileged channel (unless off)."""
+    from skillpoint.sim.constants import SCENE_CAMERA
     from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 
     env = GearAssemblyEnv(
         EnvConfig(task=task, scene_size=(scene_size, scene_size), policy_size=(policy_size, policy_size))
     )
     env.reset(seed=seed)
+    # Warm up the renderers (GL contexts are made on first use: ~1 s on a CPU), so a client's first
+    # look at the cell is not its slowest; nothing cached, nothing moved.
+    env.camera_view(SCENE_CAMERA, (scene_size, scene_size))
+    env.policy_observation()
     served = {
         "kind": "sim",
         "name": f"sim:{task}",
