@@ -14,10 +14,10 @@ that a bench keeps the trials it finished.
 | refusal | exit 0, "no decision"; `decision.json` `error` "... the model refused: '<text>'", the call's `refusal` in `responses.json` | exit 0, `[1] - invalid: <error>`, ended by budget; the call in `steps/000/responses.json` | exit 0; both trials recorded wrong with the error and their call |
 | every answer invalid | exit 0, no decision after 3 attempts; 3 calls (finish reason, tokens) in `responses.json`, their texts in `attempts` | exit 0, invalid, ended by budget; 3 calls | exit 0; 2 wrong trials of 3 calls each |
 | cut off at the token limit | exit 0, no decision; "raise VLMConfig.max_output_tokens (now N) or lower VLMConfig.reasoning_effort"; 3 calls with `finish_reason: length` | exit 0, invalid, ended by budget | exit 0; 2 wrong trials |
-| an example, then the answer | exit 0, the answer (the last valid object) | exit 0, `done`, ended by done | exit 0; 2 scored trials |
+| an example, then the answer | exit 0, the answer (the last valid object) | exit 0, `done`, refused by the observed judge (the gear is on the table), ended by budget | exit 0; 2 scored trials |
 | a placeholder, then the answer | exit 0, the answer at the first request | as above | as above |
 | many brace groups, then the answer | exit 0, the answer | as above | as above |
-| NaN in a point list (`--pointer openai`) | exit 0; only the NaN point is missing (`decision.json` `missing`); 3 pointing calls + 1 reasoning call | exit 0; the NaN part missing on each image, `done` | exit 0; 2 trials per column |
+| NaN in a point list (`--pointer openai`) | exit 0; only the NaN point is missing (`decision.json` `missing`); 3 pointing calls + 1 reasoning call | exit 0; the NaN part missing on each image, `done` refused | exit 0; 2 trials per column |
 | 400 echoing the Authorization header | exit 2, `error: ... rejected the request ... (400): ... Bearer [redacted]`; nothing written | exit 1, `[1] - invalid: model server unavailable: <message>`, ended by error, the trace kept | exit 1; the openai column "unavailable" with the message, its second trial skipped, the rule column's 2 trials kept |
 | connection closed after the headers | exit 2, "the reply was cut off mid-body ... after 3 attempt(s)" | exit 1, ended by error | exit 1, column unavailable, rule trials kept |
 | 401 | exit 2, "refused the credentials (401: ...); set SKILLPOINT_FAULT_KEY to a valid key", 1 request | exit 1, ended by error | exit 1, column unavailable |
@@ -34,10 +34,28 @@ that a bench keeps the trials it finished.
 Retries: by default (``--max-retries 2 --backoff-s 1``) a retried fault waits 1 s and 2 s per
 decision through any command. These tests replace the client's ``time.sleep`` with a recorder and
 check the waits it asked for, so the file runs in seconds instead of ~45 s of sleeping.
+
+Robot faults: `skillpoint run --robot` and `skillpoint bench execute --robot` (gear-1, scripted skills,
+2 episodes) against ``skillpoint robot serve --sim`` in a subprocess on a real socket; the fault comes
+at the fifth step of the first skill (`remote.serving`, ``--robot-timeout 1``). Each ends the run
+cleanly: trace, video and report kept, ``ended_by: "error"``, the message names the robot's address
+and the fault (`skillpoint.errors.RobotError`); a bench records the episode as failed and goes on.
+
+| robot fault | `skillpoint run --robot` | `skillpoint bench execute --robot` (2 episodes) |
+|---|---|---|
+| the server killed mid-skill (SIGKILL) | exit 1, `[1] pick(medium gear) failed: RobotError: robot tcp://...: the server closed the connection during 'step' (was it killed, or did it crash?)`, ended by error, no judge's verdict (nothing answers) | exit 0; episode 1 failed with that message, episode 2 failed "no answer to 'hello' within 2 s"; 2 errors counted |
+| a server that stops answering (SIGSTOP) | exit 1, "... no answer to 'step' within 2 s: the server stopped answering (hung, overloaded, or the network is down) ..." | exit 0; episode 1 failed with that message, episode 2 "no answer to 'hello' within 2 s" |
+| a refused action (`skillpoint robot stop` mid-skill) | exit 1, "... refused 'step': emergency stop engaged at T by skillpoint robot stop on HOST: motion is refused until 'skillpoint robot resume ADDRESS'"; the cell is still judged (reading is allowed) | exit 0; episode 1 failed refused 'step', episode 2 failed refused 'reset' ("a reset moves the robot") |
+| the server restarted | mid-episode (`run`): exit 1, "... the server restarted under this session: it knew server A, this is server B ..." | between episodes: exit 0, both episodes assembled, the second on the new server (each episode starts with a handshake; `robot_server` says which) |
+| Ctrl-C in the client (SIGINT) | exit 130; the server acknowledged a hold ("hold requested: interrupted (Ctrl-C) in the client"), then the release; the last iteration says "interrupted (Ctrl-C) in the client; the server acknowledged a hold" | (as any Ctrl-C of a bench: exit 130, finished episodes kept; the robot released) |
 """
 
 import json
+import os
 import re
+import signal
+import subprocess
+import sys
 import time
 import types
 
@@ -45,6 +63,7 @@ import numpy as np
 import pytest
 
 from mocks.chat_server import PROMPT_TOKENS, Reply, ScriptedChatServer
+from remote.serving import sim_server
 from skillpoint.cli import main
 from skillpoint.errors import BackendUnavailableError, DecisionError
 from skillpoint.scenepack import ScenePackSpec, write_scene_pack
@@ -246,11 +265,12 @@ def _run(name, fault, code, out, err, out_dir, message, requests, per_decision):
         assert _calls(rows) == list(fault.calls)
         assert step["attempts"] == [r["response"] for r in rows if r["stage"] == "reasoning"]
         ended = "budget"
-    else:
-        assert (step["skill"], step["outcome"], step["error"]) == ("done", "skipped", None)
-        assert "[1] done() skipped" in lines
+    else:  # the answer is used; on this unassembled cell the observed judge refuses the done
+        refused = "done refused: the observations disagree (the medium gear on the table (flat) (goal: the middle shaft))"
+        assert (step["skill"], step["outcome"], step["error"]) == ("done", "invalid", refused)
+        assert f"[1] done() invalid: {refused}" in lines
         assert _calls(rows) == [("stop", len(ANSWERS[name].content.split()), None)]
-        ended = "done"
+        ended = "budget"
     assert episode["ended_by"] == ended
     assert lines[-1].startswith(f"not assembled (ended by {ended}); report: ")
     assert step["tokens"].get("prompt_tokens", 0) == PROMPT_TOKENS * len(rows)
@@ -291,3 +311,222 @@ def _bench(name, fault, code, out, err, out_dir, message, requests, per_decision
         else:
             assert (t["decision"]["skill"], t["error"], t["correct"]) == ("done", None, False)
             assert _calls(rows) == [("stop", len(ANSWERS[name].content.split()), None)]
+
+
+# --- robot faults ----------------------------------------------------------------------------------
+
+ROBOT_FAULTS = {
+    "killed": (
+        lambda server: server.signal(signal.SIGKILL),
+        r": the server closed the connection (during|before) 'step' \(was it killed, or did it crash\?\)",
+    ),
+    "silent": (
+        lambda server: server.signal(signal.SIGSTOP),
+        r": no answer to 'step' within 2 s: the server stopped answering \(hung, overloaded, or the network is "
+        r"down\); raise --robot-timeout if it is only slow",
+    ),
+    "e-stop": (
+        lambda server: _cli_ok(["robot", "stop", server.address]),
+        r" refused 'step': emergency stop engaged at \S+ by skillpoint robot stop on .+: motion is refused until "
+        r"'skillpoint robot resume {address}'",
+    ),
+    "restarted": (
+        lambda server: (
+            server.restart(),
+            time.sleep(0.5),
+        ),  # the client's socket reconnects: it hears the new one
+        r": the server restarted under this session: it knew server \w+, this is server \w+ \(started \S+\); the "
+        r"robot is not in the state that session was using, reconnect to start a new episode",
+    ),
+}
+ROBOT_ARGS = ["--task", "gear-1", "--scene-size", "128", "--robot-timeout", "2"]
+
+
+def _cli_ok(argv):
+    with pytest.raises(SystemExit) as stop:
+        main(argv)
+    assert stop.value.code == 0
+
+
+@pytest.fixture
+def mid_skill(monkeypatch):
+    """``mid_skill(fault)``: ``fault()`` runs before the fifth step of the first skill goes to the robot."""
+    from skillpoint.remote.client import RemoteRobot
+    from skillpoint.remote.privileged import PrivilegedScriptedSkill
+
+    state = {"fault": None, "in_skill": False, "steps": 0}
+    real_run, real_step = PrivilegedScriptedSkill.run, RemoteRobot.step
+
+    def run(self, robot, on_step=None):
+        state["in_skill"] = True
+        try:
+            return real_run(self, robot, on_step)
+        finally:
+            state["in_skill"] = False
+
+    def step(self, action):
+        if state["in_skill"] and state["fault"] is not None:
+            state["steps"] += 1
+            if state["steps"] == 5:
+                fault, state["fault"] = state["fault"], None
+                fault()
+        return real_step(self, action)
+
+    monkeypatch.setattr(PrivilegedScriptedSkill, "run", run)
+    monkeypatch.setattr(RemoteRobot, "step", step)
+    return lambda fault: state.update(fault=fault)
+
+
+@pytest.mark.parametrize("fault", list(ROBOT_FAULTS))
+def test_a_robot_fault_ends_skillpoint_run_cleanly(fault, mid_skill, tmp_path, capsys):
+    act, message = ROBOT_FAULTS[fault]
+    out = tmp_path / "run"
+    with sim_server(task="gear-1", seed=3, scene_size=128) as server:
+        mid_skill(lambda: act(server))
+        address = server.address
+        code, stdout, err = _cli(
+            ["run", "--robot", address, *ROBOT_ARGS, "--video-size", "64", "--out", str(out)], capsys
+        )
+    pattern = rf"RobotError: robot {re.escape(address)}" + message.format(address=re.escape(address))
+    assert code == 1, stdout + err
+    episode = json.loads((out / "episode.json").read_text())
+    last = episode["steps"][-1]
+    assert episode["ended_by"] == "error" and episode["success"] is False
+    assert (last["skill"], last["outcome"]) == ("pick", "failed")
+    assert re.fullmatch(pattern, last["error"]), last["error"]
+    assert f"[1] pick(medium gear) failed: {last['error']}" in stdout.splitlines()
+    assert stdout.splitlines()[-1].startswith("not assembled (ended by error); report: ")
+    assert (out / "report.html").is_file() and (out / "run.json").is_file()
+    assert (out / "episode.mp4").stat().st_size > 0 and episode["video_frames"] > 20  # the video is kept
+    assert episode["robot"]["address"] == address
+    if fault == "e-stop":  # reading the robot is allowed: the cell is still judged, by both judges
+        assert set(episode["judged"]) == {"observed", "sim"} and episode["scored_by"] == "sim"
+    else:
+        assert episode["judged"] == {}
+
+
+def _records(out):
+    return [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
+
+
+@pytest.mark.parametrize("fault", ["killed", "silent", "e-stop"])
+def test_bench_execute_records_a_robot_fault_as_a_failed_episode_and_goes_on(
+    fault, mid_skill, tmp_path, capsys
+):
+    act, message = ROBOT_FAULTS[fault]
+    out = tmp_path / "bench"
+    with sim_server(task="gear-1", seed=0, scene_size=128) as server:
+        mid_skill(lambda: act(server))
+        address = server.address
+        code, stdout, err = _cli(
+            ["bench", "execute", "--robot", address, *ROBOT_ARGS, "--episodes", "2", "--out", str(out)],
+            capsys,
+        )
+    assert code == 0, stdout + err
+    first, second = _records(out)
+    assert (first["seed"], second["seed"]) == (100_000, 100_001)
+    assert not first["success"] and not second["success"]
+    robot = re.escape(f"robot {address}")
+    assert re.fullmatch(
+        rf"RobotError: {robot}" + message.format(address=re.escape(address)), first["error"]
+    ), first["error"]
+    if fault == "e-stop":  # the next episode's reset moves the robot: refused too
+        assert re.fullmatch(
+            rf"RobotError: {robot} \(privileged channel tcp://\S+\) refused 'reset': emergency stop engaged at \S+ "
+            rf"by skillpoint robot stop on .+: a reset moves the robot until 'skillpoint robot resume {re.escape(address)}'",
+            second["error"],
+        ), second["error"]
+    else:  # nothing answers any more: the next episode's handshake times out
+        assert re.fullmatch(
+            rf"RobotError: {robot}: (no answer to 'hello' within 2 s: the server stopped answering .*|the server closed "
+            r"the connection \(was it killed, or did it crash\?\) and nothing answered 'hello' within 2 s)",
+            second["error"],
+        ), second["error"]
+    summary = json.loads((out / "results.json").read_text())["rows"][0]
+    assert (summary["n"], summary["k"], summary["errors"]) == (2, 0, 2) and summary["robot"] == address
+
+
+def test_bench_execute_goes_on_with_a_server_restarted_between_episodes(tmp_path, capsys, monkeypatch):
+    from skillpoint.bench import execute
+
+    out = tmp_path / "bench"
+    with sim_server(task="gear-1", seed=0, scene_size=128) as server:
+        real, seen = execute._EpisodeRunner.run, []
+
+        def run(self, label, seed):
+            record = real(self, label, seed)
+            seen.append(record)
+            if len(seen) == 1:
+                server.restart()  # a new server instance on the same addresses
+            return record
+
+        monkeypatch.setattr(execute._EpisodeRunner, "run", run)
+        code, stdout, err = _cli(
+            [
+                "bench",
+                "execute",
+                "--robot",
+                server.address,
+                *ROBOT_ARGS,
+                "--episodes",
+                "2",
+                "--out",
+                str(out),
+            ],
+            capsys,
+        )
+        restarted = server.restarts[0].status()
+    assert code == 0, stdout + err
+    first, second = _records(out)
+    assert first["success"] and second["success"], (first, second)
+    assert first["robot_server"] != second["robot_server"] == restarted["server"]
+    assert restarted["served"]["seed"] == 100_001  # reset to the episode's seed on the new server
+
+
+def test_ctrl_c_in_the_client_sends_a_hold_and_exits_130(tmp_path):
+    out = tmp_path / "run"
+    with sim_server(task="gear-1", seed=3, scene_size=128) as server:
+        args = [sys.executable, "-m", "skillpoint", "run", "--robot", server.address, *ROBOT_ARGS]
+        args += ["--video-size", "64", "--out", str(out)]
+        client = subprocess.Popen(
+            args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=dict(os.environ)
+        )
+        try:
+            deadline = time.monotonic() + 120
+            while server.status()["steps"] < 40:  # the init and Move are done: in the first skill
+                assert client.poll() is None and time.monotonic() < deadline, client.communicate()
+                time.sleep(0.05)
+            client.send_signal(signal.SIGINT)
+            stdout, stderr = client.communicate(timeout=60)
+        finally:
+            if client.poll() is None:
+                client.kill()
+        status = server.status()
+    assert client.returncode == 130, stdout + stderr
+    assert "interrupted" in stderr and "Traceback" not in stderr
+    assert list(status["hold_reasons"][-2:]) == [
+        "hold requested: interrupted (Ctrl-C) in the client",
+        "the client released the robot",
+    ]
+    assert status["held"] is True
+    episode = json.loads((out / "episode.json").read_text())
+    assert episode["ended_by"] == "error"
+    assert episode["steps"][-1]["error"] == (
+        f"RobotError: robot {server.address}: interrupted (Ctrl-C) in the client; the server acknowledged a hold"
+    )
+    assert (out / "report.html").is_file() and (out / "episode.mp4").stat().st_size > 0
+
+
+def test_a_robot_nobody_serves_is_one_error_line_and_exit_2(tmp_path, capsys):
+    """Before anything runs (the handshake): a user error like an unreachable model server in `decide`."""
+    from remote.serving import free_ports
+
+    address = f"tcp://127.0.0.1:{free_ports(1)[0]}"
+    out = tmp_path / "run"
+    code, _, err = _cli(["run", "--robot", address, "--robot-timeout", "0.3", "--out", str(out)], capsys)
+    assert code == 2
+    assert err.strip() == (
+        f"error: robot {address}: no answer to 'hello' within 0.3 s: the server stopped answering (hung, "
+        "overloaded, or the network is down); raise --robot-timeout if it is only slow"
+    )
+    assert not out.exists()  # nothing had started: nothing is written

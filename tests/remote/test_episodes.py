@@ -6,6 +6,7 @@ Every server here is ``skillpoint robot serve --sim`` in a subprocess, on free p
 
 import json
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -238,3 +239,25 @@ def test_model_stages_and_learned_skills_run_with_the_privileged_channel_closed(
     assert list(first["judges"]) == ["observed"]  # no simulator witness without the channel
     assert len(json.loads((out / "steps" / "000" / "trajectory.json").read_text())) > 32  # the policy ran
     assert status["steps"] > 64 and pointed >= 3
+
+
+def test_what_the_servers_safety_layer_limited_is_in_the_trace(tmp_path, capsys):
+    """A server that limits every step to 5 mm: each iteration's ``robot.json`` and ``episode.json`` say
+    which steps were limited and how; the server's log says it too."""
+    from skillpoint.cli import main
+
+    with sim_server(task="gear-1", seed=3, scene_size=SCENE, extra=("--max-step-m", "0.005")) as server:
+        out = tmp_path / "run"
+        args = ["run", "--robot", server.address, "--max-iterations", "1", "--scene-size", str(SCENE)]
+        with pytest.raises(SystemExit):
+            main([*args, "--video-size", "0", "--out", str(out)])
+        status = server.status()
+        log = server.log_text()
+    episode = json.loads((out / "episode.json").read_text())
+    per_iteration = json.loads((out / "steps" / "000" / "robot.json").read_text())["safety"]
+    assert per_iteration and per_iteration == [e for e in episode["robot"]["safety"] if e["iteration"] == 0]
+    first = per_iteration[0]
+    assert first["iteration"] == 0 and first["step"] >= 1
+    assert re.fullmatch(r"step translation \d+\.\d mm limited to 5\.0 mm \(max_step_m\)", first["notes"][0])
+    assert len(per_iteration) == status["limited"] > 0  # every limited step, once
+    assert f"step {first['step']}: {first['notes'][0]}" in log
