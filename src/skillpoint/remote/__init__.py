@@ -30,10 +30,11 @@ Two channels, two sockets:
   real cell has none (``serve --no-privileged``); the decision path with model stages, learned skills
   and the observed judge never needs it.
 
-Images cross as PNG (lossless, Pillow, compression level 1): the learned policy and a VLM must see
-exactly the pixels they would see in process (a JPEG's few grey levels change a diffusion policy's
-actions and a pointer's points, and the "same seed, same episode" test fails), and level 1 costs
-~10 ms for a 512-px frame. Depth crosses as float32 bytes through zlib (lossless), small arrays raw.
+Images cross as PNG (lossless, Pillow, compression level 1, zlib's run-length strategy): the learned
+policy and a VLM must see exactly the pixels they would see in process (a JPEG's few grey levels
+change a diffusion policy's actions and a pointer's points, and the "same seed, same episode" test
+fails), and a 512-px frame costs ~7 ms to encode and ~4 ms to decode (20 KB). Depth crosses as float32
+bytes through zlib level 1 (lossless, ~30x smaller), small arrays raw.
 
 Safety is enforced on the server (`skillpoint.remote.safety`), so no client can bypass it: a
 per-step limit on translation and yaw, the workspace box, a watchdog, and an emergency stop

@@ -219,7 +219,7 @@ class RobotServer:
             sock = ctx.socket(zmq.REP)
             sock.setsockopt(zmq.LINGER, 0)
             try:
-                sock.bind(address)
+                _bind(sock, address)
             except zmq.ZMQError as exc:
                 sock.close(linger=0)
                 self._close_sockets()
@@ -292,6 +292,7 @@ class RobotServer:
                 f"server {self.server_id} (started {self.started}); the robot is not in the state that "
                 "session was using, reconnect to start a new episode",
             )
+        started = time.perf_counter()
         try:
             result = self._privileged(op, args) if channel == "privileged" else self._robot(op, args)
         except _RefusedError as exc:
@@ -305,7 +306,10 @@ class RobotServer:
         except Exception as exc:  # the server keeps serving; the client is told
             log.exception("%s failed", op)
             return self._error("internal", str(exc), type(exc).__name__)
-        return pack({"ok": True, "server": self.server_id, "episode": self.episode, "result": result})
+        took = time.perf_counter() - started  # the robot's own time, without the wire (for benchmarks)
+        return pack(
+            {"ok": True, "server": self.server_id, "episode": self.episode, "took_s": took, "result": result}
+        )
 
     def _error(self, kind: str, message: str, type_name: str | None = None) -> bytes:
         return pack(
@@ -491,6 +495,20 @@ class RobotServer:
         if self._moving:  # commands stopped while the robot was moving: worth a warning
             log.warning("%s while moving", why)
         self._hold(why)
+
+
+def _bind(sock: Any, address: str, wait_s: float = 2.0) -> None:
+    """Bind, waiting up to ``wait_s`` for an address a server just closed (its listener closes late)."""
+    zmq = _zmq()
+    deadline = time.monotonic() + wait_s
+    while True:
+        try:
+            sock.bind(address)
+            return
+        except zmq.ZMQError as exc:
+            if exc.errno != zmq.EADDRINUSE or time.monotonic() > deadline:
+                raise
+            time.sleep(0.05)
 
 
 class _RefusedError(Exception):

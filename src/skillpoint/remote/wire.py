@@ -2,15 +2,16 @@
 
 The codec is msgpack with two extension types:
 
-- a numpy array: an ``(H, W, 3)`` uint8 image as PNG (Pillow, compression level 1: lossless, ~10 ms
-  for 512 px), any other array of 4 KiB or more through zlib level 1 (a float32 depth map: lossless,
-  ~30x smaller), smaller ones raw; the dtype (with its byte order) and the shape travel with it, so
-  what arrives is bit for bit what was sent;
+- a numpy array: an ``(H, W, 3)`` uint8 image as PNG (Pillow, compression level 1 with zlib's
+  run-length strategy: lossless, ~7 ms for 512 px), any other array of 4 KiB or more through zlib
+  level 1 (a float32 depth map: lossless, ~30x smaller), smaller ones raw; the dtype (with its byte
+  order) and the shape travel with it, so what arrives is bit for bit what was sent;
 - a dataclass of the project (`CameraModel`, `Cell`, `SceneImages`, `SkillOutcome`, ...): its name
   and its init fields, so a field added to one of them crosses without a change here.
 
 Sequences arrive as tuples (``use_list=False``). Every request is a map ``{op, protocol, server,
-args}`` and every reply ``{ok, server, episode, result}`` or ``{ok: false, error, type, message}``.
+args}`` and every reply ``{ok, server, episode, took_s, result}`` or ``{ok: false, error, type,
+message}``.
 
 `Channel` is one ZeroMQ REQ socket to one server socket (LeRobot's LeKiwi client pattern, with the
 "Lazy Pirate" recovery of the ZeroMQ guide): every request waits at most ``timeout_s``; a socket
@@ -41,6 +42,9 @@ ZLIB_MIN_BYTES = 4096
 """Arrays at least this big go through zlib (smaller ones cost more to compress than to send)."""
 PNG_LEVEL = 1
 """Pillow's PNG compression level: 1 is ~4x faster than the default 6 for 20% more bytes."""
+PNG_STRATEGY = zlib.Z_RLE
+"""zlib's strategy inside the PNG: run-length matches only. On rendered 512-px frames 30% faster to
+encode than the default strategy and 20% smaller (19.5 vs 24.4 KB); still lossless PNG."""
 
 
 def _msgpack() -> Any:
@@ -82,7 +86,7 @@ def encode_array(array: np.ndarray) -> tuple[str, str, tuple[int, ...], bytes]:
         from PIL import Image
 
         buf = io.BytesIO()
-        Image.fromarray(a).save(buf, format="PNG", compress_level=PNG_LEVEL)
+        Image.fromarray(a).save(buf, format="PNG", compress_level=PNG_LEVEL, compress_type=PNG_STRATEGY)
         return "png", a.dtype.str, a.shape, buf.getvalue()
     if a.nbytes >= ZLIB_MIN_BYTES:
         return "zlib", a.dtype.str, a.shape, zlib.compress(a.tobytes(), 1)
@@ -178,6 +182,8 @@ class Channel:
         """The server's episode counter in its latest reply (it counts resets)."""
         self.down: str | None = None
         """Why the channel is unusable until the next handshake (None: usable)."""
+        self.took_s: float | None = None
+        """The server's own time on the latest request, without the wire (``benchmarks/robot_wire.py``)."""
         self._sock: Any = None
         self._monitor: Any = None
         self._lost_at: float | None = None  # when the connection dropped (None: up, or never up)
@@ -319,6 +325,7 @@ class Channel:
                     f"{server} answered); reconnect to start a new episode"
                 )
             self.episode = reply.get("episode", self.episode)
+            self.took_s = reply.get("took_s")
             return reply.get("result")
         kind, message = reply.get("error"), str(reply.get("message", ""))
         if kind == "restarted":
