@@ -28,6 +28,7 @@ def train_tiny():
     from skillpoint.policy import DiffusionPolicyConfig, TrainConfig, train_policy
 
     policy = DiffusionPolicyConfig(
+        encoder="resnet18",  # tiny and trained: fast
         lowdim_keys=("ee_pose_rel", "gripper", "wrench"),
         lowdim_dims=(4, 1, 6),
         resnet_width=8,

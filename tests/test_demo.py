@@ -16,17 +16,21 @@ RUNS = (
 )
 
 
-def test_demo_fast_with_place_runs_every_stage_and_reuses_its_artefacts(tmp_path):
+def test_demo_fast_runs_every_stage_and_reuses_its_artefacts(tmp_path):
     out = tmp_path / "demo"
-    result = runner.invoke(app, ["demo", "--fast", "--place", "--out", str(out)])
+    result = runner.invoke(app, ["demo", "--fast", "--out", str(out)])
     assert result.exit_code == 0, result.output
     for skill in ("pick", "insert", "place"):
         assert f"collect {skill}: 2 demonstrations" in result.output
         assert (out / "ckpt" / skill / "model.safetensors").is_file()
     # The loop runs each task twice on the same seed: perfect points, then under the pointing-error
     # model; place's task (a gear on another's shaft) after the main one.
-    assert "oracle pointer (perfect points, segment locate) + rule reasoner (baselines)" in result.output
-    assert "oracle pointer (mask + miss 10%, segment locate) + rule reasoner (baselines)" in result.output
+    label = "oracle pointer ({}, segment locate) + rule reasoner, observed judge (baselines)"
+    assert label.format("perfect points") in result.output
+    assert label.format("mask + miss 10%") in result.output
+    assert (
+        "(a smoke run: its policies were trained for a few steps, not expected to assemble)" in result.output
+    )
     assert [line.split(" seed")[0] for line in result.output.splitlines() if line.startswith("run: ")] == [
         f"run: {task}" for _, task, _ in RUNS
     ]
@@ -51,7 +55,7 @@ def test_demo_fast_with_place_runs_every_stage_and_reuses_its_artefacts(tmp_path
     kept = [out / "data", *(out / "ckpt" / s / "checkpoints" for s in metrics)]
     before = _stat_tree(*kept)
     assert any("training_state" in f for f in before)
-    again = runner.invoke(app, ["demo", "--fast", "--place", "--out", str(out)])
+    again = runner.invoke(app, ["demo", "--fast", "--out", str(out)])
     assert again.exit_code == 0, again.output
     assert "1/2 demonstrations" not in again.output
     after = _stat_tree(*kept)
@@ -59,14 +63,15 @@ def test_demo_fast_with_place_runs_every_stage_and_reuses_its_artefacts(tmp_path
     assert {s: (out / "ckpt" / s / "metrics.jsonl").read_text() for s in metrics} == metrics
 
 
-def test_the_default_demo_trains_pick_and_insert_and_runs_gear_3_only():
+def test_the_default_demo_trains_three_skills_and_runs_two_tasks():
     config = DemoConfig()
-    assert config.skills == ("pick", "insert") and config.tasks == ("gear-3",)
-    placed = config.with_place()
-    assert placed.skills == ("pick", "insert", "place") and placed.tasks == ("gear-3", "gear-3-misplaced")
-    assert placed.with_place().skills == placed.skills
+    assert config.skills == ("pick", "insert", "place") and config.tasks == ("gear-3", "gear-3-misplaced")
+    short = config.without_place()
+    assert short.skills == ("pick", "insert") and short.tasks == ("gear-3",)
     assert config.run_dir("perfect") == config.out / "run"
-    assert placed.run_dir("mask+miss=0.1", "gear-3") == config.out / "run-mask-miss0.1"
+    assert config.run_dir("mask+miss=0.1", "gear-3") == config.out / "run-mask-miss0.1"
+    assert config.run_dir("perfect", "gear-3-misplaced") == config.out / "run-gear-3-misplaced"
+    assert config.policy.frozen_encoder  # the demo trains on cached features (its time budget)
 
 
 def _stat_tree(*roots):

@@ -766,17 +766,17 @@ def demo(
     place: Annotated[
         bool,
         typer.Option(
-            help="Also record, train and run `place` (on gear-3-misplaced): a third training, "
-            "~10 more minutes on a 2-core CPU without bf16."
+            help="Record, train and run `place` too (and the loop on gear-3-misplaced, which needs it); "
+            "--no-place: pick and insert on gear-3 only."
         ),
-    ] = False,
+    ] = True,
 ) -> None:
-    """Collect demonstrations, train the primitives, run the loop offline; prints where the report is."""
+    """Collect demonstrations, train the primitives, run the loop offline; prints where the reports are."""
     from skillpoint.demo import DemoConfig, run_demo
 
     config = DemoConfig.fast() if fast else DemoConfig()
-    if place:
-        config = config.with_place()
+    if not place:
+        config = config.without_place()
     if out is not None:
         import dataclasses
 

@@ -1,23 +1,22 @@
 """`skillpoint demo`: the whole pipeline on a fresh machine, offline, on the built-in defaults.
 
-1. Record 10 scripted demonstrations per primitive the task uses (pick, insert) in the simulator, each
-   starting where the loop hands over after Move (gripper near the target with noise).
-2. Train one Diffusion Policy per primitive for the paper's 500 steps.
-3. Run the loop on a 3-gear task with the ``oracle`` pointer, the ``rule`` reasoner (both offline
-   baselines, not VLMs) and the learned skills, once with perfect points and once under the
-   pointing-error model (points anywhere inside each part's mask, 10 % of names missed: what a real
-   pointing VLM does); write each run's trace, video and HTML report.
+1. Record 10 scripted demonstrations per primitive (pick, place, insert) in the simulator, each
+   starting where the loop hands over after Move (gripper near the target with noise); a share of
+   the insert demonstrations aim off and show the force-guided search for the shaft.
+2. Train one Diffusion Policy per primitive for the paper's 500 steps, on a frozen pretrained image
+   trunk whose features of every stored frame are computed once (`skillpoint.policy.features`).
+3. Run the loop on two tasks with the ``oracle`` pointer, the ``rule`` reasoner (both offline
+   baselines, not VLMs), the observed judge and the learned skills: ``gear-3`` (three gears onto
+   three shafts) and ``gear-3-misplaced`` (a gear starts on another gear's shaft: it comes off, and
+   goes down on a table spot while its own shaft is taken), each once with perfect points and once
+   under the pointing-error model (points anywhere inside each part's mask, 10 % of names missed:
+   what a real pointing VLM does); write each run's trace, video and HTML report. The four episodes
+   run two at a time.
 
-With ``place`` among the skills (``skillpoint demo --place``) the third primitive is recorded and
-trained the same way, and the loop also runs ``gear-3-misplaced`` (a gear starts on another gear's
-shaft and is taken off, put down on a table spot when its own shaft is taken) under the same
-conditions. It is not in the default set for time: a third 500-step training is another ~10 minutes
-on a 2-core CPU without bf16 (README, "What `make demo` does").
-
-Every stage is cached under the output directory: a second run reuses the demonstrations and
-checkpoints and only runs the loop again. ``fast`` is a smoke version (2 demonstrations, 20 training
-steps, small images) that exercises every stage in about a minute; its policies are not expected to
-assemble anything.
+Every stage is cached under the output directory: a second run reuses the demonstrations, the feature
+cache and the checkpoints and only runs the loop again. ``fast`` is a smoke version (2
+demonstrations, 20 training steps, small images) that exercises every stage in about a minute; its
+policies are not expected to assemble anything, and its episodes end "not assembled".
 """
 
 from __future__ import annotations
@@ -26,17 +25,18 @@ import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from skillpoint.agent import AgentConfig
 from skillpoint.data.collect import CollectConfig, collect
+from skillpoint.parallel import Job, run_jobs
 from skillpoint.policy.config import DiffusionPolicyConfig, TrainConfig
 from skillpoint.runs import RunConfig, run_episode
 from skillpoint.stages import StageOptions
-from skillpoint.types import EpisodeResult
 
 SKILL_POLICY = DiffusionPolicyConfig()
-"""The primitives' policy: the default config (three cameras; absolute and skill-relative pose,
-finger opening and wrench)."""
+"""The primitives' policy: the default config (three cameras, the default frozen pretrained trunk;
+absolute and skill-relative pose, finger opening and wrench)."""
 
 
 @dataclass(frozen=True)
@@ -44,21 +44,23 @@ class DemoConfig:
     """What the demo runs.
 
     Attributes:
-        out: where every artefact goes (data/, ckpt/, run/).
+        out: where every artefact goes (data/, ckpt/, run*/).
         episodes: demonstrations per primitive.
         train_steps: optimisation steps per primitive.
         batch_size: samples per optimisation step.
         image_size: policy camera size (square).
-        task: the task the loop runs.
+        task: the main task the loop runs.
         seed: the loop's episode seed (a held-out seed, not one the demonstrations used).
-        skills: the primitives recorded and trained: pick and insert (what ``task`` uses); with
-            ``place`` the loop also runs ``place_task``.
+        skills: the primitives recorded and trained; with ``place`` the loop also runs ``place_task``.
         place_task: the task run besides ``task`` when ``place`` is trained (one that needs it).
+        search_fraction: the share of insert demonstrations whose expert aims off and searches for
+            the shaft (`skillpoint.data.collect.CollectConfig.search_fraction`).
         scene_size: scene camera size of the loop's VLM images.
         max_iterations: the loop's iteration budget.
         policy: the primitives' policy architecture.
         point_noise: the pointing-error conditions the loop runs under, one episode each (on the
             same seed): the first writes ``run/``, each other one ``run-<condition>/``.
+        workers: demonstrations recorded, and episodes run, this many at a time (worker processes).
     """
 
     out: Path = Path("artifacts/demo")
@@ -68,22 +70,23 @@ class DemoConfig:
     image_size: int = 96
     task: str = "gear-3"
     seed: int = 100_000
-    skills: tuple[str, ...] = ("pick", "insert")
+    skills: tuple[str, ...] = ("pick", "insert", "place")
     place_task: str = "gear-3-misplaced"
+    search_fraction: float = 0.3
     scene_size: int = 512
     max_iterations: int = 12
     policy: DiffusionPolicyConfig = SKILL_POLICY
     point_noise: tuple[str, ...] = ("perfect", "mask+miss=0.1")
+    workers: int = 2
 
     @property
     def tasks(self) -> tuple[str, ...]:
         """The tasks the loop runs: ``task``, and ``place_task`` when ``place`` is trained."""
         return (self.task, self.place_task) if "place" in self.skills else (self.task,)
 
-    def with_place(self) -> DemoConfig:
-        """The same demo with ``place`` recorded, trained and run (on ``place_task``)."""
-        skills = self.skills if "place" in self.skills else (*self.skills, "place")
-        return dataclasses.replace(self, skills=skills)
+    def without_place(self) -> DemoConfig:
+        """The shorter demo: pick and insert only, on ``task`` only."""
+        return dataclasses.replace(self, skills=tuple(s for s in self.skills if s != "place"))
 
     def run_dir(self, point_noise: str, task: str | None = None) -> Path:
         """Where the loop's episode of ``task`` (default: ``self.task``) under ``point_noise`` goes.
@@ -95,11 +98,22 @@ class DemoConfig:
             parts.append(point_noise.replace("=", "").replace("+", "-"))
         return Path(self.out) / "-".join(["run", *parts])
 
+    def run_config(self, task: str, point_noise: str) -> RunConfig:
+        """One of the loop's episodes."""
+        return RunConfig(
+            task=task,
+            seed=self.seed,
+            stages=StageOptions(pointer="oracle", reasoner="rule", point_noise=point_noise),
+            skills=f"learned:{Path(self.out) / 'ckpt'}",
+            agent=AgentConfig(max_iterations=self.max_iterations),
+            scene_size=self.scene_size,
+        )
+
     @classmethod
     def fast(cls, out: Path = Path("artifacts/demo-fast")) -> DemoConfig:
         """The smoke version: every stage, tiny budgets."""
         small = dataclasses.replace(
-            SKILL_POLICY, resnet_width=8, d_model=64, n_layers=2, num_inference_steps=5
+            SKILL_POLICY, resnet_width=8, d_model=64, n_layers=2, num_inference_steps=5, feature_input_size=64
         )
         return cls(
             out=out,
@@ -113,18 +127,36 @@ class DemoConfig:
         )
 
 
-def run_demo(config: DemoConfig, echo: Callable[[str], None] = print) -> list[EpisodeResult]:
+def run_demo_episode_job(config: DemoConfig, task: str, point_noise: str) -> dict[str, Any]:
+    """One of the demo's loop episodes, in whichever process runs it (a `skillpoint.parallel.Job`)."""
+    result = run_episode(config.run_config(task, point_noise), config.run_dir(point_noise, task))
+    return {
+        "success": result.success,
+        "ended_by": result.ended_by,
+        "iterations": len(result.steps),
+        "parts": dict(result.part_status),
+    }
+
+
+def run_demo(config: DemoConfig, echo: Callable[[str], None] = print) -> list[dict[str, Any]]:
     """Run (or resume) the demo.
 
     Returns:
-        The loop's episode results, one per task and pointing-error condition (tasks outer).
+        The loop's episodes (success, how they ended, iterations, parts), one per task and
+        pointing-error condition (tasks outer).
     """
     out = Path(config.out)
     for skill in config.skills:
         store = collect(
             out / "data" / f"{skill}.zarr",
-            CollectConfig(skill=skill, episodes=config.episodes, image_size=config.image_size),  # type: ignore[arg-type]
+            CollectConfig(
+                skill=skill,  # type: ignore[arg-type]
+                episodes=config.episodes,
+                image_size=config.image_size,
+                search_fraction=config.search_fraction if skill == "insert" else 0.0,
+            ),
             on_episode=lambda n, total, skill=skill: echo(f"collect {skill}: {n}/{total} demonstrations"),
+            workers=config.workers,
         )
         echo(f"collect {skill}: {store.n_episodes} demonstrations in {store.path}")
     for skill in config.skills:
@@ -136,23 +168,28 @@ def run_demo(config: DemoConfig, echo: Callable[[str], None] = print) -> list[Ep
             TrainConfig(policy=config.policy, steps=config.train_steps, batch_size=config.batch_size),
         )
         echo(f"train {skill}: checkpoint {ckpt}")
-    results = []
-    for task in config.tasks:
-        for point_noise in config.point_noise:
-            stages = StageOptions(pointer="oracle", reasoner="rule", point_noise=point_noise)
-            run_cfg = RunConfig(
-                task=task,
-                seed=config.seed,
-                stages=stages,
-                skills=f"learned:{out / 'ckpt'}",
-                agent=AgentConfig(max_iterations=config.max_iterations),
-                scene_size=config.scene_size,
-            )
-            echo(f"run: {task} seed {config.seed}, {stages.label()} (baselines), learned skills")
-            run_dir = config.run_dir(point_noise, task)
-            result = run_episode(run_cfg, run_dir, echo=echo)
-            verdict = "assembled" if result.success else "not assembled"
-            parts = ", ".join(f"{k} {'seated' if v else 'not seated'}" for k, v in result.part_status.items())
-            echo(f"{verdict} ({parts}); report: {run_dir / 'report.html'}")
-            results.append(result)
-    return results
+    episodes = [(task, noise) for task in config.tasks for noise in config.point_noise]
+    for task, noise in episodes:
+        stages = config.run_config(task, noise).stages
+        echo(f"run: {task} seed {config.seed}, {stages.label()} (baselines), learned skills")
+    jobs = [
+        Job("skillpoint.demo:run_demo_episode_job", {"config": config, "task": t, "point_noise": n}, (t, n))
+        for t, n in episodes
+    ]
+    done: dict[tuple[str, str], dict[str, Any]] = {}
+    for job, result in run_jobs(jobs, workers=config.workers):
+        task, noise = job.key
+        done[task, noise] = result
+        run_dir = config.run_dir(noise, task)
+        if "error" in result:
+            echo(f"{task} ({noise}): failed: {result['error']}; report: {run_dir / 'report.html'}")
+            continue
+        verdict = "assembled" if result["success"] else "not assembled"
+        parts = ", ".join(f"{k} {'seated' if v else 'not seated'}" for k, v in result["parts"].items())
+        echo(
+            f"{task} ({noise}): {verdict} in {result['iterations']} iterations ({parts}); "
+            f"report: {run_dir / 'report.html'}"
+        )
+    if config.train_steps < 500:
+        echo("(a smoke run: its policies were trained for a few steps, not expected to assemble)")
+    return [done[key] for key in episodes]

@@ -402,6 +402,7 @@ def test_training_two_steps_from_lerobot_dir_gives_a_loadable_checkpoint(exporte
 
     _, root = exported
     policy = DiffusionPolicyConfig(
+        encoder="resnet18",  # tiny and trained: fast
         image_keys=("wrist", "front"),
         lowdim_keys=("ee_pose_rel", "gripper", "wrench"),
         lowdim_dims=(1, 1, 1),  # resolved from the data

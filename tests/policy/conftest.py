@@ -14,6 +14,7 @@ def tiny_policy_config(**overrides) -> DiffusionPolicyConfig:
         lowdim_keys=("ee_pose", "gripper", "wrench"),  # what the synthetic store below writes
         lowdim_dims=(4, 1, 6),
         image_shape=(IMAGE, IMAGE),
+        encoder="resnet18",  # the trained trunk; tests of the frozen ones name theirs
         crop_ratio=0.875,
         resnet_width=8,
         num_keypoints=4,

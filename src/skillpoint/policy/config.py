@@ -75,11 +75,12 @@ class DiffusionPolicyConfig:
     """Actions predicted per chunk."""
     n_action_steps: int = 8
     """Actions executed per chunk before re-planning (from the current step on)."""
-    encoder: EncoderName = "resnet18"
-    """Image encoder: ``resnet18`` (GroupNorm ResNet-18 trained from scratch); frozen and pretrained,
-    with their features cached once per stored frame: ``efficientnet-lite0`` (ImageNet weights from
-    the ``pretrained`` extra's package), ``dinov2-s14`` (a DINOv2 ViT-S/14 from the ``dinov2``
-    extra's package) or ``dino`` (any DINOv2/DINOv3 through transformers, ``hf`` extra, `dino_model`)."""
+    encoder: EncoderName = "efficientnet-lite0"
+    """Image encoder. Frozen and pretrained, with their features cached once per stored frame:
+    ``efficientnet-lite0`` (the default: ImageNet weights from a package, chosen by measurement,
+    docs/SKILLS.md), ``dinov2-s14`` (a DINOv2 ViT-S/14 from the ``dinov2`` extra's package) or ``dino``
+    (any DINOv2/DINOv3 through transformers, ``hf`` extra, `dino_model`); or ``resnet18`` (a
+    GroupNorm ResNet-18 trained from scratch with the policy)."""
     crop_ratio: float = 0.875
     """Side of the random training crop (centre crop at inference) over the image side: 84x84 of 96x96.
     The trained ``resnet18`` only: a frozen encoder sees the whole image and is augmented by
