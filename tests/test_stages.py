@@ -86,7 +86,10 @@ def test_a_point_noise_wraps_any_pointer_and_is_labelled():
     assert stages.pointer.seed == 4 and stages.pointer.noise == PointNoise("gaussian", 8.0, miss_rate=0.1)
     options = StageOptions(point_noise="8+miss=0.1")
     assert options.settings()["point_noise_label"] == "gauss 8 px + miss 10%"
-    assert options.label() == "oracle pointer (gauss 8 px + miss 10%, segment locate) + rule reasoner"
+    assert (
+        options.label()
+        == "oracle pointer (gauss 8 px + miss 10%, segment locate) + rule reasoner, observed judge"
+    )
     assert not isinstance(build_stages(StageOptions(locate="depth"), truth).pointer, NoisyPointer)
     with pytest.raises(ConfigError, match="no masks"):  # a pack exported without masks.npz
         build_stages(StageOptions(point_noise="mask", locate="depth"), truth)
