@@ -13,9 +13,12 @@ here for the in-process numbers:
   `GearAssemblyEnv.scene_images`;
 - ``tcp pose``: the smallest call, the bare round trip.
 
-Prints median and p95 (ms) of each, in process and through the wire, and the wire's overhead
-(targets: <= 5 ms over in process for the step at the median, <= 30 ms for the scene images).
-The two processes share the machine's cores: on a loaded machine the overhead includes waiting.
+Prints median and p95 (ms) of each, in process and through the wire (interleaved, one call of each
+in turn, so both see the same load), the wire's time over in process (targets: <= 5 ms for the step
+at the median, <= 30 ms for the scene images), and the wire's own cost: each round trip minus the
+server's time on the robot (PNG/zlib/msgpack both ways, the socket, the queue). The two processes
+share the machine's cores: on a loaded machine the difference over in process is noisy; the wire's
+own cost is the steadier number.
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ from rich.table import Table
 
 from skillpoint.errors import RobotError
 from skillpoint.remote.client import RemoteRobot, control
+from skillpoint.remote.wire import pack, unpack
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 
 TARGETS_MS = {"step + policy observation": 5.0, "scene images": 30.0}
@@ -51,17 +55,6 @@ def _percentiles(samples: list[float]) -> tuple[float, float]:
     return float(np.median(a)), float(np.percentile(a, 95))
 
 
-def _timed(fn: Callable[[], object], before: Callable[[], object] | None, repeats: int) -> list[float]:
-    out = []
-    for _ in range(repeats):
-        if before is not None:
-            before()
-        t = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t)
-    return out
-
-
 def _actions() -> Callable[[], np.ndarray]:
     """Small back-and-forth moves (the gripper stays in its workspace whatever the count)."""
     k = [0]
@@ -74,6 +67,28 @@ def _actions() -> Callable[[], np.ndarray]:
         return a
 
     return next_action
+
+
+def _codec_cpu(env: GearAssemblyEnv, repeats: int) -> dict[str, tuple[float, float, float]]:
+    """CPU ms (medians) to encode a reply (server) and decode it (client), and its KiB (load-free)."""
+    images = env.scene_images()
+    replies = {
+        "step + policy observation": {"obs": env.policy_observation(), "safety": [], "step": 1},
+        "scene images": {"current": images.images["current"], "depth": images.depth, "camera": images.camera},
+        "tcp pose": env.tcp_pose(),
+    }
+    out = {}
+    for call, reply in replies.items():
+        enc, dec = [], []
+        for _ in range(max(20, repeats // 4)):
+            t = time.thread_time()
+            data = pack({"ok": True, "result": reply})
+            enc.append(time.thread_time() - t)
+            t = time.thread_time()
+            unpack(data)
+            dec.append(time.thread_time() - t)
+        out[call] = (float(np.median(enc)) * 1000, float(np.median(dec)) * 1000, len(data) / 1024)
+    return out
 
 
 def main() -> None:
@@ -108,19 +123,32 @@ def main() -> None:
         env.reset(seed=0)
         robot = RemoteRobot(address)
         robot.connect()
-        results: dict[str, dict[str, list[float]]] = {}
-        for where, r in (("in process", env), ("wire", robot)):
-            act = _actions()
+        here_act, wire_act = _actions(), _actions()
+        for r, act in ((env, here_act), (robot, wire_act)):
             r.scene_images()  # the goal and object images, once per episode
             for _ in range(5):  # warm up
                 r.step(act())
-            results.setdefault("step + policy observation", {})[where] = _timed(
-                lambda r=r, act=act: r.step(act()), None, args.repeats
-            )
-            results.setdefault("scene images", {})[where] = _timed(
-                r.scene_images, lambda r=r, act=act: r.step(act()), max(20, args.repeats // 5)
-            )
-            results.setdefault("tcp pose", {})[where] = _timed(r.tcp_pose, None, args.repeats)
+        calls = {
+            "step + policy observation": (lambda r, act: r.step(act()), None, args.repeats),
+            "scene images": (
+                lambda r, act: r.scene_images(),
+                lambda r, act: r.step(act()),
+                max(20, args.repeats // 5),
+            ),
+            "tcp pose": (lambda r, act: r.tcp_pose(), None, args.repeats),
+        }
+        results: dict[str, dict[str, list[float]]] = {}
+        for call, (fn, before, n) in calls.items():
+            got = results[call] = {"in process": [], "wire": [], "server": []}
+            for _ in range(n):  # interleaved, so both see the same load on the machine
+                for where, r, act in (("in process", env, here_act), ("wire", robot, wire_act)):
+                    if before is not None:
+                        before(r, act)
+                    t = time.perf_counter()
+                    fn(r, act)
+                    got[where].append(time.perf_counter() - t)
+                got["server"].append(float(robot._channel.took_s or 0.0))
+        codec = _codec_cpu(env, args.repeats)
         robot.close()
         env.close()
     finally:
@@ -128,37 +156,46 @@ def main() -> None:
         server.wait(timeout=30)
 
     table = Table(
-        title=f"robot wire, 127.0.0.1, gear-3, scene {scene} px, policy 3 x {policy} px "
-        f"({args.repeats} steps; {os.cpu_count()} CPUs)"
+        title=f"robot wire, 127.0.0.1, gear-3: scene {scene} px RGB + depth, policy 3 x {policy} px; ms "
+        f"({args.repeats} steps, interleaved; {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f})"
     )
-    for head in (
+    heads = (
         "call",
         "in process median",
         "in process p95",
         "wire median",
         "wire p95",
-        "overhead median",
-        "overhead p95",
-        "target (median)",
-    ):
-        table.add_column(head, justify="right" if head != "call" else "left")
+        "over in process median",
+        "over in process p95",
+        "wire's own median",
+        "wire's own p95",
+        "codec CPU enc + dec",
+        "KiB",
+        "target (median over)",
+    )
+    for head in heads:
+        table.add_column(head, justify="left" if head == "call" else "right")
     for call, by in results.items():
         here, wire = _percentiles(by["in process"]), _percentiles(by["wire"])
+        own = _percentiles([w - s for w, s in zip(by["wire"], by["server"], strict=True)])
         target = TARGETS_MS.get(call)
+        over = wire[0] - here[0]
         table.add_row(
             call,
-            f"{here[0]:.2f}",
-            f"{here[1]:.2f}",
-            f"{wire[0]:.2f}",
-            f"{wire[1]:.2f}",
-            f"{wire[0] - here[0]:+.2f}",
+            *(f"{v:.2f}" for v in (*here, *wire)),
+            f"{over:+.2f}",
             f"{wire[1] - here[1]:+.2f}",
-            "-"
-            if target is None
-            else f"<= {target:g} ({'met' if wire[0] - here[0] <= target else 'missed'})",
+            *(f"{v:.2f}" for v in own),
+            f"{codec[call][0]:.2f} + {codec[call][1]:.2f}",
+            f"{codec[call][2]:.1f}",
+            "-" if target is None else f"<= {target:g} ({'met' if over <= target else 'missed'})",
         )
-    Console().print(table)
-    print("times in ms")
+    Console(width=200).print(table)
+    print(
+        "over in process: the wire's time minus the same call in this process; wire's own: the round trip "
+        "minus the server's time on the robot (codec + transport + queueing); codec CPU: the CPU time "
+        "(not wall) to encode a reply on the server and decode it on the client, which no load inflates"
+    )
 
 
 if __name__ == "__main__":
