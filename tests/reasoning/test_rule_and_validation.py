@@ -302,3 +302,25 @@ def test_rule_takes_a_swapped_pair_apart_in_an_order_that_finishes():
     d = RuleReasoner().decide(spot_scene(down), spot_ctx())
     # the medium gear blocks the small gear's goal, and its own goal (middle) is free now
     assert (d.skill, d.object_id) == ("pick", marker_id(spot_scene(down), "current", "medium gear"))
+
+
+def test_an_unfinished_part_without_a_marker_is_not_picked_by_a_key_error():
+    """Its insert went onto the middle shaft, its goal is the left one, and the pointer missed it
+    this time: no marker to pick it by is a DecisionError (the loop looks again), not a KeyError."""
+    from skillpoint.errors import DecisionError
+    from skillpoint.reasoning.rule import RuleReasoner
+    from skillpoint.types import DecisionContext, HistoryEntry, MarkedScene, Marker
+
+    markers = (
+        Marker(1, "current", "left shaft", 100, 100, "location"),
+        Marker(2, "current", "middle shaft", 200, 100, "location"),
+        Marker(3, "goal", "small gear", 101, 98, "object"),
+        Marker(4, "goal", "left shaft", 100, 100, "location"),
+        Marker(5, "goal", "middle shaft", 200, 100, "location"),
+    )
+    image = np.zeros((256, 256, 3), np.uint8)
+    scene = MarkedScene({"object": image, "current": image, "goal": image}, markers)
+    history = (HistoryEntry(1, "insert", "small gear", "left shaft", "success", "seated", "middle shaft"),)
+    context = DecisionContext("", ("small gear",), ("left shaft", "middle shaft"), history=history)
+    with pytest.raises(DecisionError, match="no marker on the current image to pick it by"):
+        RuleReasoner().decide(scene, context)

@@ -338,8 +338,14 @@ class RuleReasoner:
         # 3. Pick an unfinished part with a marker: first one that sits on another part's goal shaft
         # (it blocks that part), then one that waits for no part under it, then one whose own goal is
         # free (it goes straight home), then the task's order.
+        visible = [o for o in pending if o in r.current]
+        if not visible:  # e.g. a part whose insert went onto another shaft, with no marker this time
+            raise DecisionError(
+                f"{TAG} the {', '.join(pending)} is not finished but has no marker on the current image "
+                "to pick it by"
+            )
         choice = min(
-            pending,
+            visible,
             key=lambda o: (r.blocking(o) is None, r.waits(o), r.taken_by_other(o), r.parts.index(o)),
         )
         blocker = r.blocking(choice)
