@@ -15,9 +15,9 @@ SPEC = dict(environment="sim", objects=["small gear"], locations=["left shaft"],
 
 
 def test_registries_map_each_name_to_a_builder_and_options_name_the_valid_ones():
-    assert set(POINTERS) == {"oracle", "molmo", "openai"}
+    assert set(POINTERS) == {"oracle", "molmo", "openai", "learned"}
     assert set(REASONERS) == {"rule", "oracle", "openai"}
-    with pytest.raises(ConfigError, match="unknown pointer 'sam'; valid: oracle, molmo, openai"):
+    with pytest.raises(ConfigError, match="unknown pointer 'sam'; valid: oracle, molmo, openai, learned"):
         StageOptions(pointer="sam")
     with pytest.raises(ConfigError, match="unknown reasoner 'llama'; valid: openai, rule, oracle"):
         StageOptions(reasoner="llama")

@@ -6,7 +6,8 @@ through two registries that map a name to a builder function of one `StageContex
 the ground truth, the model pool, the sample index):
 
 - `POINTERS`: ``oracle`` (ground-truth pixels from ``truth``), ``molmo`` (local Molmo), ``openai`` (any
-  OpenAI-compatible VLM asked for points);
+  OpenAI-compatible VLM asked for points), ``learned`` (a heatmap head trained on the cell's labels,
+  closed-vocabulary; spelled ``learned:DIR``, DIR its checkpoint, as a reasoner is ``openai:MODEL``);
 - `REASONERS`: ``rule`` (geometric baseline), ``oracle`` (the ground-truth answer from ``truth``),
   ``openai`` (any OpenAI-compatible VLM).
 
@@ -27,6 +28,8 @@ import numpy as np
 
 from skillpoint.cell import Cell
 from skillpoint.errors import ConfigError
+from skillpoint.perception.learned_pointer import LABEL as LEARNED_LABEL
+from skillpoint.perception.learned_pointer import LearnedPointer, load_learned_pointer
 from skillpoint.perception.locate import LocateFn, depth_locate, segment_locate
 from skillpoint.perception.molmo import MolmoConfig, MolmoPointer
 from skillpoint.perception.noise import NoisyPointer, PointNoise
@@ -82,12 +85,14 @@ class StageOptions:
     """The Stage-1 and Stage-2 choices and the model settings of a command.
 
     Attributes:
-        pointer: Stage 1: oracle | molmo | openai.
+        pointer: Stage 1: oracle | molmo | openai | learned:DIR (a trained pointer's checkpoint; NAME:MODEL
+            sets pointer_model).
         reasoner: Stage 2: openai | rule | oracle.
         model: reasoning model (openai reasoner), and the openai pointer's unless pointer_model is set.
         base_url: OpenAI-compatible server, e.g. http://localhost:8000/v1 (vLLM); None: OpenAI.
         api_key_env: environment variable holding the API key (never written anywhere).
-        pointer_model: pointing model: HF id or directory (molmo), served model (openai).
+        pointer_model: pointing model: HF id or directory (molmo), served model (openai), checkpoint
+            directory (learned).
         pointer_base_url: server of the pointing model (None: base_url).
         point_format: openai pointer format: json-1000 | json-pixel | qwen2.5 | qwen3 | molmo | molmo2.
         votes: self-consistency samples of the openai reasoner (majority vote).
@@ -131,6 +136,12 @@ class StageOptions:
     judge: JudgeName = "observed"
 
     def __post_init__(self) -> None:
+        name, model = split_pointer(self.pointer)
+        if model:  # NAME:MODEL, e.g. learned:DIR
+            object.__setattr__(self, "pointer", name)
+            object.__setattr__(self, "pointer_model", model)
+        if self.pointer == "learned" and not self.pointer_model:
+            raise ConfigError("the learned pointer needs its checkpoint: --pointer learned:DIR")
         if self.pointer not in POINTERS:
             raise ConfigError(f"unknown pointer {self.pointer!r}; valid: {', '.join(POINTERS)}")
         if self.reasoner not in REASONERS:
@@ -184,9 +195,10 @@ class StageOptions:
     def label(self) -> str:
         """The stages as tables name them, e.g. ``oracle pointer (gauss 8 px, segment locate) + rule ...``."""
         pointer = self.pointer if self.pointer != "openai" else f"openai:{self.pointer_model or self.model}"
+        stage1 = LEARNED_LABEL if self.pointer == "learned" else f"{pointer} pointer"
         reasoner = self.reasoner if not self.uses_model else f"openai:{self.model}"
         return (
-            f"{pointer} pointer ({self.noise.label()}, {LOCATE_LABELS[self.locate]}) + {reasoner} reasoner, "
+            f"{stage1} ({self.noise.label()}, {LOCATE_LABELS[self.locate]}) + {reasoner} reasoner, "
             f"{JUDGE_LABELS[self.judge]}"
         )
 
@@ -221,7 +233,7 @@ class StageOptions:
         if self.pointer == "openai":
             pointer_url = self.pointer_base_url or self.base_url
             pointer_model = self.pointer_model or self.model
-        elif self.pointer == "molmo":
+        elif self.pointer in ("molmo", "learned"):
             pointer_model = self.pointer_model
         return {
             "pointer": self.pointer,
@@ -263,6 +275,7 @@ class ModelPool:
 
     _clients: dict[VLMConfig, VLMClient] = field(default_factory=dict)
     _molmo: dict[str | None, Pointer] = field(default_factory=dict)
+    _learned: dict[Path, LearnedPointer] = field(default_factory=dict)
     _lock: threading.Lock = field(default_factory=threading.Lock)
 
     def client(self, config: VLMConfig) -> VLMClient:
@@ -280,6 +293,16 @@ class ModelPool:
                 config = MolmoConfig(model_id=model_id) if model_id else MolmoConfig()
                 self._molmo[model_id] = MolmoPointer(config)
             return self._molmo[model_id]
+
+    def learned(self, directory: str) -> LearnedPointer:
+        """The learned pointer of a checkpoint directory (its trunk and head load once)."""
+        from skillpoint.policy.pretrained import build_pretrained_trunk  # torch: only when asked for
+
+        key = Path(directory).resolve()
+        with self._lock:
+            if key not in self._learned:
+                self._learned[key] = load_learned_pointer(directory, build_pretrained_trunk)
+            return self._learned[key]
 
 
 @dataclass(frozen=True)
@@ -328,6 +351,11 @@ def _openai_pointer(context: StageContext) -> Pointer:
     return OpenAIPointer(config, client=context.pool.client(vlm), sample=context.sample)
 
 
+def _learned_pointer(context: StageContext) -> Pointer:
+    assert context.options.pointer_model is not None
+    return context.pool.learned(context.options.pointer_model)
+
+
 def _rule_reasoner(context: StageContext) -> Reasoner:
     return RuleReasoner()
 
@@ -351,8 +379,16 @@ POINTERS: dict[str, PointerBuilder] = {
     "oracle": _oracle_pointer,
     "molmo": _molmo_pointer,
     "openai": _openai_pointer,
+    "learned": _learned_pointer,
 }
 """Stage-1 builders by name: a `StageContext` -> a `Pointer`."""
+
+
+def split_pointer(spec: str) -> tuple[str, str | None]:
+    """``NAME[:MODEL]`` -> (name, model or None), e.g. ``learned:artifacts/pointer``."""
+    name, sep, model = spec.strip().partition(":")
+    return name, (model if sep and model else None)
+
 
 REASONERS: dict[str, ReasonerBuilder] = {
     "openai": _openai_reasoner,
@@ -416,6 +452,7 @@ def build_stages(
 
 __all__ = [
     "JUDGES",
+    "LEARNED_LABEL",
     "LOCATE_MODES",
     "POINTERS",
     "REASONERS",
@@ -426,4 +463,5 @@ __all__ = [
     "StageOptions",
     "Stages",
     "build_stages",
+    "split_pointer",
 ]
