@@ -17,8 +17,8 @@ LAYERS: list[tuple[str, ...]] = [
     ("vlm", "parallel"),
     # the stages and the world, side by side
     ("sim", "perception", "reasoning", "policy", "data.store", "data.dataset", "data.lerobot", "data"),
-    # skills (Move, learned and scripted), demonstrations, scene packs
-    ("skills", "data.collect", "scenepack"),
+    # skills (Move, learned and scripted), demonstrations, scene packs, training the learned pointer
+    ("skills", "data.collect", "scenepack", "pointer"),
     # building the stages, the loop
     ("stages", "agent"),
     # a robot behind a server: the client (the loop on a served robot) and the server

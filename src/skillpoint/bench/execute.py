@@ -41,7 +41,7 @@ from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.tasks import get_task
 from skillpoint.skills import load_skills, skills_image_size
 from skillpoint.skills.evaluate import HELD_OUT_SEED
-from skillpoint.stages import JUDGE_LABELS, LOCATE_LABELS, StageOptions
+from skillpoint.stages import JUDGE_LABELS, LEARNED_LABEL, LOCATE_LABELS, StageOptions
 from skillpoint.stats import format_rate, median, wilson_interval
 
 System = Literal["learned", "monolithic", "scripted"]
@@ -72,6 +72,7 @@ class RowSpec:
             "system": self.system,
             "skills": skills if self.system == "learned" else "scripted",
             "pointer": o.pointer,
+            "pointer_model": o.settings()["pointer_model"],
             "point_noise": o.point_noise,
             "point_noise_label": o.noise.label(),
             "locate": o.locate,
@@ -155,7 +156,8 @@ class ExecuteConfig:
             rows = []
             for noise in self.noises:
                 stages = replace(o, point_noise=noise)
-                where = f"{o.pointer} pointer, {stages.noise.label()}, {LOCATE_LABELS[o.locate]}"
+                stage1 = LEARNED_LABEL if o.pointer == "learned" else f"{o.pointer} pointer"
+                where = f"{stage1}, {stages.noise.label()}, {LOCATE_LABELS[o.locate]}"
                 where += f", {JUDGE_LABELS[o.judge]}"
                 if self.disturb:
                     where += f", {self.disturb} disturbance" + ("s" if self.disturb > 1 else "")

@@ -47,8 +47,9 @@ from skillpoint.bench.select_table import FORMAT, SelectResults, markdown_table,
 from skillpoint.bench.trials import TrialLog, output_lock, write_json
 from skillpoint.decide import PackDecision, PackStages, decide_pack, write_pack_decision
 from skillpoint.errors import BackendUnavailableError, ConfigError, MissingExtraError
+from skillpoint.perception.learned_pointer import LABEL as LEARNED_LABEL
 from skillpoint.scenepack import ScenePackSpec, find_scene_packs, load_scene_pack, read_spec
-from skillpoint.stages import POINTERS, REASONERS, StageOptions
+from skillpoint.stages import POINTERS, REASONERS, StageOptions, split_pointer
 from skillpoint.types import IMAGE_NAMES
 from skillpoint.vlm.profiles import is_reasoning_model
 from skillpoint.vlm.secrets import scrub_env
@@ -124,7 +125,9 @@ class Column:
         """What the column is, in words (baselines say so)."""
         o = self.options
         stage1 = "ground-truth points" if o.pointer == "oracle" else f"{o.pointer} pointer"
-        if o.pointer in ("openai", "molmo") and o.settings()["pointer_model"]:
+        if o.pointer == "learned":
+            stage1 = LEARNED_LABEL
+        if o.pointer in ("openai", "molmo", "learned") and o.settings()["pointer_model"]:
             stage1 += f" ({o.settings()['pointer_model']})"
         if o.reasoner in BASELINES:
             stage2 = f"{o.reasoner} {BASELINES[o.reasoner]}"
@@ -188,7 +191,7 @@ class SelectConfig:
             raise ConfigError(f"no pointer; give at least one --pointer ({', '.join(POINTERS)})")
         if not self.reasoners:
             raise ConfigError(f"no reasoner; give at least one --reasoner ({', '.join(REASONERS)})")
-        unknown = [p for p in self.pointers if p not in POINTERS]
+        unknown = [p for p in self.pointers if split_pointer(p)[0] not in POINTERS]
         if unknown:
             raise ConfigError(f"unknown pointers {unknown}; valid: {', '.join(POINTERS)}")
         if self.trials < 1:

@@ -1,0 +1,165 @@
+"""Labelled Stage-1 images from the simulator: what the ``learned`` pointer trains and is scored on.
+
+One *scene* is one episode seed of one task variant. Its layout (part poses, goal assignment, colour
+and light jitter, table spots) comes from the seed, as in every other bench. A scene gives:
+
+- its **object** and **goal** images (one each: they depend on the layout only);
+- ``currents`` **current** images: the state at reset, then states along the scripted expert's run
+  of the task (``ScriptedExpert.task``: re-planned pick, place and insert), at control steps drawn
+  from the seed in ``[MIN_EXPERT_STEP, expert_steps]``. The first skills of a run move the gripper
+  over the table, grasp a part and carry it, so these images show the gripper out of its parking
+  pose and parts held (`LabelledImage.held` says which).
+
+Each image carries its labels: the ground-truth pixel of every name asked on it
+(`skillpoint.sim.views.ground_truth_points`; a part hidden under another has none) and the visible
+mask of every name (`skillpoint.sim.views.part_masks`; a table spot's is its tape square). Images are
+rendered at ``image_size`` straight from the scene camera, as the benches render them.
+"""
+
+from __future__ import annotations
+
+import logging
+import zlib
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from skillpoint.control import drive
+from skillpoint.errors import SimulationError
+from skillpoint.perception.pointing import inside, names_for_image
+from skillpoint.pointer.config import MIN_EXPERT_STEP, SceneSet
+from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
+from skillpoint.sim.expert import ScriptedExpert
+from skillpoint.sim.oracle import SimTruth
+from skillpoint.types import ImageName, SceneImages
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class LabelledImage:
+    """One Stage-1 image with its labels.
+
+    Attributes:
+        task: the task variant.
+        seed: the episode seed.
+        kind: ``object``, ``current`` or ``goal``.
+        step: the expert's control step it was taken at (0: reset; object and goal images: 0).
+        image: (H, W, 3) uint8 pixels.
+        names: the names asked on this image (objects; and locations on current and goal).
+        points: name -> the ground-truth pixel (u, v), for the names that have one on the image.
+        masks: name -> (H, W) bool visible mask.
+        held: the label of the part in the gripper (current images), or None.
+    """
+
+    task: str
+    seed: int
+    kind: ImageName
+    step: int
+    image: np.ndarray
+    names: tuple[str, ...]
+    points: Mapping[str, tuple[float, float]]
+    masks: Mapping[str, np.ndarray]
+    held: str | None = None
+
+
+@dataclass(frozen=True)
+class LabelledScene:
+    """One episode seed: its object and goal images and its current images.
+
+    Attributes:
+        task: the task variant.
+        seed: the episode seed.
+        objects: the part names (asked on every image).
+        locations: the place names (asked on current and goal).
+        object: the object image.
+        goal: the goal image.
+        currents: the current images, in step order.
+    """
+
+    task: str
+    seed: int
+    objects: tuple[str, ...]
+    locations: tuple[str, ...]
+    object: LabelledImage
+    goal: LabelledImage
+    currents: tuple[LabelledImage, ...]
+
+    def images(self) -> Iterator[LabelledImage]:
+        """Every image of the scene: object, goal, then the currents."""
+        yield self.object
+        yield self.goal
+        yield from self.currents
+
+    def image_sets(self) -> Iterator[SceneImages]:
+        """One `SceneImages` per current image (with this scene's object and goal images)."""
+        for current in self.currents:
+            yield SceneImages(
+                images={"object": self.object.image, "current": current.image, "goal": self.goal.image}
+            )
+
+
+def capture_steps(task: str, seed: int, currents: int, expert_steps: int) -> tuple[int, ...]:
+    """The control steps a scene's current images are taken at: 0 (reset), then drawn from the seed."""
+    if currents <= 1:
+        return (0,)
+    rng = np.random.default_rng([seed, zlib.crc32(task.encode())])
+    drawn = rng.choice(np.arange(MIN_EXPERT_STEP, expert_steps + 1), size=currents - 1, replace=False)
+    return (0, *sorted(int(s) for s in drawn))
+
+
+def _label(
+    env: GearAssemblyEnv, seed: int, kind: ImageName, step: int, names: tuple[str, ...]
+) -> LabelledImage:
+    """The image ``kind`` of the env's state now, with its ground-truth pixels and visible masks."""
+    size = env.config.scene_size
+    pixels = env.scene_images().images[kind]
+    truth = SimTruth(env)
+    table = truth.ground_truth_points()[kind]
+    points = {
+        n: (float(table[n][0]), float(table[n][1]))
+        for n in names
+        if n in table and inside(table[n][0], table[n][1], size[0], size[1])
+    }
+    masks = truth.part_masks(kind, names)
+    held = truth.held_label() if kind == "current" else None
+    return LabelledImage(env.task.name, seed, kind, step, pixels.copy(), names, points, masks, held)
+
+
+def _scene(env: GearAssemblyEnv, task: str, seed: int, config: SceneSet) -> LabelledScene:
+    env.reset(seed=seed)
+    objects, locations = env.object_labels(), env.location_labels()
+
+    def names(kind: ImageName) -> tuple[str, ...]:
+        return names_for_image(kind, objects, locations)
+
+    obj, goal = _label(env, seed, "object", 0, names("object")), _label(env, seed, "goal", 0, names("goal"))
+    steps = capture_steps(task, seed, config.currents, config.expert_steps)
+    currents = [_label(env, seed, "current", 0, names("current"))]
+    wanted = set(steps[1:])
+    taken = [0]
+
+    def on_step(_: dict) -> None:
+        taken[0] += 1
+        if taken[0] in wanted:
+            currents.append(_label(env, seed, "current", taken[0], names("current")))
+
+    if wanted:
+        try:
+            drive(env, ScriptedExpert(env).task(), on_step=on_step, max_steps=max(wanted))
+        except SimulationError as exc:  # keep what was taken; the seed's layout is still labelled
+            log.warning("%s seed %d: the expert's run stopped at step %d (%s)", task, seed, taken[0], exc)
+    return LabelledScene(task, seed, objects, locations, obj, goal, tuple(currents))
+
+
+def render_scenes(config: SceneSet) -> Iterator[LabelledScene]:
+    """Render the labelled scenes of ``config``, task by task, seed by seed (one env per task)."""
+    for task in config.tasks:
+        size = (config.image_size, config.image_size)
+        env = GearAssemblyEnv(EnvConfig(task=task, scene_size=size, render_policy_cameras=False))
+        try:
+            for i in range(config.scenes):
+                yield _scene(env, task, config.first_seed + i, config)
+        finally:
+            env.close()
