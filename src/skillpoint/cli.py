@@ -17,6 +17,7 @@ import typer
 from skillpoint.agent import AgentConfig
 from skillpoint.cli_options import options_from
 from skillpoint.errors import SkillpointError
+from skillpoint.pointer.config import PointerEvalConfig, PointerTrainConfig
 from skillpoint.policy.config import TrainConfig
 from skillpoint.remote.link import RobotLink
 from skillpoint.remote.server import ServeConfig
@@ -47,6 +48,12 @@ robot_app = typer.Typer(
     no_args_is_help=True,
 )
 app.add_typer(robot_app, name="robot")
+pointer_app = typer.Typer(
+    help="The learned Stage-1 pointer: train it on the cell's own labels, score it on held-out scenes.",
+    no_args_is_help=True,
+)
+app.add_typer(pointer_app, name="pointer")
+
 
 
 def _fail(message: str, code: int) -> None:
@@ -179,7 +186,8 @@ def bench_select(
     out: OutDir,
     stages: StageOptions,
     pointer: Annotated[
-        list[str] | None, typer.Option("--pointer", help="Stage 1: oracle | molmo | openai; repeatable.")
+        list[str] | None,
+        typer.Option("--pointer", help="Stage 1: oracle | molmo | openai | learned:DIR; repeatable."),
     ] = None,
     reasoner: Annotated[
         list[str] | None,
@@ -233,6 +241,58 @@ def bench_select(
     if not results.complete:
         console.print("rerun the same command to run the missing trials")
         raise typer.Exit(1)
+
+
+# --- the learned pointer -----------------------------------------------------------------------
+
+
+@pointer_app.command("train")
+@options_from("config", PointerTrainConfig, names={"num_threads": "--threads"})
+def pointer_train(out: OutDir, config: PointerTrainConfig) -> None:
+    """Render labelled scenes and train a pointing head on frozen features; writes a checkpoint to OUT."""
+    from skillpoint.pointer.train import train_pointer
+
+    result = train_pointer(config, out, progress=typer.echo)
+    spent = ", ".join(f"{k.removesuffix('_s')} {v:.0f} s" for k, v in result.timings_s.items())
+    typer.echo(
+        f"trained a learned pointer of {len(result.names)} names on {result.images} images ({spent}); "
+        f"written: {out}; use it with --pointer learned:{out}"
+    )
+
+
+@pointer_app.command("eval")
+@options_from("config", PointerEvalConfig, names={"num_threads": "--threads"})
+def pointer_eval(
+    config: PointerEvalConfig,
+    pointer: Annotated[
+        list[str], typer.Option("--pointer", help="A learned pointer to score: learned:DIR; repeatable.")
+    ],
+    out: Annotated[Path | None, typer.Option("--out", help="Write the results as JSON here.")] = None,
+    variants: Annotated[bool, typer.Option(help="Also print one line per task variant.")] = True,
+) -> None:
+    """Score learned pointers on held-out scenes beside the oracle + pointing-error rows."""
+    import json
+
+    from skillpoint.errors import ConfigError
+    from skillpoint.pointer.evaluate import evaluate_pointers
+    from skillpoint.stages import LEARNED_LABEL, ModelPool
+
+    pool, pointers = ModelPool(), {}
+    for spec in pointer:
+        options = StageOptions(pointer=spec)
+        if options.pointer != "learned" or options.pointer_model is None:
+            raise ConfigError(f"pointer eval scores learned pointers (learned:DIR), got {spec!r}")
+        learned = pool.learned(options.pointer_model)
+        if config.threshold is not None:
+            learned = learned.with_threshold(config.threshold)
+        pointers[f"{LEARNED_LABEL} {options.pointer_model}"] = learned
+    report = evaluate_pointers(config, pointers, progress=lambda line: typer.echo(line, err=True))
+    for line in report.lines(variants):
+        typer.echo(line)
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(report.to_json(), indent=2) + "\n", encoding="utf-8")
+        typer.echo(f"written: {out}")
 
 
 # --- the simulated world ------------------------------------------------------------------------
