@@ -55,7 +55,6 @@ pointer_app = typer.Typer(
 app.add_typer(pointer_app, name="pointer")
 
 
-
 def _fail(message: str, code: int) -> None:
     """Print one ``error:`` line on stderr (credentials scrubbed) and exit with ``code``."""
     from skillpoint.vlm.secrets import scrub_env
