@@ -469,7 +469,7 @@ class GearAssemblyEnv(gym.Env):
         return self._raw_wrench() - self._tare
 
     def gear_states(self) -> dict[str, P.GearState]:
-        """Pose and finger contacts of every gear, for the predicates."""
+        """Pose and finger contacts of every gear (privileged: `SimTruth`, not `skillpoint.robot.Robot`)."""
         d = self.data
         body_of = self.model.geom_bodyid
         touching: dict[int, set[int]] = {self._ids.fingers[0]: set(), self._ids.fingers[1]: set()}
@@ -608,7 +608,7 @@ class GearAssemblyEnv(gym.Env):
         return views.scene_images(self)
 
     def ground_truth_points(self) -> dict[ImageName, dict[str, tuple[float, float]]]:
-        """Pixel of every named part and shaft in each Stage-1 image (`skillpoint.sim.views`)."""
+        """Pixel of every named part and shaft in each Stage-1 image (privileged: `SimTruth`; `sim.views`)."""
         return views.ground_truth_points(self)
 
     def camera_view(self, camera: str, size: tuple[int, int]) -> CameraView:
@@ -689,6 +689,6 @@ class GearAssemblyEnv(gym.Env):
         )
 
     def table_spots(self) -> dict[str, np.ndarray]:
-        """Spot label -> (3,) its point on the table top (z = 0); empty for variants without spots."""
+        """Spot label -> (3,) its point on the table (z = 0); none without spots (privileged: `SimTruth`)."""
         assert self.layout is not None, "call reset() first"
         return {label: np.array([x, y, 0.0]) for label, (x, y) in self.layout.table_spots.items()}
