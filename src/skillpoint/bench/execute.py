@@ -185,8 +185,8 @@ class ExecuteConfig:
         data["monolithic"] = list(self.monolithic)
         data.update(data.pop("agent"))  # the loop's settings at the top level, as the CLI names them
         link = data.pop("link")
-        if self.link.remote:  # a bench in process keeps the config.json it always had
-            data.update(link)
+        if self.link.remote:  # the robot is part of what ran (its timeout is not); in process: as before
+            data["robot"] = link["robot"]
         data.pop("episodes")
         return data
 
