@@ -36,15 +36,15 @@ class SceneSet:
         currents: current images per scene: the reset state and ``currents - 1`` states along the
             expert's run.
         expert_steps: the latest control step a current image is taken at (the expert's first pick
-            and carry take about 60-90 steps).
+            and carry take about 60-90 steps, the first insert ends at about 120).
     """
 
     tasks: tuple[str, ...] = DEFAULT_TASKS
     scenes: int = 40
     first_seed: int = 0
     image_size: int = 256
-    currents: int = 3
-    expert_steps: int = 90
+    currents: int = 4
+    expert_steps: int = 120
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "tasks", tuple(self.tasks))
@@ -96,7 +96,7 @@ class PointerTrainConfig:
     tasks: tuple[str, ...] = DEFAULT_TASKS
     scenes: int = 40
     image_size: int = 256
-    currents: int = 3
+    currents: int = 4
     encoder: str = "efficientnet-lite0"
     input_size: int = 256
     fine_block: int | None = 4
@@ -173,7 +173,7 @@ class PointerEvalConfig:
     scenes: int = 20
     first_seed: int = HELD_OUT_FIRST_SEED
     image_size: int = 256
-    currents: int = 3
+    currents: int = 4
     oracle_noise: tuple[str, ...] = ("8", "mask+miss=0.1")
     threshold: float | None = None
     num_threads: int = 0

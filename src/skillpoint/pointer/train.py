@@ -40,6 +40,7 @@ from scipy import ndimage
 
 from skillpoint.perception.learned_pointer import (
     METRICS_NAME,
+    LearnedPointerConfig,
     PatchFeatures,
     build_head,
     cell_to_pixel,
@@ -223,6 +224,54 @@ def validate(head: torch.nn.Module, examples: Examples, grid: int, threshold: fl
     }
 
 
+def fit_head(
+    config: PointerTrainConfig,
+    pointer: LearnedPointerConfig,
+    channels: int,
+    train: Examples,
+    val: Examples | None,
+    metrics_path: Path,
+    say: Callable[[str], None],
+) -> tuple[torch.nn.Module, dict[str, Any]]:
+    """Step 5 and 6 of the recipe: the training loop on cached features; (the head, the last metrics)."""
+    torch.manual_seed(config.seed)
+    head = build_head(channels, pointer)
+    optimiser = torch.optim.AdamW(head.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    schedule = torch.optim.lr_scheduler.LambdaLR(
+        optimiser, lambda s: 0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(s / config.steps, 1.0)))
+    )
+    batches = torch.Generator().manual_seed(config.seed)
+    metrics_path.write_text("", encoding="utf-8")
+    start = time.perf_counter()
+    line: dict[str, Any] = {}
+    for step in range(1, config.steps + 1):
+        index = torch.randint(len(train), (config.batch_size,), generator=batches)
+        feats, asked, present, target = train.batch(index)  # (B, C, g, g), (B, K) x2, (B, K, 2)
+        loss, parts = pointer_loss(
+            head(feats), asked, present, target, config.sigma_cells, config.presence_weight
+        )
+        optimiser.zero_grad(set_to_none=True)
+        loss.backward()
+        optimiser.step()
+        schedule.step()
+        if step % config.log_every == 0 or step == config.steps:
+            line = {
+                "step": step,
+                **parts,
+                "lr": schedule.get_last_lr()[0],
+                "elapsed_s": time.perf_counter() - start,
+            }
+            if val is not None:
+                line |= validate(head, val, pointer.grid, pointer.threshold)
+            with metrics_path.open("a", encoding="utf-8") as f:
+                f.write(
+                    json.dumps({k: round(v, 5) if isinstance(v, float) else v for k, v in line.items()})
+                    + "\n"
+                )
+            say(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in line.items()))
+    return head.eval(), line
+
+
 @dataclass(frozen=True)
 class TrainedPointer:
     """What `train_pointer` did.
@@ -297,48 +346,14 @@ def train_on_scenes(
     start = time.perf_counter()
     if config.num_threads:
         torch.set_num_threads(config.num_threads)
-    torch.manual_seed(config.seed)
     features = PatchFeatures(build_pretrained_trunk(config.encoder, config.input_size), pointer)
     train = make_examples(train_images, features, names, config.margin_px)
     val = make_examples(val_images, features, names, config.margin_px) if val_images else None
     timings["features_s"] = time.perf_counter() - start
     say(f"features of {len(train) + (len(val) if val else 0)} images in {timings['features_s']:.0f} s")
 
-    head = build_head(features.channels, pointer)
-    optimiser = torch.optim.AdamW(head.parameters(), lr=config.lr, weight_decay=config.weight_decay)
-    schedule = torch.optim.lr_scheduler.LambdaLR(
-        optimiser, lambda s: 0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(s / config.steps, 1.0)))
-    )
-    batches = torch.Generator().manual_seed(config.seed)
-    metrics_path = out / METRICS_NAME
-    metrics_path.write_text("", encoding="utf-8")
     start = time.perf_counter()
-    line: dict[str, Any] = {}
-    for step in range(1, config.steps + 1):
-        index = torch.randint(len(train), (config.batch_size,), generator=batches)
-        feats, asked, present, target = train.batch(index)  # (B, C, g, g), (B, K) x2, (B, K, 2)
-        loss, parts = pointer_loss(
-            head(feats), asked, present, target, config.sigma_cells, config.presence_weight
-        )
-        optimiser.zero_grad(set_to_none=True)
-        loss.backward()
-        optimiser.step()
-        schedule.step()
-        if step % config.log_every == 0 or step == config.steps:
-            line = {
-                "step": step,
-                **parts,
-                "lr": schedule.get_last_lr()[0],
-                "elapsed_s": time.perf_counter() - start,
-            }
-            if val is not None:
-                line |= validate(head, val, pointer.grid, pointer.threshold)
-            with metrics_path.open("a", encoding="utf-8") as f:
-                f.write(
-                    json.dumps({k: round(v, 5) if isinstance(v, float) else v for k, v in line.items()})
-                    + "\n"
-                )
-            say(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in line.items()))
+    head, line = fit_head(config, pointer, features.channels, train, val, out / METRICS_NAME, say)
     timings["train_s"] = time.perf_counter() - start
 
     extra = {
@@ -347,7 +362,7 @@ def train_on_scenes(
         "timings_s": {k: round(v, 1) for k, v in timings.items()},
         "final": line,
     }
-    save_learned_pointer(out, pointer, head.eval(), features.identity, extra=extra)
+    save_learned_pointer(out, pointer, head, features.identity, extra=extra)
     return TrainedPointer(out, names, len(train), timings, line)
 
 
@@ -355,6 +370,7 @@ __all__ = [
     "PointerTrainConfig",
     "TrainedPointer",
     "cell_to_pixel",
+    "fit_head",
     "gaussian_targets",
     "make_examples",
     "pointer_loss",
