@@ -133,7 +133,10 @@ CLIENT = textwrap.dedent(
         main(sys.argv[1:])
     except SystemExit as exc:
         code = exc.code
-    loaded = sorted(m for m in sys.modules if m == "mujoco" or m.startswith(("mujoco.", "skillpoint.sim")))
+    # MuJoCo, and what of the simulator needs it (the env, its views, the oracle); the command line
+    # itself may read the task names (skillpoint.sim.tasks: no MuJoCo)
+    heavy = ("mujoco", "skillpoint.sim.env", "skillpoint.sim.views", "skillpoint.sim.oracle")
+    loaded = sorted(m for m in sys.modules if m in heavy or m.startswith("mujoco."))
     print("LOADED", loaded)
     sys.exit(code)
     """
@@ -152,6 +155,15 @@ def _client(args, env=None):
     out = done.stdout + done.stderr
     line = next(x for x in done.stdout.splitlines() if x.startswith("LOADED "))
     return done.returncode, out, line.removeprefix("LOADED ")
+
+
+def test_the_loop_path_on_a_served_robot_imports_nothing_of_the_simulator():
+    code = (
+        "import sys; import skillpoint.runs, skillpoint.remote.loop, skillpoint.remote.client; "
+        "print(sorted(m for m in sys.modules if m.startswith(('mujoco', 'skillpoint.sim', 'gymnasium'))))"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "[]", done.stdout + done.stderr
 
 
 def test_a_client_of_the_served_simulator_never_imports_mujoco(tmp_path):
