@@ -99,3 +99,16 @@ def test_the_observed_judge_catches_a_pick_that_closes_on_nothing_and_a_wrong_gr
     assert (
         result.steps[2].outcome == "invalid" and "gripper still holds the large gear" in result.steps[2].error
     )
+
+
+def test_a_robot_that_fails_at_init_ends_the_episode_with_the_reason_not_a_traceback(no_simulator):
+    from skillpoint.errors import RobotError
+
+    class Dying(ToyRobot):
+        def step(self, action):
+            raise RobotError("robot tcp://127.0.0.1:9: the server closed the connection during 'step'")
+
+    world = toy({"medium gear": (-0.12, -0.10)}, {"medium gear": "middle shaft"})
+    result = AssemblyAgent(Dying(world), OraclePointer(world.ground_truth_points), RuleReasoner(), {}).run()
+    assert result.ended_by == "error" and not result.success
+    assert "server closed the connection during 'step' (at init)" in result.steps[0].error

@@ -348,9 +348,13 @@ class AssemblyAgent:
     # ------------------------------------------------------------------ loop
     def run(self) -> EpisodeResult:
         """Run until ``done``, the budget or stuck; returns the result (also given to the recorder)."""
-        self._init(None)  # skill = init()
         self._steps = []
         ended_by: Literal["done", "budget", "error", "stuck"] = "budget"
+        try:
+            self._init(None)  # skill = init()
+        except SkillpointError as exc:  # the robot failed before the first iteration (a robot fault)
+            self._finish(_Iteration(0), "failed", f"{type(exc).__name__}: {exc} (at init)")
+            return self._end("error", final=False)
         for it in range(self.config.max_iterations):
             step = _Iteration(it)
             try:
@@ -372,20 +376,33 @@ class AssemblyAgent:
             if ended is not None:
                 ended_by = ended
                 break
-        result = self._result(ended_by)
+        return self._end(ended_by)
+
+    def _end(
+        self, ended_by: Literal["done", "budget", "error", "stuck"], final: bool = True
+    ) -> EpisodeResult:
+        """The result (to the recorder too); ``final``: look at the cell a last time for the judges."""
+        try:
+            result = self._result(ended_by, final)
+        except SkillpointError:  # the robot is gone: the episode is not judged assembled
+            result = self._result("error", final=False)
         if self.recorder is not None:
             self.recorder.on_end(result)
         return result
 
-    def _result(self, ended_by: Literal["done", "budget", "error", "stuck"]) -> EpisodeResult:
-        """Every judge's final task status; the scorer's is the episode's success."""
-        final = self.robot.scene_images()
+    def _result(
+        self, ended_by: Literal["done", "budget", "error", "stuck"], final: bool = True
+    ) -> EpisodeResult:
+        """Every judge's final task status; the scorer's is the episode's success (False unlooked)."""
+        if not final:
+            return EpisodeResult(False, tuple(self._steps), ended_by, {}, {}, self.scorer.name)
+        images = self.robot.scene_images()
         markers = self._goal_markers()
         judged = {}
         for judge in (self.judge, *self.witnesses):
             if judge.name not in judged:
-                judged[judge.name] = judge.task_status(final, markers)
-        success, parts = judged.get(self.scorer.name) or self.scorer.task_status(final, markers)
+                judged[judge.name] = judge.task_status(images, markers)
+        success, parts = judged.get(self.scorer.name) or self.scorer.task_status(images, markers)
         return EpisodeResult(
             success=success,
             steps=tuple(self._steps),

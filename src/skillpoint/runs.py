@@ -129,9 +129,9 @@ def check_disturb(events: int) -> None:
     Raises:
         ConfigError: ``events`` is negative or above `skillpoint.sim.disturb.MAX_EVENTS` (5).
     """
-    if events == 0:  # always allowed; and the simulator (MuJoCo) is not loaded to say so
+    if events == 0:  # always allowed
         return
-    from skillpoint.sim.disturb import MAX_EVENTS
+    from skillpoint.sim.constants import DISTURB_MAX_EVENTS as MAX_EVENTS  # no MuJoCo to say so
 
     if not 0 <= events <= MAX_EVENTS:
         raise ConfigError(

@@ -184,3 +184,12 @@ GROUP_GRIPPER = 2  # gripper (visual)
 GROUP_COLLISION = 3  # collision geoms (never rendered)
 GROUP_BACKDROP = 4  # neutral background of the object image
 GROUP_CLUTTER = 5  # distractor parts (visual)
+
+
+# --- disturbances (`skillpoint.sim.disturb`; here so that checking a count loads no simulator) ----
+DISTURB_FIRST_ITERATION = 2
+"""The earliest iteration a disturbance comes before, by default: after a pick and an insert."""
+DISTURB_LAST_ITERATION = 6
+"""The latest, by default (the loop's default budget is 12 iterations: room to redo the work)."""
+DISTURB_MAX_EVENTS = DISTURB_LAST_ITERATION - DISTURB_FIRST_ITERATION + 1
+"""Most disturbances an episode can get with the default iterations (5): one per iteration at most."""

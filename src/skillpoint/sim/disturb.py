@@ -31,12 +31,9 @@ GRIPPER_CLEARANCE_M = C.GEARS["large"].tip_radius + 0.01
 """A disturbed gear lands at least its radius plus this from the gripper's axis (whatever it holds), m."""
 DISTURB_STREAM = 0xD157
 """Mixed into a schedule's seed, so its draws are not those of the env's layout with the same seed."""
-FIRST_ITERATION = 2
-"""The earliest iteration a disturbance comes before, by default: after a pick and an insert."""
-LAST_ITERATION = 6
-"""The latest, by default (the loop's default budget is 12 iterations: room to redo the work)."""
-MAX_EVENTS = LAST_ITERATION - FIRST_ITERATION + 1
-"""Most disturbances an episode can get with the default iterations (5): one per iteration at most."""
+FIRST_ITERATION = C.DISTURB_FIRST_ITERATION
+LAST_ITERATION = C.DISTURB_LAST_ITERATION
+MAX_EVENTS = C.DISTURB_MAX_EVENTS
 
 
 def _clear_of(xy: np.ndarray, centre: np.ndarray, distance_m: float) -> bool:
