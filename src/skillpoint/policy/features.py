@@ -201,12 +201,15 @@ def cached_features(
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    _prune(root, identity, keep=entry)
+    _prune(root, identity, cameras, keep=entry)
     return features, CacheInfo(entry, key, False, seconds, n_frames)
 
 
-def _prune(root: Path, identity: Mapping[str, Any], keep: Path) -> None:
-    """Remove entries of the same trunk for other versions of the dataset (they can never be hit)."""
+def _prune(root: Path, identity: Mapping[str, Any], cameras: Sequence[str], keep: Path) -> None:
+    """Remove entries of the same trunk and cameras for other versions of the dataset (never hit again).
+
+    An entry of another camera subset (a wrist-only policy beside a three-camera one) is kept.
+    """
     for other in root.iterdir():
         if other.name.startswith(".") and ".tmp-" in other.name:
             if not _alive(other.name.split(".tmp-")[1].split("-")[0]):
@@ -218,7 +221,7 @@ def _prune(root: Path, identity: Mapping[str, Any], keep: Path) -> None:
             meta = json.loads((other / "meta.json").read_text())
         except (OSError, ValueError):
             continue
-        if meta.get("identity") == dict(identity):
+        if meta.get("identity") == dict(identity) and meta.get("cameras") == list(cameras):
             shutil.rmtree(other, ignore_errors=True)
 
 
