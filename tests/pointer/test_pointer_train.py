@@ -101,6 +101,16 @@ def test_a_target_moves_inside_its_mask_by_the_margin():
     assert target_pixel((3.0, 3.0), np.zeros((20, 20), bool), 2) == (3.0, 3.0)  # no visible mask
 
 
+def test_a_hidden_point_is_labelled_on_its_left_flank_not_wherever_is_nearest():
+    mask = np.zeros((20, 30), bool)
+    mask[5:15, 4:9] = True  # a held gear's left flank, beside the fingers
+    mask[5:15, 17:22] = True  # its right flank, a little nearer the hidden hub top
+    u, _ = target_pixel((14.0, 10.0), mask, margin_px=2)
+    assert 5 <= u <= 7  # on the left flank, 2 px deep
+    mask[:, 4:9] = False  # only the right flank is seen: there it goes
+    assert 18 <= target_pixel((14.0, 10.0), mask, margin_px=2)[0] <= 20
+
+
 def test_current_images_are_taken_along_the_experts_run_at_seeded_steps():
     steps = capture_steps("gear-3", 5, currents=4, expert_steps=90)
     assert steps[0] == 0 and len(set(steps)) == 4 and all(8 <= s <= 90 for s in steps[1:])

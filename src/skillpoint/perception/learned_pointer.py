@@ -134,7 +134,7 @@ class PatchFeatures:
     """A frozen trunk's patch features at the heatmap's resolution (see the module docstring, 1).
 
     Args:
-        trunk: the frozen trunk (``identity``, ``out_channels``, ``blocks`` when ``fine_block`` is set).
+        trunk: the frozen trunk (its ``identity``; its ``blocks`` when ``fine_block`` is set).
         config: the pointer's config.
     """
 

@@ -58,6 +58,9 @@ log = logging.getLogger(__name__)
 
 REFERENCE_WIDTH_PX = 512
 """Pixel sizes in configs and metrics are given for a 512-px-wide image (about 1 mm per pixel)."""
+HIDDEN_LEFT_BIAS = 0.5
+"""A hidden point's label goes to the visible pixel of least ``distance + 0.5 * (u - u_true)``: the
+left flank unless the right one is three times nearer (`target_pixel`)."""
 
 
 def target_pixel(
@@ -65,9 +68,15 @@ def target_pixel(
 ) -> tuple[float, float]:
     """Where the head is taught to point for a name: its true pixel, moved into its visible mask.
 
-    The pixel stays where it is when it lies at least ``margin_px`` inside the mask (or as deep as
-    the mask allows, for a sliver); otherwise it moves to the nearest mask pixel that deep. With no
-    visible mask (a part under the gripper) it stays.
+    - The pixel stays where it is when it lies at least ``margin_px`` inside the mask (or as deep
+      as the mask allows, for a sliver).
+    - On the mask but nearer its edge (a shaft's tip is the top row of its mask), it moves to the
+      nearest mask pixel that deep.
+    - Hidden (a held part's top behind the fingers), it moves to the nearest mask pixel that deep
+      with the left preferred (`HIDDEN_LEFT_BIAS`): a part seen on both sides of the fingers gets
+      one label, not the left flank in one image and the right in the next, which the head would
+      average onto the fingers.
+    - With no visible mask at all it stays.
 
     Args:
         point: the ground-truth pixel (u, v).
@@ -80,10 +89,15 @@ def target_pixel(
     inner = depth >= min(margin_px, float(depth.max()))
     h, w = mask.shape
     col, row = round(point[0]), round(point[1])
-    if 0 <= row < h and 0 <= col < w and inner[row, col]:
+    on_image = 0 <= row < h and 0 <= col < w
+    if on_image and inner[row, col]:
         return point
     rows, cols = np.nonzero(inner)
-    k = int(np.argmin((cols - point[0]) ** 2 + (rows - point[1]) ** 2))
+    du, dv = cols - point[0], rows - point[1]
+    cost = np.hypot(du, dv)
+    if not (on_image and mask[row, col]):
+        cost = cost + HIDDEN_LEFT_BIAS * du
+    k = int(np.argmin(cost))
     return float(cols[k]), float(rows[k])
 
 
@@ -124,15 +138,10 @@ class Examples:
         return fuse(self.coarse[index], fine), self.asked[index], self.present[index], self.target[index]
 
 
-def make_examples(
-    images: Sequence[LabelledImage],
-    features: PatchFeatures,
-    names: Sequence[str],
-    margin_px: float,
-    batch_size: int = 16,
-) -> Examples:
-    """Run every image through the frozen trunk once and compute its labels."""
-    config = features.config
+def make_labels(
+    images: Sequence[LabelledImage], names: Sequence[str], grid: int, margin_px: float
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(asked (N, K), present (N, K), target (N, K, 2) in cells) of every image (module docstring, 4)."""
     index = {n: i for i, n in enumerate(names)}
     n, k = len(images), len(names)
     asked = torch.zeros(n, k, dtype=torch.bool)
@@ -146,10 +155,22 @@ def make_examples(
             asked[i, index[name]] = True
             if name in item.points:
                 uv = target_pixel(item.points[name], item.masks.get(name), margin_px * w / REFERENCE_WIDTH_PX)
-                target[i, index[name]] = torch.tensor(pixel_to_cell(*uv, config.grid, w, h))
+                target[i, index[name]] = torch.tensor(pixel_to_cell(*uv, grid, w, h))
                 present[i, index[name]] = True
+    return asked, present, target
+
+
+def make_examples(
+    images: Sequence[LabelledImage],
+    features: PatchFeatures,
+    names: Sequence[str],
+    margin_px: float,
+    batch_size: int = 16,
+) -> Examples:
+    """Run every image through the frozen trunk once (float16 maps) and compute its labels."""
+    asked, present, target = make_labels(images, names, features.config.grid, margin_px)
     coarse, fine = [], []
-    for start in range(0, n, batch_size):
+    for start in range(0, len(images), batch_size):
         chunk = [item.image for item in images[start : start + batch_size]]
         c, f = features(features.resize(chunk))
         coarse.append(c.half())
@@ -373,6 +394,7 @@ __all__ = [
     "fit_head",
     "gaussian_targets",
     "make_examples",
+    "make_labels",
     "pointer_loss",
     "target_pixel",
     "train_on_scenes",
