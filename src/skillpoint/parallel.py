@@ -22,6 +22,7 @@ local pool the jobs already running finish in the background and are dropped.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import multiprocessing
 import os
@@ -90,6 +91,27 @@ def _pool(workers: int) -> ProcessPoolExecutor:
     )
 
 
+_POKE_S = 2.0
+"""How often a pool with no finished job is woken to look at its workers (`_poke`)."""
+
+
+def _noop() -> None:
+    return None
+
+
+def _poke(pool: ProcessPoolExecutor) -> None:
+    """Wake the pool's manager thread so that it sees a worker that has died.
+
+    A spawn-context pool starts its workers on demand, and its manager thread waits on the sentinels of
+    the workers that existed when it last woke. A worker started after that, which then dies, goes
+    unnoticed until some other job finishes (CPython 3.11: a job killed beside a 20-s job was reported
+    only after the 20 s). A submit wakes the thread, which reads the workers afresh; a pool already
+    found broken refuses the submit, and its futures say so.
+    """
+    with contextlib.suppress(BrokenProcessPool, RuntimeError):
+        pool.submit(_noop)
+
+
 def _local(jobs: list[Job], workers: int) -> Iterator[tuple[Job, dict[str, Any]]]:
     todo = list(reversed(jobs))
     suspects: list[Job] = []
@@ -100,7 +122,10 @@ def _local(jobs: list[Job], workers: int) -> Iterator[tuple[Job, dict[str, Any]]
             while todo and len(running) < workers:
                 job = todo.pop()
                 running[pool.submit(_call, job)] = job
-            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            done, _ = wait(running, timeout=_POKE_S, return_when=FIRST_COMPLETED)
+            if not done:
+                _poke(pool)
+                continue
             broken = False
             for future in done:
                 job = running.pop(future)

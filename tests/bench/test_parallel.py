@@ -23,7 +23,10 @@ from skillpoint.skills.scripted import ScriptedSkill
 # Points anywhere in the part's mask, 30 % of them missed, drawn per episode from its seed: the three
 # episodes go differently (iterations, how they end, invalid decisions), so a record put on the wrong
 # seed, or noise drawn from anything but the episode's seed, shows.
-SCRIPTED = "rule reasoner + scripted skills (upper bound) [oracle pointer, mask + miss 30%, segment locate, observed judge]"
+SCRIPTED = (
+    "rule reasoner + scripted skills (upper bound) "
+    "[oracle pointer, mask + miss 30%, segment locate, observed judge]"
+)
 EXECUTE = ExecuteConfig(
     task="gear-1",
     episodes=3,
@@ -109,10 +112,10 @@ DIED = "its worker process died twice (killed, or out of memory); recorded as fa
 
 def test_a_job_that_kills_its_worker_fails_after_one_retry_and_the_others_finish(tmp_path):
     """Two workers: a and b start together; b kills its worker while a is still running (a waits for
-    b to start, then lingers 1 s; b waits for a to start, then dies). So a is in flight at the crash
-    and c and d have not started: the counts of runs below are exact."""
+    b to start, then lingers 20 s on its first run; b waits for a to start, then dies). So a is in
+    flight at the crash and c and d have not started: the counts of runs below are exact."""
     attempts = tmp_path / "attempts.txt"
-    timing = {"a": {"wait_for": "b", "linger_s": 1.0}, "b": {"wait_for": "a"}}
+    timing = {"a": {"wait_for": "b", "linger_s": 20.0}, "b": {"wait_for": "a"}}
     jobs = [
         Job(
             "mocks.parallel_jobs:echo_or_die",

@@ -15,8 +15,10 @@ def echo_or_die(
     killer would).
 
     ``wait_for``: first wait (up to 30 s) until that key is in ``attempts`` (another job has started);
-    ``linger_s``: then sleep this long before returning (so the job is still running when a sibling
-    kills its worker). Together they make which jobs are in flight at the crash certain.
+    ``linger_s``: then, on the key's first attempt only, sleep this long before returning (so the job
+    is still running when a sibling kills its worker, however slowly a loaded machine notices; its
+    rerun in a fresh worker returns at once). Together they make which jobs are in flight at the crash
+    certain.
     """
     path = Path(attempts)
     with path.open("a", encoding="utf-8") as f:
@@ -26,7 +28,8 @@ def echo_or_die(
         time.sleep(0.01)
     if key == die:
         os._exit(1)
-    time.sleep(linger_s)
+    if path.read_text().split().count(key) == 1:
+        time.sleep(linger_s)
     return {"key": key}
 
 
