@@ -38,7 +38,8 @@ def test_pointer_eval_prints_a_line_per_image_kind_beside_the_oracle_rows(traine
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     lines = result.output.splitlines()
-    assert f"{LABEL} {out}:" in lines and "oracle + gauss 8 px:" in lines and "oracle + mask + miss 10%:" in lines
+    assert f"{LABEL} {out}:" in lines
+    assert "oracle + gauss 8 px:" in lines and "oracle + mask + miss 10%:" in lines
     assert sum(line.strip().startswith("current: inside mask") for line in lines) == 3
     assert any("ms per image set" in line for line in lines) and any("load average" in line for line in lines)
     rows = json.loads(report.read_text())["rows"]
@@ -50,7 +51,8 @@ def test_pointer_eval_refuses_a_pointer_that_is_not_learned(capsys):
     with pytest.raises(SystemExit) as stop:
         main(["pointer", "eval", "--pointer", "oracle", *TINY])
     err = capsys.readouterr().err.strip().splitlines()
-    assert stop.value.code == 2 and err == ["error: pointer eval scores learned pointers (learned:DIR), got 'oracle'"]
+    assert stop.value.code == 2
+    assert err == ["error: pointer eval scores learned pointers (learned:DIR), got 'oracle'"]
 
 
 def test_bench_select_takes_learned_dir_as_a_column_named_closed_vocabulary(trained):

@@ -12,7 +12,18 @@ SRC = Path(skillpoint.__file__).parent
 # The layers of DESIGN, lowest first. A module may import its own layer and the ones below.
 LAYERS: list[tuple[str, ...]] = [
     # the vocabulary every stage shares
-    ("skillpoint", "errors", "geometry", "primitives", "stats", "types", "cell", "photos", "robot", "control"),
+    (
+        "skillpoint",
+        "errors",
+        "geometry",
+        "primitives",
+        "stats",
+        "types",
+        "cell",
+        "photos",
+        "robot",
+        "control",
+    ),
     # one model client; running seeded jobs in worker processes or on Ray
     ("vlm", "parallel"),
     # the stages and the world, side by side

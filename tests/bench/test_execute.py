@@ -7,7 +7,10 @@ from skillpoint.bench.execute import ExecuteConfig, format_table, run_execute
 from skillpoint.data.collect import CollectConfig, collect
 from skillpoint.errors import ConfigError
 
-SCRIPTED = "rule reasoner + scripted skills (upper bound) [oracle pointer, perfect points, segment locate, observed judge]"
+SCRIPTED = (
+    "rule reasoner + scripted skills (upper bound) "
+    "[oracle pointer, perfect points, segment locate, observed judge]"
+)
 
 
 def test_scripted_row_on_held_out_seeds_and_resume(tmp_path):

@@ -137,12 +137,12 @@ def test_a_checkpoint_round_trip_gives_the_same_heatmaps(tmp_path):
 def test_a_checkpoint_of_other_trunk_weights_is_refused(tmp_path):
     pointer = _pointer()
     save_learned_pointer(tmp_path, pointer.config, pointer.head, pointer.features.identity)
-    with pytest.raises(CheckpointError, match="was trained on the frozen trunk .*pool-v1.*retrain"):
+    with pytest.raises(CheckpointError, match=r"was trained on the frozen trunk .*pool-v1.*retrain"):
         load_learned_pointer(tmp_path, lambda encoder, size: PoolTrunk(size, weights="pool-v2"))
 
 
 def test_a_missing_or_corrupt_checkpoint_says_how_to_make_one(tmp_path):
-    with pytest.raises(CheckpointError, match="no learned pointer at .*skillpoint pointer train"):
+    with pytest.raises(CheckpointError, match=r"no learned pointer at .*skillpoint pointer train"):
         load_learned_pointer(tmp_path, lambda encoder, size: PoolTrunk(size))
     pointer = _pointer()
     save_learned_pointer(tmp_path, pointer.config, pointer.head, pointer.features.identity)
