@@ -59,6 +59,9 @@ class PrivilegedTruth:
 
     def _call(self, op: str, **args: Any) -> Any:
         if self._channel.server_id != self.robot.server_id:  # one session: the robot channel's handshake
+            # A new server instance: a fresh socket. The old one may still hold the drop of its
+            # predecessor's connection, seen before the reconnect, and would refuse the request.
+            self._channel.reset()
             self._channel.server_id, self._channel.down = self.robot.server_id, None
         return self._channel.request(op, args)
 
