@@ -30,7 +30,7 @@ import torch
 
 from skillpoint.agent import AgentConfig
 from skillpoint.bench.monolithic import MONOLITHIC_MAX_STEPS, MonolithicPolicy
-from skillpoint.bench.trials import TrialLog, output_lock, write_json
+from skillpoint.bench.trials import TrialLog, output_lock, settings_diff, stored_settings, write_json
 from skillpoint.errors import ConfigError, SkillpointError
 from skillpoint.parallel import Job, run_jobs
 from skillpoint.policy.view import checkpoint_image_size
@@ -423,28 +423,15 @@ def _open_output(out: Path, config: ExecuteConfig) -> TrialLog[EpisodeKey]:
         ConfigError: ``out`` holds a bench with other settings, an unreadable ``config.json``, or
             episodes without their ``config.json``.
     """
-    out.mkdir(parents=True, exist_ok=True)
-    cfg_path = out / CONFIG_FILE
     wanted = json.loads(json.dumps(config.to_json()))
-    if cfg_path.is_file():
-        try:
-            stored = json.loads(cfg_path.read_text(encoding="utf-8"))
-        except ValueError as exc:
-            raise ConfigError(f"{cfg_path} is not valid JSON ({exc}); use another --out") from None
-        if stored != wanted:
-            diff = ", ".join(
-                f"{k}: {stored.get(k)!r} there, {wanted.get(k)!r} now"
-                for k in sorted(set(stored) | set(wanted))
-                if stored.get(k) != wanted.get(k)
-            )
-            raise ConfigError(
-                f"{out} holds an execute bench with other settings ({diff}); use another --out, "
-                f"or rerun with the settings in {cfg_path}"
-            )
-    elif (out / EPISODES_FILE).exists():
-        raise ConfigError(f"{out} has {EPISODES_FILE} but no {CONFIG_FILE}; use another --out")
-    else:
-        write_json(cfg_path, wanted)
+    stored = stored_settings(out, CONFIG_FILE, EPISODES_FILE)
+    if stored is None:
+        write_json(out / CONFIG_FILE, wanted)
+    elif stored != wanted:
+        raise ConfigError(
+            f"{out} holds an execute bench with other settings ({settings_diff(stored, wanted)}); "
+            f"use another --out, or rerun with the settings in {out / CONFIG_FILE}"
+        )
     return TrialLog(out / EPISODES_FILE, _episode_key)
 
 

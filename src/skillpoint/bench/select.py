@@ -31,7 +31,6 @@ run, and a rerun retries the skipped trials.
 from __future__ import annotations
 
 import hashlib
-import json
 import logging
 import re
 import zlib
@@ -44,7 +43,7 @@ from pathlib import Path
 from typing import Any
 
 from skillpoint.bench.select_table import FORMAT, SelectResults, markdown_table, render_table
-from skillpoint.bench.trials import TrialLog, output_lock, write_json
+from skillpoint.bench.trials import TrialLog, output_lock, settings_diff, stored_settings, write_json
 from skillpoint.decide import PackDecision, PackStages, decide_pack, write_pack_decision
 from skillpoint.errors import BackendUnavailableError, ConfigError, MissingExtraError
 from skillpoint.perception.learned_pointer import LABEL as LEARNED_LABEL
@@ -330,18 +329,15 @@ def _open_output(out: Path, columns: Sequence[Column], packs: Sequence[PackRef])
         ConfigError: a column id with other settings, a pack id with other files, or a log without
             its ``bench.json``.
     """
-    out.mkdir(parents=True, exist_ok=True)
     path = out / BENCH_FILE
-    state: dict[str, Any] = {"format": FORMAT, "experiment": "select", "columns": {}, "packs": {}}
-    if path.is_file():
-        try:
-            state = json.loads(path.read_text(encoding="utf-8"))
-        except ValueError as exc:
-            raise ConfigError(f"{path} is not valid JSON ({exc}); use a new --out") from None
-        if state.get("experiment") != "select" or state.get("format") != FORMAT:
-            raise ConfigError(f"{out} holds another bench (see {path}); use a new --out")
-    elif (out / TRIALS_FILE).exists():
-        raise ConfigError(f"{out} has {TRIALS_FILE} but no {BENCH_FILE}; use a new --out")
+    state: dict[str, Any] = stored_settings(out, BENCH_FILE, TRIALS_FILE) or {
+        "format": FORMAT,
+        "experiment": "select",
+        "columns": {},
+        "packs": {},
+    }
+    if state.get("experiment") != "select" or state.get("format") != FORMAT:
+        raise ConfigError(f"{out} holds another bench (see {path}); use a new --out")
     trial_log = TrialLog(out / TRIALS_FILE, _key)
     logged_columns = {c for c, _, _ in trial_log.records}
     logged_packs = {p for _, p, _ in trial_log.records}
@@ -350,12 +346,7 @@ def _open_output(out: Path, columns: Sequence[Column], packs: Sequence[PackRef])
         stored = state["columns"].get(column.id)
         now = column.options.settings()
         if stored is not None and stored != now and column.id in logged_columns:
-            diff = ", ".join(
-                f"{k}: {stored.get(k)!r} there, {now.get(k)!r} now"
-                for k in sorted(set(stored) | set(now))
-                if stored.get(k) != now.get(k)
-            )
-            problems.append(f"column {column.id} was run with other settings ({diff})")
+            problems.append(f"column {column.id} was run with other settings ({settings_diff(stored, now)})")
         state["columns"][column.id] = now
     for pack in packs:
         stored = state["packs"].get(pack.id)

@@ -152,3 +152,31 @@ def output_lock(out: Path, what: str) -> Iterator[None]:
         yield
     finally:
         os.close(fd)  # releases the lock
+
+
+def stored_settings(out: Path, settings_file: str, log_file: str) -> Any | None:
+    """The settings a bench in ``out`` stored in ``settings_file`` (None: a new bench); ``out`` is made.
+
+    Raises:
+        ConfigError: the settings file is not valid JSON, or the trial log ``log_file`` is there
+            without it (a bench whose settings are lost cannot be continued).
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / settings_file
+    if path.is_file():
+        try:
+            return json.loads(path.read_text(encoding="utf-8"))
+        except ValueError as exc:
+            raise ConfigError(f"{path} is not valid JSON ({exc}); use another --out") from None
+    if (out / log_file).exists():
+        raise ConfigError(f"{out} has {log_file} but no {settings_file}; use another --out")
+    return None
+
+
+def settings_diff(stored: Mapping[str, Any], now: Mapping[str, Any]) -> str:
+    """``"key: <stored> there, <now> now"`` for each setting that differs, comma-separated."""
+    return ", ".join(
+        f"{k}: {stored.get(k)!r} there, {now.get(k)!r} now"
+        for k in sorted(set(stored) | set(now))
+        if stored.get(k) != now.get(k)
+    )
