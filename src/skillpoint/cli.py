@@ -15,7 +15,18 @@ from typing import Annotated
 import typer
 
 from skillpoint.agent import AgentConfig
-from skillpoint.cli_options import options_from
+from skillpoint.cli_options import (
+    AddressArg,
+    DisturbOpt,
+    OutDir,
+    RayOpt,
+    SceneSizeOpt,
+    SkillsOpt,
+    TaskOpt,
+    WorkersOpt,
+    known_task,
+    options_from,
+)
 from skillpoint.errors import SkillpointError
 from skillpoint.pointer.config import PointerEvalConfig, PointerTrainConfig
 from skillpoint.policy.config import TrainConfig
@@ -96,24 +107,6 @@ def main(argv: list[str] | None = None) -> None:
 
 
 # Commands are added below, grouped by stage. Keep each one thin: parse options, call the stage.
-
-OutDir = Annotated[Path, typer.Option("--out", help="Output directory.")]
-
-
-def _known_task(name: str | None) -> str | None:
-    """Typer callback: a task variant name, or a usage error listing the valid ones (None passes)."""
-    if name is None:
-        return None
-    from skillpoint.sim.tasks import get_task
-
-    try:
-        get_task(name)
-    except KeyError as exc:
-        raise typer.BadParameter(str(exc.args[0])) from None
-    return name
-
-
-TaskOpt = Annotated[str, typer.Option(help="Task variant (see `skillpoint tasks`).", callback=_known_task)]
 
 
 # --- option groups, declared once from the config dataclasses ----------------------------------
@@ -305,16 +298,27 @@ def tasks() -> None:
 
     from skillpoint.sim.tasks import TASKS
 
-    table = Table("task", "gears", "goal assignment", "distractor", "description")
-    for spec in TASKS.values():
-        table.add_row(
+    rows = [
+        (
             spec.name,
             ", ".join(spec.gears),
             "drawn per episode" if spec.shuffled else "fixed",
             "yes" if spec.distractor else "no",
             spec.description,
         )
-    Console().print(table)
+        for spec in TASKS.values()
+    ]
+    console = Console()
+    if not console.is_terminal:  # a pipe or a file: plain tab-separated lines, nothing cut
+        for row in rows:
+            typer.echo("\t".join(row))
+        return
+    table = Table("task", "gears", "goal assignment", "distractor", "description")
+    table.columns[0].no_wrap = True  # a name the user types is never cut or folded
+    table.columns[0].min_width = max(len(row[0]) for row in rows)
+    for row in rows:
+        table.add_row(*row)
+    console.print(table)
 
 
 @scenes_app.command("render")
@@ -552,33 +556,6 @@ def eval_skill(
 
 # --- the loop -----------------------------------------------------------------------------------
 
-SkillsOpt = Annotated[
-    str, typer.Option(help="scripted | learned:DIR (checkpoints DIR/pick, DIR/insert, DIR/place).")
-]
-SceneSizeOpt = Annotated[int, typer.Option(help="Scene camera size (the VLM images), pixels.")]
-
-
-def _disturb_count(value: int) -> int:
-    """Typer callback: a number of disturbances per episode `DisturbSchedule` can give (0-5)."""
-    from skillpoint.runs import check_disturb
-
-    try:
-        check_disturb(value)
-    except SkillpointError as exc:
-        raise typer.BadParameter(str(exc)) from None
-    return value
-
-
-DisturbOpt = Annotated[
-    int,
-    typer.Option(
-        help="Seeded disturbances between iterations (a seated gear knocked off, a table gear moved): "
-        "how many per episode, 0-5 (at most one before each of iterations 2-6); the loop must notice "
-        "them from the images and redo the work.",
-        callback=_disturb_count,
-    ),
-]
-
 
 @app.command()
 @stage_options
@@ -593,7 +570,7 @@ def run(
         str | None,
         typer.Option(
             help="Task variant (see `skillpoint tasks`); default gear-3, with --robot the served one.",
-            callback=_known_task,
+            callback=known_task,
         ),
     ] = None,
     seed: Annotated[
@@ -656,18 +633,6 @@ def run(
     typer.echo(f"{verdict} (ended by {result.ended_by}); report: {out / 'report.html'}")
     if result.ended_by == "error":  # a model server, the simulator or a skill failed: not a clean run
         raise typer.Exit(1)
-
-
-WorkersOpt = Annotated[
-    int, typer.Option(help="Episodes run at once in local worker processes (1 torch thread each).")
-]
-RayOpt = Annotated[
-    str | None,
-    typer.Option(
-        help="Run on Ray: a cluster ADDRESS, auto (a cluster already running), local (a private one here); "
-        "also $RAY_ADDRESS; extra 'ray'."
-    ),
-]
 
 
 @bench_app.command("execute")
@@ -736,8 +701,6 @@ def bench_execute(
 
 
 # --- a robot behind a server ----------------------------------------------------------------------
-
-AddressArg = Annotated[str, typer.Argument(help="The robot server, tcp://HOST:PORT.")]
 
 
 @robot_app.command("serve")

@@ -25,6 +25,8 @@ from typing import Annotated, Any, Literal, get_args, get_origin
 
 import typer
 
+from skillpoint.errors import SkillpointError
+
 
 def field_docs(cls: type) -> dict[str, str]:
     """Field name -> its one-paragraph documentation (attribute docstrings, then ``Attributes:``)."""
@@ -221,3 +223,69 @@ def options_from(
         return command
 
     return decorate
+
+
+# --- option aliases the commands share (typer's Annotated options) ----------------------------
+
+OutDir = Annotated[Path, typer.Option("--out", help="Output directory.")]
+
+
+def known_task(name: str | None) -> str | None:
+    """Typer callback: a task variant name, or a usage error listing the valid ones (None passes)."""
+    if name is None:
+        return None
+    from skillpoint.sim.tasks import get_task
+
+    try:
+        get_task(name)
+    except KeyError as exc:
+        raise typer.BadParameter(str(exc.args[0])) from None
+    return name
+
+
+TaskOpt = Annotated[str, typer.Option(help="Task variant (see `skillpoint tasks`).", callback=known_task)]
+
+
+SkillsOpt = Annotated[
+    str, typer.Option(help="scripted | learned:DIR (checkpoints DIR/pick, DIR/insert, DIR/place).")
+]
+SceneSizeOpt = Annotated[int, typer.Option(help="Scene camera size (the VLM images), pixels.")]
+
+
+def _disturb_count(value: int) -> int:
+    """Typer callback: a number of disturbances per episode `DisturbSchedule` can give (0-5)."""
+    from skillpoint.runs import check_disturb
+
+    try:
+        check_disturb(value)
+    except SkillpointError as exc:
+        raise typer.BadParameter(str(exc)) from None
+    return value
+
+
+DisturbOpt = Annotated[
+    int,
+    typer.Option(
+        help="Seeded disturbances between iterations (a seated gear knocked off, a table gear moved): "
+        "how many per episode, 0-5 (at most one before each of iterations 2-6); the loop must notice "
+        "them from the images and redo the work.",
+        callback=_disturb_count,
+    ),
+]
+
+
+WorkersOpt = Annotated[
+    int, typer.Option(help="Episodes run at once in local worker processes (1 torch thread each).")
+]
+
+
+RayOpt = Annotated[
+    str | None,
+    typer.Option(
+        help="Run on Ray: a cluster ADDRESS, auto (a cluster already running), local (a private one here); "
+        "also $RAY_ADDRESS; extra 'ray'."
+    ),
+]
+
+
+AddressArg = Annotated[str, typer.Argument(help="The robot server, tcp://HOST:PORT.")]

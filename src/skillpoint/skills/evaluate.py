@@ -222,7 +222,7 @@ def trials_table(trials: dict[str, SkillTrials], title: str, first_column: str =
     from skillpoint.stats import format_rate
 
     table = Table(title=title)
-    table.add_column(first_column)
+    table.add_column(first_column, overflow="fold")  # a checkpoint path is folded, never cut
     table.add_column("success k/n (%) [Wilson 95%]")
     for label, t in trials.items():
         table.add_row(label, format_rate(t.k, t.n, interval=True))
