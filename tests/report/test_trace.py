@@ -64,7 +64,7 @@ def test_a_half_written_trace_still_renders_as_incomplete(tmp_path):
     )
     (tmp_path / "run.json").write_text(json.dumps({"task": "gear-3", "seed": 0}))
     page = render_report(tmp_path).read_text()
-    assert "incomplete" in page and "<h2>Iteration 1</h2>" in page
+    assert "incomplete" in page and "<h2>Iteration 1 <small>(steps/000/)</small></h2>" in page
 
 
 def _old_run(out):

@@ -151,8 +151,10 @@ def _step_html(step_dir: Path) -> str:
         extra += f"<details><summary>raw model responses</summary><pre>{esc(raw)}</pre></details>"
     if attempts.strip():
         extra += f"<details><summary>rejected attempts</summary><pre>{esc(attempts)}</pre></details>"
+    iteration = int(summary.get("iteration", 0))  # steps/ count from 000, the page from 1
     return (
-        f'<div class="step"><h2>Iteration {int(summary.get("iteration", 0)) + 1}</h2>'
+        f'<div class="step"><h2>Iteration {iteration + 1} '
+        f"<small>(steps/{iteration:03d}/)</small></h2>"
         f'<div class="imgs">{"".join(figs)}</div><table>{table}</table>{extra}</div>'
     )
 
