@@ -16,6 +16,14 @@ def test_tasks_lists_every_variant():
         assert name in result.output
 
 
+def test_tasks_into_a_pipe_prints_every_name_whole_on_its_own_line():
+    result = runner.invoke(app, ["tasks"], env={"COLUMNS": "40"})  # not a terminal, and narrow
+    assert result.exit_code == 0, result.output
+    rows = [line.split("\t") for line in result.output.splitlines()]
+    assert [row[0] for row in rows] == list(TASKS)
+    assert all(len(row) == 5 for row in rows)
+
+
 def test_scenes_render_writes_images_and_points(tmp_path):
     out = tmp_path / "scene"
     args = ["scenes", "render", "--task", "gear-3", "--seed", "0", "--out", str(out)]
