@@ -29,14 +29,18 @@ from typing import Any
 
 from skillpoint.agent import AgentConfig
 from skillpoint.data.collect import CollectConfig, collect
+from skillpoint.errors import PolicyError
 from skillpoint.parallel import Job, run_jobs
 from skillpoint.policy.config import DiffusionPolicyConfig, TrainConfig
 from skillpoint.runs import RunConfig, run_episode
 from skillpoint.stages import StageOptions
 
-SKILL_POLICY = DiffusionPolicyConfig()
+SKILL_POLICY = DiffusionPolicyConfig(d_model=128, feature_input_size=128)
 """The primitives' policy: the default config (three cameras, the default frozen pretrained trunk;
-absolute and skill-relative pose, finger opening and wrench)."""
+absolute and skill-relative pose, finger opening and wrench) with a narrower denoiser (128 wide, not
+256) and the trunk's input at 128 px (an 8x8 feature map, not 12x12 at 192): the sizes that keep
+`make demo` within 10 minutes on a 2-core CPU without AVX-512 (docs/PERFORMANCE.md). The skill success
+rates in docs/SKILLS.md name the sizes they were measured with."""
 
 
 @dataclass(frozen=True)
@@ -47,7 +51,10 @@ class DemoConfig:
         out: where every artefact goes (data/, ckpt/, run*/).
         episodes: demonstrations per primitive.
         train_steps: optimisation steps per primitive.
-        batch_size: samples per optimisation step.
+        batch_size: samples per optimisation step: 48, not Diffusion Policy's 64, which on a 2-core
+            CPU without AVX-512 takes the demo past 10 minutes (10 min 31 s measured, 8 min 32 s with
+            48; with 32, 7 min 52 s, the learned pick failed on a gear seated on a shaft;
+            docs/PERFORMANCE.md).
         image_size: policy camera size (square).
         task: the main task the loop runs.
         seed: the loop's episode seed (a held-out seed, not one the demonstrations used).
@@ -61,12 +68,15 @@ class DemoConfig:
         point_noise: the pointing-error conditions the loop runs under, one episode each (on the
             same seed): the first writes ``run/``, each other one ``run-<condition>/``.
         workers: demonstrations recorded, and episodes run, this many at a time (worker processes).
+        train_workers: primitives trained at once, one process and one torch thread each. On two cores
+            three one-thread trainings make 5.1 steps/s between them, one two-thread training 3.9
+            (the denoiser's small matmuls do not split well over threads).
     """
 
     out: Path = Path("artifacts/demo")
     episodes: int = 10
     train_steps: int = 500
-    batch_size: int = 64
+    batch_size: int = 48
     image_size: int = 96
     task: str = "gear-3"
     seed: int = 100_000
@@ -78,6 +88,7 @@ class DemoConfig:
     policy: DiffusionPolicyConfig = SKILL_POLICY
     point_noise: tuple[str, ...] = ("perfect", "mask+miss=0.1")
     workers: int = 2
+    train_workers: int = 3
 
     @property
     def tasks(self) -> tuple[str, ...]:
@@ -127,6 +138,17 @@ class DemoConfig:
         )
 
 
+def train_skill_job(config: DemoConfig, skill: str) -> dict[str, Any]:
+    """Train one primitive on one torch thread, in whichever process runs it (a `skillpoint.parallel.Job`)."""
+    from skillpoint.policy.train import train_policy
+
+    out = Path(config.out)
+    train = TrainConfig(
+        policy=config.policy, steps=config.train_steps, batch_size=config.batch_size, num_threads=1
+    )
+    return {"checkpoint": str(train_policy(out / "data" / f"{skill}.zarr", out / "ckpt" / skill, train))}
+
+
 def run_demo_episode_job(config: DemoConfig, task: str, point_noise: str) -> dict[str, Any]:
     """One of the demo's loop episodes, in whichever process runs it (a `skillpoint.parallel.Job`)."""
     result = run_episode(config.run_config(task, point_noise), config.run_dir(point_noise, task))
@@ -159,15 +181,13 @@ def run_demo(config: DemoConfig, echo: Callable[[str], None] = print) -> list[di
             workers=config.workers,
         )
         echo(f"collect {skill}: {store.n_episodes} demonstrations in {store.path}")
-    for skill in config.skills:
-        from skillpoint.policy.train import train_policy
-
-        ckpt = train_policy(
-            out / "data" / f"{skill}.zarr",
-            out / "ckpt" / skill,
-            TrainConfig(policy=config.policy, steps=config.train_steps, batch_size=config.batch_size),
-        )
-        echo(f"train {skill}: checkpoint {ckpt}")
+    trainings = [
+        Job("skillpoint.demo:train_skill_job", {"config": config, "skill": s}, (s,)) for s in config.skills
+    ]
+    for job, result in run_jobs(trainings, workers=config.train_workers):
+        if "error" in result:
+            raise PolicyError(f"training the {job.key[0]} policy failed: {result['error']}")
+        echo(f"train {job.key[0]}: checkpoint {result['checkpoint']}")
     episodes = [(task, noise) for task in config.tasks for noise in config.point_noise]
     for task, noise in episodes:
         stages = config.run_config(task, noise).stages
