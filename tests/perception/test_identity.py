@@ -89,6 +89,22 @@ def test_a_point_on_a_part_when_the_named_part_is_not_seen_is_dropped(cell_env):
     assert "medium gear" not in {p.label for p in checked.points if p.image == "current"}
 
 
+def test_a_point_dropped_on_the_current_image_leaves_the_goal_image_to_be_checked(cell_env):
+    """Found by a bench under mask + miss + confusion: a drop on the current image, then the goal
+    image's points checked, raised AttributeError on the dropped slot."""
+    images = cell_env.scene_images()
+    view = view_cell(images.depth, images.camera, cell_env.cell())
+    no_medium = dataclasses.replace(view, sightings=tuple(s for s in view if s.part != "medium gear"))
+    current = _points(cell_env, [("medium gear", "small gear")])
+    current = tuple(p for p in current.points if p.label != "small gear")
+    goal = tuple(dataclasses.replace(p, image="goal") for p in _points(cell_env).points)
+    checked, checks = check_identity(
+        PointingResult(current + goal), {"current": no_medium, "goal": view}, images.camera, cell_env.cell()
+    )
+    assert [(c.image, c.label, c.action) for c in checks] == [("current", "medium gear", "dropped")]
+    assert {p.label for p in checked.points if p.image == "goal"} == {p.label for p in goal}
+
+
 class SwappingPointer:
     """The oracle, with the small and the large gear's current-image points swapped every time."""
 

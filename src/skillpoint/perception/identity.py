@@ -105,7 +105,7 @@ def check_identity(
     missing = list(pointing.missing)
     checks: list[IdentityCheck] = []
     for image, view in views.items():
-        mine = [i for i, p in enumerate(points) if p.image == image]
+        mine = [i for i, p in enumerate(points) if p is not None and p.image == image]  # not dropped
         max_px = cfg.snap_px * camera.width / 512
         parts = [i for i in mine if points[i].label in cell.parts]
         places = [i for i in mine if points[i].label in cell.shafts or points[i].label in cell.spots]
