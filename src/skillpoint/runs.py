@@ -23,8 +23,7 @@ from skillpoint.remote.link import RobotLink
 from skillpoint.report.trace import RUN_FILES, TraceWriter, held_run
 from skillpoint.robot import Robot, WithCell
 from skillpoint.skills import load_skills, skills_image_size
-from skillpoint.skills.observed import ObservedJudge
-from skillpoint.stages import StageOptions, build_stages
+from skillpoint.stages import StageOptions, build_agent
 from skillpoint.types import EpisodeResult
 
 if TYPE_CHECKING:
@@ -193,23 +192,16 @@ def sim_agent(
     from skillpoint.skills.outcome import SimJudge
 
     truth = SimTruth(env)
-    robot = robot or env
-    cell = robot.cell()
-    stages = build_stages(options, truth, depth_window_px=config.depth_window_px, seed=seed, cell=cell)
-    sim = SimJudge(truth)
-    judge = sim if options.judge == "sim" else ObservedJudge(cell)
-    return AssemblyAgent(
-        robot,
-        stages.pointer,
-        stages.reasoner,
+    return build_agent(
+        robot or env,
+        options,
         skills,
         config,
-        locate=stages.locate,
+        truth=truth,
+        sim_judge=SimJudge(truth),
         recorder=recorder,
-        judge=judge,
-        witnesses=(sim,),
-        scorer=sim,
         events=events,
+        seed=seed,
     )
 
 

@@ -26,6 +26,7 @@ from typing import Any, Literal, Protocol
 
 import numpy as np
 
+from skillpoint.agent import AgentConfig, AssemblyAgent, Judge, Recorder
 from skillpoint.cell import Cell
 from skillpoint.errors import ConfigError
 from skillpoint.perception.learned_pointer import LABEL as LEARNED_LABEL
@@ -41,6 +42,8 @@ from skillpoint.reasoning import Reasoner
 from skillpoint.reasoning.openai_reasoner import OpenAIReasoner, OpenAIReasonerConfig
 from skillpoint.reasoning.oracle import LabelAnswer, OracleReasoner
 from skillpoint.reasoning.rule import RuleReasoner
+from skillpoint.robot import Robot
+from skillpoint.skills.observed import ObservedJudge
 from skillpoint.types import DecisionContext, MarkedScene, Marker
 from skillpoint.vlm import CACHE_MODES, CacheMode, VLMClient, VLMConfig
 from skillpoint.vlm.profiles import REASONING_EFFORTS, ReasoningEffort
@@ -450,6 +453,46 @@ def build_stages(
     return Stages(pointer, reasoner, locate)
 
 
+def build_agent(
+    robot: Robot,
+    options: StageOptions,
+    skills: dict[str, Any],
+    config: AgentConfig,
+    *,
+    truth: GroundTruth | None = None,
+    sim_judge: Judge | None = None,
+    recorder: Recorder | None = None,
+    events: Callable[[int], str | None] | None = None,
+    seed: int = 0,
+) -> AssemblyAgent:
+    """The loop on ``robot`` with the stages ``options`` names (in process or on a served robot).
+
+    The decision judge is the `ObservedJudge` of the robot's cell, or, as a labelled baseline
+    (``options.judge == "sim"``), ``sim_judge``. ``sim_judge`` (the simulator's, where there is one)
+    also witnesses every skill and scores the episode; without it the observed judge scores.
+
+    Raises:
+        ConfigError: the sim judge is asked for where there is no simulator.
+    """
+    cell = robot.cell()
+    stages = build_stages(options, truth, depth_window_px=config.depth_window_px, seed=seed, cell=cell)
+    if sim_judge is None and options.judge == "sim":
+        raise ConfigError("the sim judge reads the simulator's truth: it needs a privileged channel")
+    return AssemblyAgent(
+        robot,
+        stages.pointer,
+        stages.reasoner,
+        skills,
+        config,
+        locate=stages.locate,
+        recorder=recorder,
+        judge=sim_judge if options.judge == "sim" else ObservedJudge(cell),
+        witnesses=(sim_judge,) if sim_judge is not None else (),
+        scorer=sim_judge,
+        events=events,
+    )
+
+
 __all__ = [
     "JUDGES",
     "LEARNED_LABEL",
@@ -462,6 +505,7 @@ __all__ = [
     "StageContext",
     "StageOptions",
     "Stages",
+    "build_agent",
     "build_stages",
     "split_pointer",
 ]

@@ -34,8 +34,7 @@ from skillpoint.remote.privileged import (
 from skillpoint.robot import Robot
 from skillpoint.skills import SKILL_SPECS, load_skills, parse_skills_spec
 from skillpoint.skills.base import Skill
-from skillpoint.skills.observed import ObservedJudge
-from skillpoint.stages import StageOptions, build_stages
+from skillpoint.stages import StageOptions, build_agent
 from skillpoint.types import EpisodeResult, StepRecord
 
 
@@ -169,37 +168,17 @@ def remote_agent(
     (server side), as in process; without one the observed judge decides and scores. ``robot``: what
     the loop sees of the served robot (e.g. with a cell file and photos); default the robot itself.
     """
-    robot, truth = robot or session.robot, session.truth
-    cell = robot.cell()
-    stages = build_stages(options, truth, depth_window_px=config.depth_window_px, seed=seed, cell=cell)
-    observed = ObservedJudge(cell)
-    if truth is None:
-        if options.judge == "sim":
-            raise ConfigError("the sim judge reads the simulator's truth: it needs a privileged channel")
-        return AssemblyAgent(
-            robot,
-            stages.pointer,
-            stages.reasoner,
-            skills,
-            config,
-            locate=stages.locate,
-            recorder=recorder,
-            judge=observed,
-            events=events,
-        )
-    sim = PrivilegedSimJudge(truth)
-    return AssemblyAgent(
-        robot,
-        stages.pointer,
-        stages.reasoner,
+    truth = session.truth
+    return build_agent(
+        robot or session.robot,
+        options,
         skills,
         config,
-        locate=stages.locate,
+        truth=truth,
+        sim_judge=PrivilegedSimJudge(truth) if truth is not None else None,
         recorder=recorder,
-        judge=sim if options.judge == "sim" else observed,
-        witnesses=(sim,),
-        scorer=sim,
         events=events,
+        seed=seed,
     )
 
 
