@@ -22,6 +22,7 @@ LAYERS: list[tuple[str, ...]] = [
         "cell",
         "photos",
         "robot",
+        "checkpoint_files",
         "control",
     ),
     # one model client; running seeded jobs in worker processes or on Ray

@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -47,6 +46,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from skillpoint.checkpoint_files import CONFIG_NAME, WEIGHTS_NAME, write_checkpoint_files
 from skillpoint.errors import CheckpointError, ConfigError
 from skillpoint.perception.pointing import ImagePoints, point_images
 from skillpoint.types import IMAGE_NAMES, ImageName, ModelCall, PointingResult, SceneImages
@@ -57,8 +57,6 @@ if TYPE_CHECKING:
 
 CHECKPOINT_FORMAT = "skillpoint.learned_pointer"
 CHECKPOINT_VERSION = 1
-CONFIG_NAME = "config.json"
-WEIGHTS_NAME = "model.safetensors"
 METRICS_NAME = "metrics.jsonl"
 BACKEND = "learned"
 LABEL = "learned pointer (closed vocabulary)"
@@ -374,10 +372,6 @@ def save_learned_pointer(
     Returns:
         The directory.
     """
-    from safetensors.torch import save_file
-
-    root = Path(directory)
-    root.mkdir(parents=True, exist_ok=True)
     tensors = {k: v.detach().cpu().contiguous() for k, v in head.state_dict().items()}
     meta = {
         "format": CHECKPOINT_FORMAT,
@@ -386,12 +380,7 @@ def save_learned_pointer(
         "trunk": dict(trunk_identity),
         "extra": dict(extra or {}),
     }
-    tmp_weights, tmp_config = root / f".{WEIGHTS_NAME}.tmp", root / f".{CONFIG_NAME}.tmp"
-    save_file(tensors, str(tmp_weights), metadata={"format": CHECKPOINT_FORMAT})
-    tmp_config.write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
-    os.replace(tmp_weights, root / WEIGHTS_NAME)
-    os.replace(tmp_config, root / CONFIG_NAME)
-    return root
+    return write_checkpoint_files(directory, tensors, meta, CHECKPOINT_FORMAT)
 
 
 def read_learned_pointer_config(directory: str | Path) -> dict[str, Any]:

@@ -15,23 +15,21 @@ half-written checkpoint under the real names.
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import torch
 from safetensors import SafetensorError
-from safetensors.torch import load_file, save_file
+from safetensors.torch import load_file
 
+from skillpoint.checkpoint_files import CONFIG_NAME, WEIGHTS_NAME, write_checkpoint_files
 from skillpoint.errors import CheckpointError, MissingExtraError, SkillpointError
 from skillpoint.policy.config import DiffusionPolicyConfig
 from skillpoint.policy.diffusion import DiffusionPolicy
 
 CHECKPOINT_FORMAT = "skillpoint.diffusion_policy"
 CHECKPOINT_VERSION = 1
-WEIGHTS_NAME = "model.safetensors"
-CONFIG_NAME = "config.json"
 
 
 def save_policy(
@@ -47,8 +45,6 @@ def save_policy(
     Returns:
         The directory.
     """
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
     tensors = {k: v.detach().cpu().contiguous() for k, v in policy.checkpoint_state_dict().items()}
     meta = {
         "format": CHECKPOINT_FORMAT,
@@ -59,12 +55,7 @@ def save_policy(
         "trunk": policy.trunk_identity,
         "extra": dict(extra or {}),
     }
-    tmp_weights, tmp_config = directory / f".{WEIGHTS_NAME}.tmp", directory / f".{CONFIG_NAME}.tmp"
-    save_file(tensors, str(tmp_weights), metadata={"format": CHECKPOINT_FORMAT})
-    tmp_config.write_text(json.dumps(meta, indent=2, default=_json_default) + "\n")
-    os.replace(tmp_weights, directory / WEIGHTS_NAME)
-    os.replace(tmp_config, directory / CONFIG_NAME)
-    return directory
+    return write_checkpoint_files(directory, tensors, meta, CHECKPOINT_FORMAT, json_default=_json_default)
 
 
 def _json_default(value: Any) -> Any:
