@@ -195,13 +195,17 @@ class StageOptions:
         """Whether a baseline (no model) produced the decisions: an oracle or rule stage, the sim judge."""
         return self.pointer == "oracle" or self.reasoner in ("rule", "oracle") or self.judge == "sim"
 
+    def noise_label(self) -> str:
+        """The pointing-error condition as tables name it, for this Stage 1 (`PointNoise.label`)."""
+        return self.noise.label(true_points=self.pointer == "oracle")
+
     def label(self) -> str:
         """The stages as tables name them, e.g. ``oracle pointer (gauss 8 px, segment locate) + rule ...``."""
         pointer = self.pointer if self.pointer != "openai" else f"openai:{self.pointer_model or self.model}"
         stage1 = LEARNED_LABEL if self.pointer == "learned" else f"{pointer} pointer"
         reasoner = self.reasoner if not self.uses_model else f"openai:{self.model}"
         return (
-            f"{stage1} ({self.noise.label()}, {LOCATE_LABELS[self.locate]}) + {reasoner} reasoner, "
+            f"{stage1} ({self.noise_label()}, {LOCATE_LABELS[self.locate]}) + {reasoner} reasoner, "
             f"{JUDGE_LABELS[self.judge]}"
         )
 
@@ -251,7 +255,7 @@ class StageOptions:
             "reasoning_effort": self.reasoning_effort if self.uses_model else None,
             "max_output_tokens": self.max_output_tokens,
             "point_noise": self.point_noise,
-            "point_noise_label": self.noise.label(),
+            "point_noise_label": self.noise_label(),
             "locate": self.locate,
             "judge": self.judge,
         }

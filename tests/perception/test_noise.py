@@ -43,6 +43,10 @@ def test_parse_label_and_spec_round_trip():
     assert noise.label() == "gauss 16 px + miss 10% + confusion 5%"
     assert PointNoise.parse(noise.spec()) == noise
     assert PointNoise.parse("mask").label() == "mask" and PointNoise.parse("0").label() == "perfect points"
+    # another pointer's points are its own, never "perfect" or "true"
+    assert PointNoise.parse("0").label(true_points=False) == "no added error"
+    assert PointNoise.parse("0+confusion=0.1").label(true_points=False) == "own points + confusion 10%"
+    assert PointNoise.parse("8").label(true_points=False) == "gauss 8 px"
     for bad in ("gauss", "mask+drop=0.1", "8+miss=2", "-3", ""):
         with pytest.raises(ConfigError):
             PointNoise.parse(bad)

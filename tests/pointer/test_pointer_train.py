@@ -93,7 +93,10 @@ def test_row_labels_name_the_learned_pointer_as_closed_vocabulary(tiny_pointer):
     out, _ = tiny_pointer
     options = StageOptions(pointer=f"learned:{out}")
     assert options.pointer == "learned" and options.pointer_model == str(out)
-    assert options.label().startswith(f"{LABEL} (perfect points, segment locate)")
+    # its points are its own: "perfect points" is the oracle's alone
+    assert options.label().startswith(f"{LABEL} (no added error, segment locate)")
+    confused = StageOptions(pointer=f"learned:{out}", point_noise="perfect+confusion=0.1")
+    assert confused.settings()["point_noise_label"] == "own points + confusion 10%"
     assert options.settings()["pointer_model"] == str(out)
 
 

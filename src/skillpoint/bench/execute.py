@@ -74,7 +74,7 @@ class RowSpec:
             "pointer": o.pointer,
             "pointer_model": o.settings()["pointer_model"],
             "point_noise": o.point_noise,
-            "point_noise_label": o.noise.label(),
+            "point_noise_label": o.noise_label(),
             "locate": o.locate,
             "locate_label": LOCATE_LABELS[o.locate],
             "judge": o.judge,
@@ -157,7 +157,7 @@ class ExecuteConfig:
             for noise in self.noises:
                 stages = replace(o, point_noise=noise)
                 stage1 = LEARNED_LABEL if o.pointer == "learned" else f"{o.pointer} pointer"
-                where = f"{stage1}, {stages.noise.label()}, {LOCATE_LABELS[o.locate]}"
+                where = f"{stage1}, {stages.noise_label()}, {LOCATE_LABELS[o.locate]}"
                 where += f", {JUDGE_LABELS[o.judge]}"
                 if self.disturb:
                     where += f", {self.disturb} disturbance" + ("s" if self.disturb > 1 else "")

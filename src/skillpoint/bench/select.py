@@ -142,7 +142,7 @@ class Column:
         E.g. ``oracle+rule (gauss 8 px) [baseline]``: the id alone does not say the condition, and two
         benches of one column under two conditions must not print the same table.
         """
-        head = f"{self.id} ({self.options.noise.label()})"
+        head = f"{self.id} ({self.options.noise_label()})"
         return f"{head} [baseline]" if self.baseline else head
 
     def to_json(self) -> dict[str, Any]:

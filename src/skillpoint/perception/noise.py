@@ -122,13 +122,21 @@ class PointNoise:
             kwargs[f"{match.group(1)}_rate"] = float(match.group(2))
         return cls(**kwargs)
 
-    def label(self) -> str:
-        """How tables and traces name the condition, e.g. ``gauss 8 px``, ``mask + miss 10%``."""
-        head = {"off": "perfect points", "gaussian": f"gauss {self.std_px:g} px", "mask": "mask"}[self.mode]
+    def label(self, true_points: bool = True) -> str:
+        """How tables and traces name the condition, e.g. ``gauss 8 px``, ``mask + miss 10%``.
+
+        Args:
+            true_points: whether the pointer underneath gives the true pixels (the ``oracle``). With
+                no Gaussian or mask error, the oracle's points are ``perfect points`` (``true points``
+                under miss or confusion); any other pointer's are its own, with ``no added error``
+                (``own points`` under miss or confusion): a learned or VLM pointer is not perfect.
+        """
+        off = "perfect points" if true_points else "no added error"
+        head = {"off": off, "gaussian": f"gauss {self.std_px:g} px", "mask": "mask"}[self.mode]
         extra = [f"miss {self.miss_rate:.0%}"] if self.miss_rate else []
         extra += [f"confusion {self.confusion_rate:.0%}"] if self.confusion_rate else []
         if extra and self.mode == "off":
-            head = "true points"
+            head = "true points" if true_points else "own points"
         return " + ".join([head, *extra])
 
     def spec(self) -> str:
