@@ -123,3 +123,32 @@ def test_current_images_are_taken_along_the_experts_run_at_seeded_steps():
     steps = capture_steps("gear-3", 5, currents=4, expert_steps=90)
     assert steps[0] == 0 and len(set(steps)) == 4 and all(8 <= s <= 90 for s in steps[1:])
     assert steps == capture_steps("gear-3", 5, currents=4, expert_steps=90)
+
+
+def test_cached_heatmaps_of_repeated_images_are_the_ones_computed_afresh(tiny_pointer, held_out):
+    out, _ = tiny_pointer
+    scene = held_out[0]
+    first, second = list(scene.image_sets())
+    pointer = build_stages(StageOptions(pointer=f"learned:{out}")).pointer
+    fresh = build_stages(StageOptions(pointer=f"learned:{out}")).pointer
+    pointer.point(first, scene.objects, scene.locations)  # caches the object and goal images
+    computed = []
+    pointer._run = lambda images: computed.append(len(images)) or type(pointer)._run(pointer, images)
+    cached = pointer.point(second, scene.objects, scene.locations)
+    assert computed == [1]  # the second set ran the trunk on its current image alone
+    again = fresh.point(second, scene.objects, scene.locations)
+    assert [(p.image, p.label, p.u, p.v) for p in cached.points] == [
+        (p.image, p.label, p.u, p.v) for p in again.points
+    ]
+    assert cached.missing == again.missing
+
+
+def test_scenes_rendered_by_two_workers_are_the_scenes_rendered_here_in_the_same_order():
+    config = SceneSet(tasks=("gear-3", "gear-3-stacked"), scenes=3, image_size=64, currents=2)
+    here = list(render_scenes(config))
+    there = list(render_scenes(config, workers=2))
+    assert [(s.task, s.seed) for s in there] == [(s.task, s.seed) for s in here]
+    assert [(s.task, s.seed) for s in here] == [(t, seed) for t in config.tasks for seed in range(3)]
+    for a, b in zip(here, there, strict=True):
+        for x, y in zip(a.images(), b.images(), strict=True):
+            assert np.array_equal(x.image, y.image) and x.points == y.points and x.step == y.step

@@ -35,10 +35,12 @@ one is refused) and ``metrics.jsonl``. torch is imported only when a pointer is 
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import threading
 import time
+from collections import OrderedDict
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -273,6 +275,18 @@ class Heatmaps:
     confidence: np.ndarray
 
 
+CACHE_SIZE = 8
+"""Images whose heatmaps a `LearnedPointer` keeps (`LearnedPointer.heatmaps`)."""
+
+
+def _image_key(image: np.ndarray) -> bytes:
+    """A digest of an image's shape, dtype and pixels."""
+    digest = hashlib.blake2b(digest_size=16)
+    digest.update(f"{image.shape}{image.dtype}".encode())
+    digest.update(np.ascontiguousarray(image).data)
+    return digest.digest()
+
+
 class LearnedPointer:
     """Stage 1 from pixels: the trained heatmap head on frozen patch features (module docstring).
 
@@ -293,6 +307,8 @@ class LearnedPointer:
         self.head = head.eval()
         self.source = source or "learned"
         self._index = {n: i for i, n in enumerate(config.names)}
+        self._cache: OrderedDict[bytes, Heatmaps] = OrderedDict()
+        self._cache_lock = threading.Lock()
 
     def with_threshold(self, threshold: float) -> LearnedPointer:
         """The same network with another missing threshold."""
@@ -300,15 +316,47 @@ class LearnedPointer:
         return LearnedPointer(config, self.features, self.head, self.source)
 
     def heatmaps(self, images: Sequence[np.ndarray]) -> list[Heatmaps]:
-        """The heatmaps of every name on each image, the images run as one batch."""
+        """The heatmaps of every name on each image; only the images not seen lately are run.
+
+        The object and goal images of a task are the same at every iteration of the loop, so the
+        last `CACHE_SIZE` images' heatmaps are kept, keyed by a digest of their pixels (shape and
+        bytes): an iteration then runs the trunk on its current image alone. The answer is the same
+        with or without the cache (a test checks it).
+        """
+        keys = [_image_key(image) for image in images]
+        with self._cache_lock:
+            out: list[Heatmaps | None] = [self._cache.get(k) for k in keys]
+        todo = [i for i, maps in enumerate(out) if maps is None]
+        if todo:
+            for i, maps in zip(todo, self._run([images[i] for i in todo]), strict=True):
+                out[i] = maps
+            with self._cache_lock:
+                for i in todo:
+                    self._cache[keys[i]] = out[i]
+                    self._cache.move_to_end(keys[i])
+                while len(self._cache) > CACHE_SIZE:
+                    self._cache.popitem(last=False)
+        return [maps for maps in out if maps is not None]
+
+    def _run(self, images: Sequence[np.ndarray]) -> list[Heatmaps]:
+        """The network on each image alone.
+
+        One at a time, not as a batch: a CPU convolution sums in another order for another batch
+        size, so batching would make an image's points depend on which images came with it (and
+        a cached image's on whether it was cached). Measured on the 2-core CPU (1 thread, busy):
+        three images one at a time 305 ms, as one batch 337 ms.
+        """
         import torch
 
-        pixels = self.features.resize(images)  # (N, 3, S, S)
-        with torch.no_grad():
-            logits = self.head(fuse(*self.features(pixels)))  # (N, K, h, w)
-            log_probs = logits.flatten(2).log_softmax(-1).view_as(logits)
-            confidence = torch.sigmoid(presence_logit(logits))  # (N, K)
-        return [Heatmaps(lp.numpy(), c.numpy()) for lp, c in zip(log_probs, confidence, strict=True)]
+        out = []
+        for image in images:
+            pixels = self.features.resize([image])  # (1, 3, S, S)
+            with torch.no_grad():
+                logits = self.head(fuse(*self.features(pixels)))[0]  # (K, h, w)
+                log_probs = logits.flatten(1).log_softmax(-1).view_as(logits)
+                confidence = torch.sigmoid(presence_logit(logits[None]))[0]  # (K,)
+            out.append(Heatmaps(log_probs.numpy(), confidence.numpy()))
+        return out
 
     def find(self, image: np.ndarray, names: Sequence[str], maps: Heatmaps) -> tuple[ImagePoints, str]:
         """The pixels found for ``names`` on one image, and the JSON record of why each is or is not."""

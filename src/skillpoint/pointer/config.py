@@ -64,6 +64,10 @@ class SceneSet:
                 f"expert_steps {self.expert_steps} leaves too few steps for {self.currents} current images"
             )
 
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready (`skillpoint.pointer.scenes.render_scenes_job` takes it)."""
+        return {**asdict(self), "tasks": list(self.tasks)}
+
 
 @dataclass(frozen=True)
 class PointerTrainConfig:
@@ -91,6 +95,7 @@ class PointerTrainConfig:
         log_every: steps between ``metrics.jsonl`` lines.
         num_threads: torch CPU threads (0: torch's default, one per core; 1 is faster on a CPU
             other jobs keep busy).
+        workers: processes rendering the scenes at once (the same scenes for any count).
     """
 
     tasks: tuple[str, ...] = DEFAULT_TASKS
@@ -113,10 +118,11 @@ class PointerTrainConfig:
     seed: int = 0
     log_every: int = 100
     num_threads: int = 0
+    workers: int = 1
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "tasks", tuple(self.tasks))
-        for name in ("steps", "batch_size", "log_every"):
+        for name in ("steps", "batch_size", "log_every", "workers"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1, got {getattr(self, name)}")
         for name in ("lr", "sigma_cells"):
@@ -167,6 +173,7 @@ class PointerEvalConfig:
             ``mask+miss=0.1``); empty: none.
         threshold: the learned pointers' missing threshold (None: each checkpoint's).
         num_threads: torch CPU threads (0: torch's default).
+        workers: processes rendering the scenes at once (the same scenes for any count).
     """
 
     tasks: tuple[str, ...] = DEFAULT_TASKS
@@ -177,6 +184,7 @@ class PointerEvalConfig:
     oracle_noise: tuple[str, ...] = ("8", "mask+miss=0.1")
     threshold: float | None = None
     num_threads: int = 0
+    workers: int = 1
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "tasks", tuple(self.tasks))
@@ -185,6 +193,8 @@ class PointerEvalConfig:
             raise ConfigError(f"threshold must be in (0, 1), got {self.threshold}")
         if self.num_threads < 0:
             raise ConfigError(f"num_threads must be >= 0 (0: torch's default), got {self.num_threads}")
+        if self.workers < 1:
+            raise ConfigError(f"workers must be >= 1, got {self.workers}")
         self.scene_set()
 
     def scene_set(self) -> SceneSet:

@@ -122,6 +122,7 @@ class RowResult:
 
     label: str
     latency_s: list[float] = field(default_factory=list)
+    first_set: list[bool] = field(default_factory=list)
     by_image: dict[str, Tally] = field(default_factory=lambda: defaultdict(Tally))
     by_variant: dict[tuple[str, str], Tally] = field(default_factory=lambda: defaultdict(Tally))
     by_thing: dict[tuple[str, str], Tally] = field(default_factory=lambda: defaultdict(Tally))
@@ -136,12 +137,19 @@ class RowResult:
     def to_json(self) -> dict[str, Any]:
         """Every summary, JSON-ready."""
         latency = np.asarray(self.latency_s) * 1000
+        first = np.asarray(self.first_set, dtype=bool)
+
+        def median(x: np.ndarray) -> float | None:
+            return float(np.median(x)) if x.size else None
+
         return {
             "label": self.label,
             "image_sets": len(self.latency_s),
             "latency_ms": {
-                "median": float(np.median(latency)) if latency.size else None,
+                "median": median(latency),
                 "p90": float(np.percentile(latency, 90)) if latency.size else None,
+                "first_set_median": median(latency[first]) if first.size == latency.size else None,
+                "later_sets_median": median(latency[~first]) if first.size == latency.size else None,
             },
             "images": {k: self.by_image[k].summary() for k in IMAGE_NAMES if k in self.by_image},
             "variants": {f"{k}/{t}": v.summary() for (k, t), v in sorted(self.by_variant.items())},
@@ -154,7 +162,9 @@ def evaluate(scenes: Iterable[LabelledScene], rows: Mapping[str, PointerFactory]
 
     Scenes are consumed one at a time (all rows see a scene, then it is dropped), so a long
     evaluation holds one scene's images. Each row's `RowResult.latency_s` holds the wall time of
-    every `Pointer.point` call (one image set each).
+    every `Pointer.point` call (one image set each); `RowResult.first_set` says which were a
+    scene's first set (the later ones repeat its object and goal images, as loop iterations do,
+    and a learned pointer's cache answers those two).
     """
     results = {label: RowResult(label) for label in rows}
     for scene in scenes:
@@ -165,6 +175,7 @@ def evaluate(scenes: Iterable[LabelledScene], rows: Mapping[str, PointerFactory]
                 start = time.perf_counter()
                 found = pointer.point(images, scene.objects, scene.locations)
                 results[label].latency_s.append(time.perf_counter() - start)
+                results[label].first_set.append(i == 0)
                 by_image: dict[str, dict[str, tuple[float, float]]] = defaultdict(dict)
                 for p in found.points:
                     by_image[p.image][p.label] = (p.u, p.v)
@@ -254,10 +265,16 @@ class EvalReport:
         for row in self.rows:
             summary = row.to_json()["latency_ms"]
             if summary["median"] is not None:
-                out.append(
+                line = (
                     f"{row.label}: {summary['median']:.0f} ms per image set (median; p90 "
                     f"{summary['p90']:.0f} ms) over {len(row.latency_s)} sets"
                 )
+                if summary["later_sets_median"] is not None:
+                    line += (
+                        f"; a scene's first set {summary['first_set_median']:.0f} ms, later sets "
+                        f"(its object and goal images again) {summary['later_sets_median']:.0f} ms"
+                    )
+                out.append(line)
         out.append(
             f"load average {self.load_average[0]:.2f} before, {self.load_average[1]:.2f} after; "
             f"{self.wall_s:.0f} s in all"
@@ -294,7 +311,7 @@ def evaluate_pointers(
     start = time.perf_counter()
 
     def scenes() -> Iterable[LabelledScene]:
-        for i, scene in enumerate(render_scenes(config.scene_set()), 1):
+        for i, scene in enumerate(render_scenes(config.scene_set(), workers=config.workers), 1):
             yield scene
             if progress is not None:
                 progress(f"scene {i}: {scene.task} seed {scene.seed}")

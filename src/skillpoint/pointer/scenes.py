@@ -153,13 +153,61 @@ def _scene(env: GearAssemblyEnv, task: str, seed: int, config: SceneSet) -> Labe
     return LabelledScene(task, seed, objects, locations, obj, goal, tuple(currents))
 
 
-def render_scenes(config: SceneSet) -> Iterator[LabelledScene]:
-    """Render the labelled scenes of ``config``, task by task, seed by seed (one env per task)."""
-    for task in config.tasks:
-        size = (config.image_size, config.image_size)
-        env = GearAssemblyEnv(EnvConfig(task=task, scene_size=size, render_policy_cameras=False))
-        try:
-            for i in range(config.scenes):
-                yield _scene(env, task, config.first_seed + i, config)
-        finally:
-            env.close()
+def _render_task(config: SceneSet, task: str, seeds: range) -> Iterator[LabelledScene]:
+    size = (config.image_size, config.image_size)
+    env = GearAssemblyEnv(EnvConfig(task=task, scene_size=size, render_policy_cameras=False))
+    try:
+        for seed in seeds:
+            yield _scene(env, task, seed, config)
+    finally:
+        env.close()
+
+
+def render_scenes_job(config: dict, task: str, first: int, count: int) -> dict:
+    """One worker's share of `render_scenes`: ``count`` scenes of ``task`` from seed ``first``."""
+    scene_set = SceneSet(**{**config, "tasks": tuple(config["tasks"])})
+    return {"scenes": list(_render_task(scene_set, task, range(first, first + count)))}
+
+
+def render_scenes(config: SceneSet, workers: int = 1) -> Iterator[LabelledScene]:
+    """Render the labelled scenes of ``config``, task by task, seed by seed.
+
+    Args:
+        config: which scenes.
+        workers: local processes rendering at once (`skillpoint.parallel`, one env each); every
+            scene depends on its task and seed alone, so the scenes and their order are the same
+            for any count. With 1, one env per task renders in this process and scenes are yielded
+            as they come; with more, each task's seeds are cut into ``workers`` chunks and the
+            scenes are yielded in order once their chunk is done.
+
+    Raises:
+        SimulationError: a worker's chunk failed (its error).
+    """
+    if workers <= 1:
+        for task in config.tasks:
+            yield from _render_task(config, task, range(config.first_seed, config.first_seed + config.scenes))
+        return
+    from skillpoint.parallel import Job, run_jobs
+
+    per = -(-config.scenes // workers)  # ceil: each task's seeds in at most ``workers`` chunks
+    jobs = [
+        Job(
+            "skillpoint.pointer.scenes:render_scenes_job",
+            {"config": config.to_dict(), "task": task, "first": first, "count": min(per, end - first)},
+            key=(t, first),
+        )
+        for t, task in enumerate(config.tasks)
+        for end in [config.first_seed + config.scenes]
+        for first in range(config.first_seed, end, per)
+    ]
+    done: dict[tuple, list[LabelledScene]] = {}
+    order = iter(sorted(job.key for job in jobs))
+    wanted = next(order, None)
+    for job, result in run_jobs(jobs, workers=workers):
+        if "error" in result:
+            where = f"{job.args['task']} from seed {job.args['first']}"
+            raise SimulationError(f"rendering {where}: {result['error']}")
+        done[job.key] = result["scenes"]
+        while wanted is not None and wanted in done:
+            yield from done.pop(wanted)
+            wanted = next(order, None)

@@ -341,7 +341,7 @@ def train_pointer(
     """
     say = progress or (lambda line: log.info("%s", line))
     start = time.perf_counter()
-    scenes = list(render_scenes(config.scene_set()))
+    scenes = list(render_scenes(config.scene_set(), workers=config.workers))
     render_s = time.perf_counter() - start
     say(f"rendered {len(scenes)} scenes in {render_s:.0f} s")
     return train_on_scenes(config, scenes, out, progress=say, render_s=render_s)
