@@ -35,8 +35,10 @@ class SceneSet:
         image_size: side of the rendered images, px (the benches render 256, ``run`` 512).
         currents: current images per scene: the reset state and ``currents - 1`` states along the
             expert's run.
-        expert_steps: the latest control step a current image is taken at (the expert's first pick
-            and carry take about 60-90 steps, the first insert ends at about 120).
+        expert_steps: the latest control step a current image is taken at. The expert's whole run
+            takes about 210 steps (gear-3-misplaced), 235 (gear-3) and 340 (gear-3-stacked, seed 0;
+            the first pick and carry about 60-90, the first insert ends at about 120); a draw past
+            the end of a run takes its final state.
     """
 
     tasks: tuple[str, ...] = DEFAULT_TASKS
@@ -44,7 +46,7 @@ class SceneSet:
     first_seed: int = 0
     image_size: int = 256
     currents: int = 4
-    expert_steps: int = 120
+    expert_steps: int = 340
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "tasks", tuple(self.tasks))

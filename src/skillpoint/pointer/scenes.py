@@ -4,11 +4,13 @@ One *scene* is one episode seed of one task variant. Its layout (part poses, goa
 and light jitter, table spots) comes from the seed, as in every other bench. A scene gives:
 
 - its **object** and **goal** images (one each: they depend on the layout only);
-- ``currents`` **current** images: the state at reset, then states along the scripted expert's run
-  of the task (``ScriptedExpert.task``: re-planned pick, place and insert), at control steps drawn
-  from the seed in ``[MIN_EXPERT_STEP, expert_steps]``. The first skills of a run move the gripper
-  over the table, grasp a part and carry it, so these images show the gripper out of its parking
-  pose and parts held (`LabelledImage.held` says which).
+- up to ``currents`` **current** images: the state at reset, then states along the scripted
+  expert's run of the whole task (``ScriptedExpert.task``: re-planned pick, place and insert), at
+  control steps drawn from the seed in ``[MIN_EXPERT_STEP, expert_steps]``. The run moves the
+  gripper over the table, grasps parts and carries them, seats them one by one (the spacer ring
+  under its gear), so these images show the gripper out of its parking pose, parts held, parts
+  seated, and the assembled cell. Draws past the end of a shorter run give its final (assembled)
+  state once, so a scene may have fewer current images.
 
 Each image carries its labels: the ground-truth pixel of every name asked on it
 (`skillpoint.sim.views.ground_truth_points`; a part hidden under another has none) and the visible
@@ -150,6 +152,9 @@ def _scene(env: GearAssemblyEnv, task: str, seed: int, config: SceneSet) -> Labe
             drive(env, ScriptedExpert(env).task(), on_step=on_step, max_steps=max(wanted))
         except SimulationError as exc:  # keep what was taken; the seed's layout is still labelled
             log.warning("%s seed %d: the expert's run stopped at step %d (%s)", task, seed, taken[0], exc)
+        else:
+            if taken[0] < max(wanted):  # the expert finished first: the assembled state, once
+                currents.append(_label(env, seed, "current", taken[0], names("current")))
     return LabelledScene(task, seed, objects, locations, obj, goal, tuple(currents))
 
 
