@@ -125,6 +125,29 @@ def test_current_images_are_taken_along_the_experts_run_at_seeded_steps():
     assert steps == capture_steps("gear-3", 5, currents=4, expert_steps=90)
 
 
+def test_a_draw_past_the_end_of_a_short_run_takes_its_final_assembled_state_once():
+    from skillpoint.control import drive
+    from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
+    from skillpoint.sim.expert import ScriptedExpert
+    from skillpoint.sim.oracle import SimTruth
+
+    env = GearAssemblyEnv(EnvConfig(task="gear-1", scene_size=(64, 64), render_policy_cameras=False))
+    try:
+        env.reset(seed=0)
+        length = drive(env, ScriptedExpert(env).task(), max_steps=2000)  # gear-1: one pick, one insert
+        assembled = SimTruth(env).task_status()[0]
+    finally:
+        env.close()
+    assert assembled and length < 300
+    config = SceneSet(tasks=("gear-1",), scenes=1, image_size=64, currents=4, expert_steps=1000)
+    drawn = capture_steps("gear-1", 0, currents=4, expert_steps=1000)
+    (scene,) = render_scenes(config)
+    steps = [c.step for c in scene.currents]
+    assert max(drawn) > length  # the seed's draws overrun the run (1000 steps drawn from, ~100 run)
+    assert steps == [s for s in drawn if s <= length] + [length]
+    assert len(steps) < 4 and scene.currents[-1].held is None  # the draws past the end gave one image
+
+
 def test_cached_heatmaps_of_repeated_images_are_the_ones_computed_afresh(tiny_pointer, held_out):
     out, _ = tiny_pointer
     scene = held_out[0]
