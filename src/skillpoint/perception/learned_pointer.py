@@ -77,8 +77,9 @@ class LearnedPointerConfig:
         names: the closed vocabulary, in head-channel order (parts and places of the tasks trained on).
         encoder: the frozen trunk (`skillpoint.policy.pretrained.PRETRAINED_ENCODERS`).
         input_size: side (px) every image is resized to before the trunk. 256 (a 16 x 16 map at
-            stride 16, 32 x 32 at stride 8) is the benches' scene size; it runs the three images of
-            a decision in about 150 ms on two busy CPU cores (192 px: about 90 ms, 12 x 12 cells).
+            stride 16, 32 x 32 at stride 8) is the benches' scene size. Measured on the 2-core CPU
+            (`benchmarks/pointer_speed.py`, 2 threads): three new images 215 ms, a loop iteration
+            (object and goal images cached) 67 ms.
         fine_block: also read this trunk block's output (EfficientNet-Lite0 block 4: stride 8, 40
             channels) for finer positions; None: the stride-16 map alone.
         hidden: channels of the head.
