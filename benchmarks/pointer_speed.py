@@ -4,7 +4,7 @@
     python benchmarks/pointer_speed.py --pointer artifacts/pointer --sizes 256,512 --threads 1,2
 
 Times `LearnedPointer.point` exactly as the loop calls it (resize to the pointer's input size, the
-frozen trunk on the images as one batch, the head, peak -> pixel for every name of gear-3-stacked)
+frozen trunk and the head on each image not cached, peak -> pixel for every name of gear-3-stacked)
 after two warm-up calls, on rendered-size random images (speed does not depend on the pixels), and
 the checkpoint's load. Two cases: ``cold``, three images never seen; ``loop``, the object and goal
 images seen before (their heatmaps cached, as at every iteration after the first) and a new current

@@ -148,8 +148,8 @@ class RowResult:
             "latency_ms": {
                 "median": median(latency),
                 "p90": float(np.percentile(latency, 90)) if latency.size else None,
-                "first_set_median": median(latency[first]) if first.size == latency.size else None,
-                "later_sets_median": median(latency[~first]) if first.size == latency.size else None,
+                "first_set_median": median(latency[first]),
+                "later_sets_median": median(latency[~first]),
             },
             "images": {k: self.by_image[k].summary() for k in IMAGE_NAMES if k in self.by_image},
             "variants": {f"{k}/{t}": v.summary() for (k, t), v in sorted(self.by_variant.items())},

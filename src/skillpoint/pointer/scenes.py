@@ -170,7 +170,7 @@ def _render_task(config: SceneSet, task: str, seeds: range) -> Iterator[Labelled
 
 def render_scenes_job(config: dict, task: str, first: int, count: int) -> dict:
     """One worker's share of `render_scenes`: ``count`` scenes of ``task`` from seed ``first``."""
-    scene_set = SceneSet(**{**config, "tasks": tuple(config["tasks"])})
+    scene_set = SceneSet(**config)  # its __post_init__ makes the task list a tuple
     return {"scenes": list(_render_task(scene_set, task, range(first, first + count)))}
 
 
@@ -188,25 +188,25 @@ def render_scenes(config: SceneSet, workers: int = 1) -> Iterator[LabelledScene]
     Raises:
         SimulationError: a worker's chunk failed (its error).
     """
+    seeds = range(config.first_seed, config.first_seed + config.scenes)
     if workers <= 1:
         for task in config.tasks:
-            yield from _render_task(config, task, range(config.first_seed, config.first_seed + config.scenes))
+            yield from _render_task(config, task, seeds)
         return
     from skillpoint.parallel import Job, run_jobs
 
-    per = -(-config.scenes // workers)  # ceil: each task's seeds in at most ``workers`` chunks
+    per = -(-len(seeds) // workers)  # ceil: each task's seeds in at most ``workers`` chunks
     jobs = [
         Job(
             "skillpoint.pointer.scenes:render_scenes_job",
-            {"config": config.to_dict(), "task": task, "first": first, "count": min(per, end - first)},
-            key=(t, first),
+            {"config": config.to_dict(), "task": task, "first": chunk.start, "count": len(chunk)},
+            key=(t, chunk.start),
         )
         for t, task in enumerate(config.tasks)
-        for end in [config.first_seed + config.scenes]
-        for first in range(config.first_seed, end, per)
+        for chunk in (seeds[i : i + per] for i in range(0, len(seeds), per))
     ]
     done: dict[tuple, list[LabelledScene]] = {}
-    order = iter(sorted(job.key for job in jobs))
+    order = iter([job.key for job in jobs])  # the jobs are in (task, seed) order
     wanted = next(order, None)
     for job, result in run_jobs(jobs, workers=workers):
         if "error" in result:
