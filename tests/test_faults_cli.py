@@ -47,7 +47,8 @@ and the fault (`skillpoint.errors.RobotError`); a bench records the episode as f
 | a server that stops answering (SIGSTOP) | exit 1, "... no answer to 'step' within 2 s: the server stopped answering (hung, overloaded, or the network is down) ..." | exit 0; episode 1 failed with that message, episode 2 "no answer to 'hello' within 2 s" |
 | a refused action (`skillpoint robot stop` mid-skill) | exit 1, "... refused 'step': emergency stop engaged at T by skillpoint robot stop on HOST: motion is refused until 'skillpoint robot resume ADDRESS'"; the cell is still judged (reading is allowed) | exit 0; episode 1 failed refused 'step', episode 2 failed refused 'reset' ("a reset moves the robot") |
 | the server restarted | mid-episode (`run`): exit 1, "... the server restarted under this session: it knew server A, this is server B ..." | between episodes: exit 0, both episodes assembled, the second on the new server (each episode starts with a handshake; `robot_server` says which) |
-| Ctrl-C in the client (SIGINT) | exit 130; the server acknowledged a hold ("hold requested: interrupted (Ctrl-C) in the client"), then the release; the last iteration says "interrupted (Ctrl-C) in the client; the server acknowledged a hold" | (as any Ctrl-C of a bench: exit 130, finished episodes kept; the robot released) |
+| Ctrl-C in the client (SIGINT) | exit 130; the server acknowledged a hold ("hold requested: interrupted (Ctrl-C) in the client"), then the release; the session may not move again (a step still on its way is refused); the last iteration says "interrupted (Ctrl-C) in the client; the server acknowledged a hold" | (as any Ctrl-C of a bench: exit 130, finished episodes kept; the robot released) |
+| SIGTERM in the client (`kill`, `systemd stop`, `docker stop`) | as Ctrl-C, with "terminated (SIGTERM) in the client", and exit 143 | (as Ctrl-C, exit 143) |
 """
 
 import json
@@ -483,36 +484,58 @@ def test_bench_execute_goes_on_with_a_server_restarted_between_episodes(tmp_path
     assert restarted["served"]["seed"] == 100_001  # reset to the episode's seed on the new server
 
 
-def test_ctrl_c_in_the_client_sends_a_hold_and_exits_130(tmp_path):
+def _default_sigint():
+    """In the client before Python starts: SIGINT back to its default. A suite started as a background
+    job (``make test > log &``) inherits SIGINT ignored, and Python then installs no Ctrl-C handler."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+@pytest.mark.parametrize(
+    ("sig", "code", "why"),
+    [
+        (signal.SIGINT, 130, "interrupted (Ctrl-C) in the client"),
+        (signal.SIGTERM, 143, "terminated (SIGTERM) in the client"),
+    ],
+    ids=["ctrl_c", "sigterm"],
+)
+def test_a_stopped_client_holds_the_robot_keeps_its_trace_and_exits(tmp_path, sig, code, why):
+    """Ctrl-C or SIGTERM (kill, systemd stop, docker stop) in the first skill: a hold, the trace kept."""
     out = tmp_path / "run"
     with sim_server(task="gear-1", seed=3, scene_size=128) as server:
         args = [sys.executable, "-m", "skillpoint", "run", "--robot", server.address, *ROBOT_ARGS]
-        args += ["--video-size", "64", "--out", str(out)]
+        args += ["--robot-timeout", "30", "--video-size", "64", "--out", str(out)]
         client = subprocess.Popen(
-            args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=dict(os.environ)
+            args,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=dict(os.environ),
+            preexec_fn=_default_sigint,
         )
         try:
-            deadline = time.monotonic() + 120
+            deadline = time.monotonic() + 300
             while server.status()["steps"] < 40:  # the init and Move are done: in the first skill
                 assert client.poll() is None and time.monotonic() < deadline, client.communicate()
                 time.sleep(0.05)
-            client.send_signal(signal.SIGINT)
-            stdout, stderr = client.communicate(timeout=60)
+            client.send_signal(sig)
+            stdout, stderr = client.communicate(timeout=120)
         finally:
             if client.poll() is None:
                 client.kill()
         status = server.status()
-    assert client.returncode == 130, stdout + stderr
-    assert "interrupted" in stderr and "Traceback" not in stderr
-    assert list(status["hold_reasons"][-2:]) == [
-        "hold requested: interrupted (Ctrl-C) in the client",
-        "the client released the robot",
-    ]
-    assert status["held"] is True
+        server_log = server.log_text()
+        seen = f"client:\n{stdout}{stderr}\nserver holds: {status['hold_reasons']}\nserver log:\n{server_log}"
+    assert client.returncode == code, seen
+    assert "Traceback" not in stderr, seen
+    assert stderr.splitlines()[-1] == ("terminated (SIGTERM)" if code == 143 else "interrupted"), seen
+    assert list(status["hold_reasons"][-2:]) == [f"hold requested: {why}", "the client released the robot"], seen
+    assert status["held"] is True and status["session_hold"]["reason"] == f"hold requested: {why}", seen
+    after_hold = server_log.split(f"holding: hold requested: {why}", 1)[1]
+    assert "moving again after a hold" not in after_hold, seen  # no motion served after the hold
     episode = json.loads((out / "episode.json").read_text())
     assert episode["ended_by"] == "error"
     assert episode["steps"][-1]["error"] == (
-        f"RobotError: robot {server.address}: interrupted (Ctrl-C) in the client; the server acknowledged a hold"
+        f"RobotError: robot {server.address}: {why}; the server acknowledged a hold"
     )
     assert (out / "report.html").is_file() and (out / "episode.mp4").stat().st_size > 0
 

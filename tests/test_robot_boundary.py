@@ -37,6 +37,8 @@ def test_the_toy_robot_is_a_robot_and_its_guard_refuses_what_the_protocol_does_n
     assert robot.touched == {"tcp_pose"}
     with pytest.raises(AttributeError, match="does not name"):
         robot.world  # noqa: B018 - the back door a loop must not use
+    assert getattr(robot, "gear_states", None) is None  # a probe that swallows the refusal ...
+    assert robot.refused == ["world", "gear_states"]  # ... is recorded all the same
 
 
 def test_pick_insert_done_on_a_robot_that_is_not_the_simulator(no_simulator):
@@ -51,7 +53,7 @@ def test_pick_insert_done_on_a_robot_that_is_not_the_simulator(no_simulator):
     assert result.steps[1].judges["observed"]["note"] == "the medium gear is seated on the middle shaft"
     assert result.success and result.scored_by == "observed" and result.judged == {"observed": True}
     assert world.seated() == {"medium gear": True}  # and it really is
-    assert robot.touched <= {n for n in dir(Robot) if not n.startswith("_")} | set(Robot.__annotations__)
+    assert robot.refused == []  # nothing outside the protocol was asked for
     assert {"cell", "scene_images", "gripper_opening", "step"} <= robot.touched
 
 
@@ -96,6 +98,7 @@ def test_the_observed_judge_catches_a_pick_that_closes_on_nothing_and_a_wrong_gr
     assert second.outcome == "failed"
     assert second.error == "grasped the large gear instead of the small gear: the large gear is held"
     assert reasoner.contexts[2].holding == "large gear"  # a state to continue from
+    assert robot.refused == []
     assert (
         result.steps[2].outcome == "invalid" and "gripper still holds the large gear" in result.steps[2].error
     )

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -86,8 +86,10 @@ def main(argv: list[str] | None = None) -> None:
     except ImportError:  # pragma: no cover
         from click import exceptions as click
 
+    terminated = _SigtermAsInterrupt()
     try:
-        code = app(args=argv, standalone_mode=False)
+        with terminated:
+            code = app(args=argv, standalone_mode=False)
     except SkillpointError as exc:
         _fail(str(exc), 2)
     except click.NoArgsIsHelpError as exc:
@@ -99,11 +101,47 @@ def main(argv: list[str] | None = None) -> None:
     except click.ClickException as exc:
         _fail(exc.format_message(), exc.exit_code or 2)
     except (KeyboardInterrupt, typer.Abort):
-        typer.echo("interrupted", err=True)
-        sys.exit(130)
+        code = 130
+    if code == 130 and terminated.seen:  # the same handling as Ctrl-C, its own status
+        typer.echo("terminated (SIGTERM)", err=True)
+        sys.exit(143)
     if code == 130:  # typer turns Ctrl-C into Exit(130) itself
         typer.echo("interrupted", err=True)
     sys.exit(code if isinstance(code, int) else 0)
+
+
+class _SigtermAsInterrupt:
+    """While a command runs, SIGTERM raises `skillpoint.errors.Terminated` (a `KeyboardInterrupt`).
+
+    So ``kill``, ``systemd stop`` or ``docker stop`` get what Ctrl-C gets: a served robot held, the trace
+    kept, a bench's finished episodes kept. ``seen`` says whether it came. The previous handler is put
+    back afterwards; off the main thread (where no handler can be set) nothing changes.
+    """
+
+    def __init__(self) -> None:
+        self.seen = False
+        self._previous: Any = None
+
+    def _raise(self, signum: int, frame: Any) -> None:
+        from skillpoint.errors import Terminated
+
+        self.seen = True
+        raise Terminated(f"signal {signum}")
+
+    def __enter__(self) -> _SigtermAsInterrupt:
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGTERM, self._raise)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        import signal
+
+        if self._previous is not None:
+            signal.signal(signal.SIGTERM, self._previous)
+            self._previous = None
 
 
 # Commands are added below, grouped by stage. Keep each one thin: parse options, call the stage.
@@ -628,7 +666,14 @@ def run(
         goal_depth=goal_depth,
         link=link,
     )
-    result = run_episode(config, out, echo=typer.echo, overwrite=overwrite)
+    try:
+        result = run_episode(config, out, echo=typer.echo, overwrite=overwrite)
+    except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM: the robot was held, the trace is kept
+        from skillpoint.errors import interruption
+
+        held = " (a served robot was asked to hold)" if link.remote else ""
+        typer.echo(f"{interruption(exc)}{held}; what it recorded: {out / 'report.html'}", err=True)
+        raise
     verdict = "assembled" if result.success else "not assembled"
     typer.echo(f"{verdict} (ended by {result.ended_by}); report: {out / 'report.html'}")
     if result.ended_by == "error":  # a model server, the simulator or a skill failed: not a clean run

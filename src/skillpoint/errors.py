@@ -92,6 +92,20 @@ class ScenePackError(SkillpointError):
     """A scene pack directory (three images + scene.json) is missing a file or has an invalid field."""
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM reached a command (``kill``, ``systemd stop``, ``docker stop``, a CI timeout).
+
+    A `KeyboardInterrupt`, so whatever a command does on Ctrl-C it does on SIGTERM too (a served robot
+    is held, the trace, video and report are kept, a bench keeps its finished episodes); the command
+    line then exits 143 (128 + SIGTERM) instead of 130.
+    """
+
+
+def interruption(exc: BaseException) -> str:
+    """How an interrupted run names its interruption: ``interrupted (Ctrl-C)`` or ``terminated (SIGTERM)``."""
+    return "terminated (SIGTERM)" if isinstance(exc, Terminated) else "interrupted (Ctrl-C)"
+
+
 def import_optional(module: str, extra: str) -> ModuleType:
     """Import an optional dependency, or raise `MissingExtraError` naming the extra to install.
 

@@ -22,7 +22,7 @@ from skillpoint.photos import load_photos
 from skillpoint.remote.link import RobotLink
 from skillpoint.report.trace import RUN_FILES, TraceWriter, held_run
 from skillpoint.robot import Robot, WithCell
-from skillpoint.skills import load_skills, skills_image_size
+from skillpoint.skills import load_skills, skills_image_size, skills_read_cameras
 from skillpoint.stages import StageOptions, build_agent
 from skillpoint.types import EpisodeResult
 
@@ -250,6 +250,7 @@ def run_episode(
             task=config.task,
             scene_size=(config.scene_size, config.scene_size),
             policy_size=(image_size, image_size),
+            render_policy_cameras=skills_read_cameras(config.skills),  # scripted skills read none
         )
     )
     writer = TraceWriter(
@@ -284,9 +285,10 @@ def _run_remote(
     """The episode on a served robot: the same loop and trace through `skillpoint.remote`.
 
     A robot fault (`RobotError`) ends the episode with ``ended_by: "error"``, the fault named in the
-    trace, the video and report kept; Ctrl-C sends the robot a hold, records the same, and re-raises.
+    trace, the video and report kept; Ctrl-C or SIGTERM sends the robot a hold (final for this session:
+    a step still on its way is refused), records the same, and re-raises.
     """
-    from skillpoint.errors import RobotError
+    from skillpoint.errors import RobotError, interruption
     from skillpoint.remote.loop import RemoteSession, RobotRecorder, fault_result, needs_of, remote_agent
 
     session = RemoteSession(config.link)
@@ -314,12 +316,11 @@ def _run_remote(
                 result = fault_result(recorder, f"RobotError: {exc}", scorer)
                 recorder.on_end(result)
                 return result
-            except KeyboardInterrupt:
-                held = session.robot.hold("interrupted (Ctrl-C) in the client")
+            except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (`skillpoint.errors.Terminated`)
+                why = f"{interruption(exc)} in the client"
+                held = session.robot.hold(why)
                 answer = "the server acknowledged a hold" if held else "a hold was sent, with no answer"
-                message = (
-                    f"RobotError: robot {session.robot.address}: interrupted (Ctrl-C) in the client; {answer}"
-                )
+                message = f"RobotError: robot {session.robot.address}: {why}; {answer}"
                 recorder.on_end(fault_result(recorder, message, scorer))
                 raise
         finally:

@@ -256,14 +256,20 @@ PROTOCOL = {n for n in dir(Robot) if not n.startswith("_")} | set(Robot.__annota
 
 
 class ProtocolOnly:
-    """Forwards what `Robot` names; anything else the caller touches raises (and is recorded)."""
+    """Forwards what `Robot` names; anything else the caller touches raises and is recorded in ``refused``.
+
+    A test asserts ``refused == []``: a caller that swallows the AttributeError (``getattr(robot, name,
+    None)``, ``hasattr``) still leaves the name there.
+    """
 
     def __init__(self, robot: object) -> None:
         object.__setattr__(self, "_robot", robot)
         object.__setattr__(self, "touched", set())
+        object.__setattr__(self, "refused", [])
 
     def __getattr__(self, name: str):
         if name not in PROTOCOL:
+            self.refused.append(name)
             raise AttributeError(f"the loop touched {name!r}, which skillpoint.robot.Robot does not name")
         self.touched.add(name)
         return getattr(self._robot, name)

@@ -275,16 +275,143 @@ def test_the_watchdog_holds_the_robot_after_half_a_second_without_a_command():
         early = control(server.config.address, "status")
         time.sleep(0.6)
         late = control(server.config.address, "status")
-        robot.step(np.zeros(5))
+        robot.step(np.zeros(5))  # refused (held by the watchdog), then resumed by the client and served
         moving = control(server.config.address, "status")
         robot.close()
     assert (early["held"], early["watchdog_holds"]) == (False, 0)
+    assert late["session_hold"]["by"] == "watchdog" and late["session_hold"]["reason"] == late["hold_reasons"][-1]
+    assert (moving["session_hold"], moving["refused_motions"], moving["steps"]) == (None, 1, 2)
     assert (late["held"], late["watchdog_holds"]) == (True, 1) and toy_robot.holds >= 1
     assert re.fullmatch(
         r"watchdog: no motion command for 0\.\d\d s \(limit 0\.5 s\)", late["hold_reasons"][-1]
     )
     assert 0.5 <= float(late["hold_reasons"][-1].split()[5]) < 0.7
     assert moving["held"] is False
+
+
+# --- a hold is final for the session it holds ------------------------------------------------------
+
+
+def _serve_one(server):
+    """Answer the one request waiting on the robot socket (the test drives the server by hand)."""
+    sock = server._sockets["robot"]
+    assert sock.poll(5000), "no request reached the server"
+    sock.send(server.reply("robot", sock.recv()))
+
+
+def _request(sock, op, **fields):
+    from skillpoint.remote.link import PROTOCOL_VERSION
+    from skillpoint.remote.wire import pack
+
+    sock.send(pack({"op": op, "protocol": PROTOCOL_VERSION, **fields}))
+
+
+def _answer(sock):
+    from skillpoint.remote.wire import unpack
+
+    assert sock.poll(5000), "no answer"
+    return unpack(sock.recv())
+
+
+def test_a_step_in_flight_when_the_hold_came_is_refused_and_nothing_moves(caplog):
+    """Ctrl-C's race: the step is sent, the hold goes out on a second socket and is served first, then the
+    stale step arrives. The step's socket reaches the server only after the hold (its endpoint is bound
+    late), so the order is the race's, every time."""
+    import zmq
+
+    from skillpoint.remote.server import RobotServer, ServeConfig
+
+    world = toy()
+    first, late = (f"tcp://127.0.0.1:{p}" for p in free_ports(2))
+    server = RobotServer(ToyRobot(world), ServeConfig(address=first, privileged=False))
+    server.bind()
+    ctx = zmq.Context.instance()
+    client, stale, holder = (ctx.socket(zmq.REQ) for _ in range(3))
+    try:
+        client.connect(first)
+        _request(client, "hello")
+        _serve_one(server)
+        hello = _answer(client)["result"]
+        session = {"server": hello["server"], "session": hello["session"]}
+        _request(client, "step", args={"action": np.array([1.0, 0, 0, 0, 0])}, **session)
+        _serve_one(server)
+        assert _answer(client)["ok"] and world.tcp[0] == pytest.approx(0.22)  # 0.20 + 2 cm: it moves
+        here = world.tcp.copy()
+        stale.connect(late)  # nothing listens there yet: the step waits in the client's queue
+        _request(stale, "step", args={"action": np.array([1.0, 0, 0, 0, 0])}, **session)
+        holder.connect(first)
+        _request(holder, "hold", args={"reason": "interrupted (Ctrl-C) in the client"}, **session)
+        _serve_one(server)
+        assert _answer(holder)["result"] is True
+        server._sockets["robot"].bind(late)  # now the stale step arrives
+        with caplog.at_level(logging.WARNING, logger="skillpoint.remote.server"):
+            _serve_one(server)
+        refused = _answer(stale)
+    finally:
+        for sock in (client, stale, holder):
+            sock.close(linger=0)
+        server.close()
+    assert (refused["ok"], refused["error"], refused["by"]) == (False, "held", "client")
+    assert re.fullmatch(
+        r"this session is held since \S+ \(hold requested: interrupted \(Ctrl-C\) in the client\): its motion "
+        r"is refused until it resumes or a new session connects; nothing moved",
+        refused["message"],
+    ), refused["message"]
+    assert world.tcp.tolist() == here.tolist()  # nothing moved after the hold
+    assert (server.counts["steps"], server.counts["refused_motions"]) == (1, 1)
+    assert any(m.startswith(f"refused step of session {hello['session']}: this session is held") for m in caplog.messages)
+
+
+def test_a_held_session_stays_held_until_a_new_session_connects():
+    world = toy()
+    with thread_server(ToyRobot(world)) as server:
+        robot = RemoteRobot(server.config.address)
+        robot.connect()
+        robot.step(np.array([1.0, 0, 0, 0, 0]))
+        assert robot.hold("terminated (SIGTERM) in the client") is True
+        here = world.tcp.copy()
+        for _ in range(2):  # every later motion, not only the next one
+            with pytest.raises(RobotError, match=r"refused 'step': this session is held since \S+ \(hold requested: "
+                               r"terminated \(SIGTERM\) in the client\)"):
+                robot.step(np.array([1.0, 0, 0, 0, 0]))
+        assert world.tcp.tolist() == here.tolist()
+        assert robot.tcp_pose().tolist() == here.tolist()  # reading is still allowed
+        robot.connect()  # a new session
+        robot.step(np.array([1.0, 0, 0, 0, 0]))
+        status = control(server.config.address, "status")
+        robot.close()
+    assert world.tcp[0] == pytest.approx(here[0] + 0.02)
+    assert (status["steps"], status["refused_motions"], status["session_hold"]) == (2, 2, None)
+
+
+def test_an_older_session_may_not_move_the_robot_of_a_newer_one():
+    world = toy()
+    with thread_server(ToyRobot(world)) as server:
+        old, new = RemoteRobot(server.config.address), RemoteRobot(server.config.address)
+        old.connect()
+        new.connect()
+        with pytest.raises(RobotError, match=r"refused 'step': session \w+ may not move the robot: this server's "
+                           r"current session is \w+ \(a newer client connected\)"):
+            old.step(np.array([1.0, 0, 0, 0, 0]))
+        new.step(np.zeros(5))
+        old.close()
+        new.step(np.zeros(5))  # the old session's release holds the robot, not the new session
+        new.close()
+    assert world.steps == 2
+
+
+def test_the_estops_hold_of_a_session_is_released_only_by_robot_resume():
+    world = toy()
+    with thread_server(ToyRobot(world)) as server:
+        robot = RemoteRobot(server.config.address)
+        robot.connect()
+        control(server.config.address, "estop", by="a test")
+        with pytest.raises(RobotError, match="only 'skillpoint robot resume tcp://"):
+            robot._call("resume_session")
+        control(server.config.address, "resume", by="a test")
+        robot.step(np.zeros(5))  # the operator's resume released the session too
+        robot.close()
+    assert world.steps == 1
 
 
 # --- the loop through the wire, on a robot that is not the simulator ------------------------------------
@@ -312,4 +439,5 @@ def test_the_loop_assembles_a_served_robot_through_the_protocol_only(no_simulato
     assert done == [("pick", "success", None), ("insert", "success", None), ("done", "skipped", None)]
     assert result.success and result.scored_by == "observed" and world.seated() == {"medium gear": True}
     assert steps == world.steps > 20  # every motion went through the server
+    assert robot.refused == []
     assert math.isclose(remote.max_delta_m, 0.02) and remote.control_hz == 10.0

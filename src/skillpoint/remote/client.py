@@ -23,8 +23,8 @@ import numpy as np
 from skillpoint import __version__
 from skillpoint.cell import Cell
 from skillpoint.errors import RobotError
-from skillpoint.remote.link import PROTOCOL_VERSION, RobotLink, parse_address
-from skillpoint.remote.wire import Channel
+from skillpoint.remote.link import PROTOCOL_VERSION, WATCHDOG, RobotLink, parse_address
+from skillpoint.remote.wire import Channel, HeldError
 from skillpoint.robot import StepResult
 from skillpoint.types import CameraView, SceneImages
 
@@ -107,6 +107,7 @@ class RemoteRobot:
                 "install the same skillpoint release on both computers"
             )
         self._channel.server_id = hello["server"]
+        self._channel.session = hello.get("session")
         self._channel.episode = hello.get("episode")
         self._channel.down = None
         self._still, self._still_episode = {}, None  # another server's episode 0 is not this one's
@@ -176,7 +177,15 @@ class RemoteRobot:
 
         The reward is 0 and the episode never terminates: a served robot reports no task truth.
         """
-        reply = self._call("step", action=np.asarray(action))
+        try:
+            reply = self._call("step", action=np.asarray(action))
+        except HeldError as exc:
+            if exc.by != WATCHDOG:  # a hold someone asked for is final for this session
+                raise
+            # the watchdog held the robot while this client was thinking: this client goes on, explicitly
+            log.info("robot %s: resuming this session after the watchdog's hold", self.address)
+            self._call("resume_session")
+            reply = self._call("step", action=np.asarray(action))
         notes = list(reply["safety"])
         if notes:
             self.safety_events.append({"step": int(reply["step"]), "notes": notes})

@@ -10,6 +10,10 @@ from skillpoint.errors import ConfigError
 PROTOCOL_VERSION = 1
 """The wire protocol's version; the handshake refuses a client and a server that differ."""
 
+WATCHDOG = "watchdog"
+"""Who held a session whose hold its client resumes by itself (`RobotServer`'s ``resume_session``): the
+server's watchdog, which holds whenever a client thinks longer than its limit between two motions."""
+
 _ADDRESS = re.compile(r"^tcp://(?P<host>[^\s:/]+|\[[0-9a-fA-F:]+\]):(?P<port>\d{1,5})$")
 
 

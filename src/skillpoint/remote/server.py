@@ -14,6 +14,15 @@ The handshake names the server instance (a fresh id per start) and the protocol 
 request carries the id it was given: a request meant for an earlier instance (the server restarted
 under the client) is refused, since the robot is not in the state that client was using. A client of
 another protocol version is refused at its first request, with both versions in the message.
+
+Each handshake on the robot channel also starts a **session** (a fresh id the client sends with every
+request); only the latest session may move the robot. **A hold is final for the session it holds**:
+after a hold the client asked for (Ctrl-C, SIGTERM, ``release``), an emergency stop or the watchdog,
+the server refuses every motion of that session until the session resumes explicitly
+(``resume_session``; after an emergency stop only ``skillpoint robot resume``), or a new session
+handshakes. So a step that was already on its way when a client sent its hold (Ctrl-C lands while a
+``step`` is in flight, and the hold goes out on a fresh socket) is refused and logged when it
+arrives after the hold, instead of moving the arm. A client holds nothing else: it keeps reading.
 """
 
 from __future__ import annotations
@@ -31,7 +40,7 @@ import numpy as np
 
 from skillpoint import __version__
 from skillpoint.errors import ConfigError, SkillpointError
-from skillpoint.remote.link import PROTOCOL_VERSION, next_port, parse_address
+from skillpoint.remote.link import PROTOCOL_VERSION, WATCHDOG, next_port, parse_address
 from skillpoint.remote.safety import SafetyConfig, UnsafeActionError, limit_action
 from skillpoint.remote.wire import _zmq, pack, unpack
 from skillpoint.robot import Robot
@@ -47,8 +56,9 @@ ROBOT_OPS: tuple[str, ...] = tuple(
 )
 """The robot channel's calls: the `Robot` protocol's methods (``connect``/``close`` are the
 server's own: the handshake and ``release``). Its attributes cross in the handshake."""
-SERVER_OPS: tuple[str, ...] = ("hello", "hold", "release", "estop", "resume", "status")
+SERVER_OPS: tuple[str, ...] = ("hello", "hold", "release", "resume_session", "estop", "resume", "status")
 """The server's own ops on the robot channel."""
+
 SESSION_FREE = frozenset({"hello", "hold", "estop", "resume", "status"})
 """Ops any client may send without a session (a stop button, a status query, a last hold)."""
 
@@ -113,7 +123,17 @@ class PrivilegedSim:
             "reset": self.reset,
             "disturb_begin": self.disturb_begin,
             "disturb": self.disturb,
+            "policy_cameras": self.policy_cameras,
         }
+
+    def policy_cameras(self, render: bool) -> bool:
+        """Render the policy cameras into every observation, or not (no skill of the client reads them).
+
+        The client of scripted skills turns them off: its steps then cost what an in-process scripted
+        episode costs. Returns the setting now.
+        """
+        self.env.render_policy_cameras = bool(render)
+        return self.env.render_policy_cameras
 
     def skill_outcome(
         self, skill: str, intended: str | None, held_before: str | None, target: str | None = None
@@ -195,11 +215,23 @@ class RobotServer:
         self.episode = 0
         self.estop: dict[str, str] | None = None
         self.held = False
-        self.counts = {"steps": 0, "limited": 0, "holds": 0, "watchdog_holds": 0, "privileged_requests": 0}
+        self.counts = {
+            "steps": 0,
+            "limited": 0,
+            "holds": 0,
+            "watchdog_holds": 0,
+            "refused_motions": 0,
+            "privileged_requests": 0,
+        }
         self._last_motion: float | None = None
         self._hold_reasons: list[str] = []  # the latest holds, newest last (for status)
+        self.session: str | None = None
+        """The latest robot-channel handshake's session: the only one whose motion is served."""
+        self.session_hold: dict[str, str] | None = None
+        """Why the session may not move (``{"by", "reason", "at"}``; None: it may): see the module docstring."""
         self._moving = False
         self._workspace: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+        self._caller: str | None = None  # the session of the request being served
         self._sockets: dict[str, Any] = {}
         self._ops = {name: getattr(self, f"_op_{name}", None) for name in ROBOT_OPS}
 
@@ -294,7 +326,22 @@ class RobotServer:
             )
         started = time.perf_counter()
         try:
-            result = self._privileged(op, args) if channel == "privileged" else self._robot(op, args)
+            if channel == "privileged":
+                result = self._privileged(op, args)
+            else:
+                result = self._robot(op, args, message.get("session"))
+        except _HeldError as exc:
+            log.warning("refused %s of session %s: %s", op, message.get("session"), exc)
+            return pack(
+                {
+                    "ok": False,
+                    "server": self.server_id,
+                    "error": "held",
+                    "by": exc.by,
+                    "type": None,
+                    "message": str(exc),
+                }
+            )
         except _RefusedError as exc:
             log.warning("refused %s: %s", op, exc)
             return self._error("refused", str(exc))
@@ -316,7 +363,8 @@ class RobotServer:
             {"ok": False, "server": self.server_id, "error": kind, "type": type_name, "message": message}
         )
 
-    def _robot(self, op: str, args: dict[str, Any]) -> Any:
+    def _robot(self, op: str, args: dict[str, Any], session: str | None = None) -> Any:
+        self._caller = session
         if op in SERVER_OPS:
             return getattr(self, f"_server_{op}")(**args)
         if op not in self._ops:
@@ -333,7 +381,7 @@ class RobotServer:
             raise _RefusedError("this server serves no privileged channel")
         self.counts["privileged_requests"] += 1
         if op == "hello":
-            return self._server_hello()
+            return self._server_hello(session=False)
         ops = self.privileged.ops()
         if op not in ops:
             raise _RefusedError(f"'{op}' is not a privileged op (ops: {', '.join(ops)})")
@@ -353,6 +401,7 @@ class RobotServer:
     def _op_step(self, action: np.ndarray) -> dict[str, Any]:
         if self.estop is not None:
             raise _RefusedError(self._estop_message("motion is refused"))
+        self._check_session()
         robot = self.robot
         if self._workspace is None:
             cell = robot.cell()
@@ -405,11 +454,14 @@ class RobotServer:
         return self.robot.snapshot((int(size[0]), int(size[1])))
 
     # ------------------------------------------------------------------ the server's ops
-    def _server_hello(self, client: str | None = None) -> dict[str, Any]:
+    def _server_hello(self, client: str | None = None, session: bool = True) -> dict[str, Any]:
         robot = self.robot
         privileged = self.config.privileged_at if self.privileged is not None else None
         if client:
             log.info("client %s connected", client)
+        if session:  # a robot-channel handshake: a new session, free to move (until a hold)
+            self.session, self.session_hold = uuid.uuid4().hex[:12], None
+            log.info("session %s started", self.session)
         return {
             "protocol": PROTOCOL_VERSION,
             "skillpoint": __version__,
@@ -425,26 +477,54 @@ class RobotServer:
             "privileged_port": parse_address(privileged)[1] if privileged else None,
             "safety": asdict(self.config.safety),
             "estop": self.estop,
+            **({"session": self.session} if session else {}),
         }
 
     def _server_hold(self, reason: str = "the client asked") -> bool:
-        self._hold(f"hold requested: {reason}")
+        why = f"hold requested: {reason}"
+        self._hold(why)
+        if self._caller is None or self._caller == self.session:  # an operator's, or the session's own
+            self._hold_session("client", why)
         return True
 
     def _server_release(self) -> bool:
-        self._hold("the client released the robot")
+        why = "the client released the robot"
+        self._hold(why)
+        if self._caller == self.session:
+            self._hold_session("client", why)
         return True
+
+    def _server_resume_session(self) -> bool:
+        """The session's explicit resume after a hold of its own (not an emergency stop's)."""
+        if self._caller is None or self._caller != self.session:
+            raise _RefusedError(
+                f"session {self._caller} is not this server's current session ({self.session}): only "
+                "the latest handshake's session can resume"
+            )
+        hold = self.session_hold
+        if hold is not None and hold["by"] == "estop":
+            raise _RefusedError(
+                f"this session was held by an emergency stop at {hold['at']}: only 'skillpoint robot resume "
+                f"{self.config.address}' releases it"
+            )
+        if hold is not None:
+            log.info("session %s resumes after its hold (%s)", self.session, hold["reason"])
+        self.session_hold = None
+        return hold is not None
 
     def _server_estop(self, by: str = "a client") -> dict[str, str]:
         if self.estop is None:
             self.estop = {"at": _now(), "by": by}
         log.warning("EMERGENCY STOP by %s: motion refused until resumed", by)
         self._hold("emergency stop")
+        self._hold_session("estop", f"emergency stop by {by}")
         return self.estop
 
     def _server_resume(self, by: str = "a client") -> bool:
         was = self.estop is not None
         self.estop = None
+        if self.session_hold is not None and self.session_hold["by"] == "estop":
+            self.session_hold = None  # the operator's resume releases the stop's hold of the session
         log.warning("emergency stop released by %s", by) if was else log.info("resume: no stop engaged")
         return was
 
@@ -458,8 +538,11 @@ class RobotServer:
             "estop": self.estop,
             "held": self.held,
             "hold_reasons": list(self._hold_reasons),
+            "session": self.session,
+            "session_hold": self.session_hold,
             "since_last_motion_s": last,
             "privileged": self.config.privileged_at if self.privileged is not None else None,
+            "policy_cameras": self.privileged.env.render_policy_cameras if self.privileged is not None else None,
             **self.counts,
             "safety": asdict(self.config.safety),
         }
@@ -483,6 +566,29 @@ class RobotServer:
             log.info("holding: %s", reason)
         self.held = True
 
+    def _hold_session(self, by: str, reason: str) -> None:
+        """Make the current session's hold final: its motion is refused until it resumes (module doc)."""
+        if self.session is not None and self.session_hold is None:
+            self.session_hold = {"by": by, "reason": reason, "at": _now()}
+
+    def _check_session(self) -> None:
+        """Refuse a motion of a session that is not the latest, or is held (module docstring)."""
+        caller = self._caller
+        if caller is None or caller != self.session:
+            self.counts["refused_motions"] += 1
+            raise _RefusedError(
+                f"session {caller} may not move the robot: this server's current session is {self.session} "
+                "(a newer client connected); reconnect to start a new session"
+            )
+        hold = self.session_hold
+        if hold is not None:
+            self.counts["refused_motions"] += 1
+            raise _HeldError(
+                hold["by"],
+                f"this session is held since {hold['at']} ({hold['reason']}): its motion is refused until it "
+                "resumes or a new session connects; nothing moved",
+            )
+
     def _watchdog(self) -> None:
         """No motion command for ``watchdog_s`` while not held: hold (LeKiwi's watchdog)."""
         if self.held or self._last_motion is None:
@@ -495,6 +601,7 @@ class RobotServer:
         if self._moving:  # commands stopped while the robot was moving: worth a warning
             log.warning("%s while moving", why)
         self._hold(why)
+        self._hold_session(WATCHDOG, why)
 
 
 def _bind(sock: Any, address: str, wait_s: float = 2.0) -> None:
@@ -509,6 +616,14 @@ def _bind(sock: Any, address: str, wait_s: float = 2.0) -> None:
             if exc.errno != zmq.EADDRINUSE or time.monotonic() > deadline:
                 raise
             time.sleep(0.05)
+
+
+class _HeldError(Exception):
+    """A motion of a held session (the reply says who held it: ``by``)."""
+
+    def __init__(self, by: str, message: str) -> None:
+        super().__init__(message)
+        self.by = by
 
 
 class _RefusedError(Exception):

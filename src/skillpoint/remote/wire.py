@@ -164,6 +164,14 @@ _ERROR_TYPES = {
 """Project errors a served robot raises that cross as themselves (the run treats them as in process)."""
 
 
+class HeldError(RobotError):
+    """The server refused a motion of a held session; ``by`` says who held it (``watchdog``, ``client``...)."""
+
+    def __init__(self, message: str, by: str) -> None:
+        super().__init__(message)
+        self.by = by
+
+
 class Channel:
     """One REQ socket to one server socket: requests with a timeout, faults named (module docstring).
 
@@ -178,6 +186,8 @@ class Channel:
         self.address, self.timeout_s, self.label = address, timeout_s, label
         self.server_id: str | None = None
         """The server instance this channel's session belongs to (from the handshake)."""
+        self.session: str | None = None
+        """This client's session with that server (from the handshake; sent with every request)."""
         self.episode: int | None = None
         """The server's episode counter in its latest reply (it counts resets)."""
         self.down: str | None = None
@@ -263,7 +273,13 @@ class Channel:
         if self._lost_at is not None and not handshake:
             self._fail(f"the server closed the connection before '{op}' (was it killed, or did it crash?)")
         wait = self.timeout_s if timeout_s is None else timeout_s
-        message = {"op": op, "protocol": PROTOCOL_VERSION, "server": self.server_id, "args": dict(args or {})}
+        message = {
+            "op": op,
+            "protocol": PROTOCOL_VERSION,
+            "server": self.server_id,
+            "session": self.session,
+            "args": dict(args or {}),
+        }
         try:
             sock.send(pack(message))
             poller = zmq.Poller()
@@ -330,6 +346,8 @@ class Channel:
         kind, message = reply.get("error"), str(reply.get("message", ""))
         if kind == "restarted":
             self._fail(message)
+        if kind == "held":
+            raise HeldError(f"{self.label} refused '{op}': {message}", by=str(reply.get("by")))
         if kind in ("version", "refused"):
             raise RobotError(f"{self.label} refused '{op}': {message}")
         if kind == "keyerror":
