@@ -20,6 +20,23 @@ def blind_env():
 
 
 @pytest.fixture
+def policy_renders(monkeypatch):
+    """Counts the policy-camera images the simulator renders (``{"wrist": n, ...}``) while the test runs."""
+    from skillpoint.sim import constants as C
+
+    counts = dict.fromkeys(C.POLICY_CAMERAS, 0)
+    real = GearAssemblyEnv.render_camera
+
+    def counting(self, camera, *args, **kwargs):
+        if camera in counts:
+            counts[camera] += 1
+        return real(self, camera, *args, **kwargs)
+
+    monkeypatch.setattr(GearAssemblyEnv, "render_camera", counting)
+    return counts
+
+
+@pytest.fixture
 def train_tiny():
     """Train a tiny policy for 2 steps on a store: ``train_tiny(data_path, out_dir) -> checkpoint``.
 

@@ -13,7 +13,7 @@ from skillpoint.runs import RunConfig, run_episode
 runner = CliRunner()
 
 
-def test_run_with_scripted_skills_writes_trace_video_and_report(tmp_path):
+def test_run_with_scripted_skills_writes_trace_video_and_report(tmp_path, policy_renders):
     out = tmp_path / "run"
     args = ["run", "--task", "gear-1", "--seed", "2", "--skills", "scripted", "--out", str(out)]
     result = runner.invoke(app, [*args, "--scene-size", "128", "--video-size", "64"])
@@ -25,6 +25,7 @@ def test_run_with_scripted_skills_writes_trace_video_and_report(tmp_path):
     meta = json.loads((out / "run.json").read_text())
     assert meta["pointer"] == "oracle" and meta["reasoner"] == "rule" and meta["skills"] == "scripted"
     assert (out / "report.html").stat().st_size > 10_000 and (out / "episode.mp4").is_file()
+    assert policy_renders == {"wrist": 0, "front": 0, "side": 0}  # no scripted skill reads them
 
 
 def _main(argv, capsys):
@@ -49,11 +50,12 @@ def test_run_rejects_an_unknown_skills_spec(tmp_path, capsys):
     ]
 
 
-def test_a_learned_run_repeats_exactly_for_its_seed(tmp_path, train_tiny):
+def test_a_learned_run_repeats_exactly_for_its_seed(tmp_path, train_tiny, policy_renders):
     data = collect(
         tmp_path / "pick.zarr", CollectConfig(skill="pick", task="gear-1", episodes=1, image_size=32)
     )
     ckpt = train_tiny(data.path, tmp_path / "ckpt" / "pick")
+    collected = dict(policy_renders)  # the demonstrations' frames
     shutil.copytree(ckpt, tmp_path / "ckpt" / "insert")  # any checkpoint will do: only noise is compared
     config = RunConfig(
         task="gear-1",
@@ -70,6 +72,8 @@ def test_a_learned_run_repeats_exactly_for_its_seed(tmp_path, train_tiny):
         trajectories.append((tmp_path / name / "steps" / "000" / "trajectory.json").read_text())
     assert len(json.loads(trajectories[0])) > 10  # the skill ran: the policy drove the arm
     assert trajectories[0] == trajectories[1]
+    steps = len(json.loads(trajectories[0]))
+    assert all(policy_renders[c] - collected[c] > steps for c in policy_renders)  # the policy's cameras
 
 
 def _old_run(out):

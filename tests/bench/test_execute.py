@@ -13,10 +13,11 @@ SCRIPTED = (
 )
 
 
-def test_scripted_row_on_held_out_seeds_and_resume(tmp_path):
+def test_scripted_row_on_held_out_seeds_and_resume(tmp_path, policy_renders):
     config = ExecuteConfig(task="gear-1", episodes=1, scene_size=128)
     rows = run_execute(config, tmp_path)
     assert [r.label for r in rows] == [SCRIPTED]
+    assert policy_renders == {"wrist": 0, "front": 0, "side": 0}  # no scripted skill reads them
     assert rows[0].k == rows[0].n == 1
     lines = (tmp_path / "episodes.jsonl").read_text().splitlines()
     assert len(lines) == 1 and json.loads(lines[0])["seed"] == 100_000

@@ -74,7 +74,9 @@ def test_scripted_skills_through_the_wire_run_the_same_episode_as_in_process(gea
         gear1.address,
         "open",
     )
-    assert gear1.status()["served"]["seed"] == seed  # the served simulator was reset to the seed
+    status = gear1.status()
+    assert status["served"]["seed"] == seed  # the served simulator was reset to the seed
+    assert status["policy_cameras"] is False  # the scripted expert reads none: none rendered
 
 
 @pytest.fixture(scope="module")
@@ -99,6 +101,7 @@ def test_learned_skills_through_the_wire_run_the_same_episode_as_in_process(
     steps, _, trajectories = _episode(tmp_path / "wire")
     assert steps[0][0] == "pick" and len(json.loads(trajectories[0])) > 32  # Move, then the policy's 32 steps
     _same_episode(tmp_path / "here", tmp_path / "wire")
+    assert gear1_32px.status()["policy_cameras"] is True  # the learned skills read them
 
 
 def test_the_loop_with_learned_skills_touches_only_the_robot_protocol_of_the_simulator(tiny_skills):
@@ -114,7 +117,7 @@ def test_the_loop_with_learned_skills_touches_only_the_robot_protocol_of_the_sim
     finally:
         env.close()
     assert result.ended_by != "error", result.steps[-1].error
-    assert robot.touched <= PROTOCOL
+    assert robot.refused == []  # nothing outside the protocol was asked for, even by a probe
     assert {
         "step",
         "policy_observation",

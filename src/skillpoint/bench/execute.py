@@ -39,7 +39,7 @@ from skillpoint.runs import check_disturb, disturbances, sim_agent
 from skillpoint.sim import constants as C
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.tasks import get_task
-from skillpoint.skills import load_skills, skills_image_size
+from skillpoint.skills import load_skills, skills_image_size, skills_read_cameras
 from skillpoint.skills.evaluate import HELD_OUT_SEED
 from skillpoint.stages import JUDGE_LABELS, LEARNED_LABEL, LOCATE_LABELS, StageOptions
 from skillpoint.stats import format_rate, median, wilson_interval
@@ -284,19 +284,23 @@ class _EpisodeRunner:
     def __init__(self, config: ExecuteConfig) -> None:
         self.config = config
         self.rows = {r.label: r for r in config.row_specs()}
-        self.envs: dict[int, GearAssemblyEnv] = {}
+        self.envs: dict[tuple[int, bool], GearAssemblyEnv] = {}  # (policy size, renders the cameras)
         self.skills: dict[str, dict[str, Any]] = {}
         self.monolithic: dict[str, MonolithicPolicy] = {}
         self.session: Any = None  # the served robot (`skillpoint.remote.loop.RemoteSession`), if any
 
-    def _env(self, size: int) -> GearAssemblyEnv:
-        if size not in self.envs:
-            self.envs[size] = GearAssemblyEnv(
+    def _env(self, size: int, cameras: bool = True) -> GearAssemblyEnv:
+        """The env at policy-camera ``size``; ``cameras`` False renders none (no skill reads them)."""
+        if (size, cameras) not in self.envs:
+            self.envs[size, cameras] = GearAssemblyEnv(
                 EnvConfig(
-                    task=self.config.task, scene_size=(self.config.scene_size,) * 2, policy_size=(size, size)
+                    task=self.config.task,
+                    scene_size=(self.config.scene_size,) * 2,
+                    policy_size=(size, size),
+                    render_policy_cameras=cameras,
                 )
             )
-        return self.envs[size]
+        return self.envs[size, cameras]
 
     def close(self) -> None:
         for env in self.envs.values():
@@ -349,7 +353,7 @@ class _EpisodeRunner:
             else:
                 if spec not in self.skills:
                     self.skills[spec] = load_skills(spec)
-                env = self._env(skills_image_size(spec))
+                env = self._env(skills_image_size(spec), skills_read_cameras(spec))
                 env.reset(seed=seed)
                 torch.manual_seed(seed)
                 events = disturbances(env, seed, cfg.disturb)

@@ -32,7 +32,7 @@ from skillpoint.remote.privileged import (
     privileged_needs,
 )
 from skillpoint.robot import Robot
-from skillpoint.skills import SKILL_SPECS, load_skills, parse_skills_spec
+from skillpoint.skills import SKILL_SPECS, load_skills, parse_skills_spec, skills_read_cameras
 from skillpoint.skills.base import Skill
 from skillpoint.stages import StageOptions, build_agent
 from skillpoint.types import EpisodeResult, StepRecord
@@ -117,6 +117,8 @@ class RemoteSession:
     def skills(self, spec: str) -> dict[str, Skill]:
         """The skills of ``spec``: the scripted expert (privileged channel), or learned checkpoints here."""
         kind, _ = parse_skills_spec(spec)
+        if self.truth is not None:  # a served simulator renders the policy cameras for learned skills only
+            self.truth.policy_cameras(skills_read_cameras(spec))
         if kind == "scripted":
             if self.truth is None:
                 raise ConfigError(

@@ -116,6 +116,10 @@ class PrivilegedTruth:
         while (action := self._call("scripted_next")) is not None:
             yield action
 
+    def policy_cameras(self, render: bool) -> None:
+        """Whether the served simulator renders its policy cameras (off for the scripted expert)."""
+        self._call("policy_cameras", render=bool(render))
+
     def disturb_begin(self, seed: int, events: int) -> None:
         """Seeded disturbances for this episode (0: none)."""
         self._call("disturb_begin", seed=int(seed), events=int(events))

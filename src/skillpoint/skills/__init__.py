@@ -61,6 +61,19 @@ def skills_image_size(spec: str) -> int:
     return next(iter(sizes.values()))
 
 
+def skills_read_cameras(spec: str) -> bool:
+    """Whether the skills of ``spec`` read the policy cameras: learned ones do, the scripted expert not.
+
+    A robot that runs scripted skills renders no policy cameras (``EnvConfig.render_policy_cameras``):
+    on the simulated cell a control step then takes ~9 ms instead of ~48 ms (docs/PERFORMANCE.md).
+
+    Raises:
+        ConfigError: a bad spec.
+    """
+    kind, _ = parse_skills_spec(spec)
+    return kind != "scripted"
+
+
 def load_skills(spec: str) -> dict[str, Skill]:
     """Executors for pick, place and insert from a command-line spec.
 
