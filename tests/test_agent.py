@@ -57,14 +57,43 @@ class FailingSkill:
         return SkillRun(0)
 
 
-def test_oracle_stages_and_scripted_skills_assemble_and_end_on_done(env):
+class FakeClock:
+    """The agent's ``time.perf_counter``: it stands still except when a skill advances it."""
+
+    def __init__(self):
+        self.now = 100.0
+
+    def perf_counter(self):
+        return self.now
+
+
+def test_oracle_stages_and_scripted_skills_assemble_and_end_on_done(env, monkeypatch):
+    clock = FakeClock()
+    monkeypatch.setattr("skillpoint.agent.time", clock)  # the agent's stage timings read this clock
+    skills = load_skills("scripted")
+    for name, seconds in (("pick", 2.5), ("insert", 0.75)):  # each skill's run "takes" this long
+
+        def run(robot, on_step=None, _run=skills[name].run, _seconds=seconds):
+            clock.now += _seconds
+            return _run(robot, on_step=on_step)
+
+        monkeypatch.setattr(skills[name], "run", run)
     pointer, reasoner, locate = sim_stages(env, StageOptions(reasoner="oracle"))
-    result = AssemblyAgent(env, pointer, reasoner, load_skills("scripted"), locate=locate).run()
+    result = AssemblyAgent(env, pointer, reasoner, skills, locate=locate).run()
     assert result.success and result.ended_by == "done"
     assert [s.decision.skill for s in result.steps] == ["pick", "insert", "done"]
     assert [s.outcome for s in result.steps] == ["success", "success", "skipped"]
     assert result.part_status == {"medium gear": True}
-    assert result.steps[0].target_world is not None and result.steps[0].timings_s["skill"] > 0
+    assert result.steps[0].target_world is not None
+    # each stage is the time of its own block: the skill stage the skill's run alone, 2.5 s for the
+    # pick and 0.75 s for the insert (the fake clock moves only there), every other stage 0 s
+    looked = {"observe": 0.0, "pointing": 0.0, "identity": 0.0, "marking": 0.0, "reasoning": 0.0}
+    acted = {"locate": 0.0, "move": 0.0, "judge": 0.0}
+    assert [s.timings_s for s in result.steps] == [
+        {**looked, **acted, "skill": 2.5},
+        {**looked, **acted, "skill": 0.75},
+        looked,  # done runs no skill
+    ]
 
 
 def test_rule_reasoner_with_depth_locate_assembles(env):
@@ -218,6 +247,7 @@ def test_the_loop_notices_a_knocked_off_gear_from_the_images_and_redoes_it():
     assert result.success
 
 
+@pytest.mark.slow
 def test_a_misplaced_gear_on_a_swapped_pair_is_put_down_on_a_table_spot_and_the_task_finishes():
     env = GearAssemblyEnv(
         EnvConfig(task="gear-3-misplaced", scene_size=(256, 256), render_policy_cameras=False)
@@ -236,6 +266,7 @@ def test_a_misplaced_gear_on_a_swapped_pair_is_put_down_on_a_table_spot_and_the_
     assert result.success and skills[-1] == "done" and "place" not in skills[2:]
 
 
+@pytest.mark.slow
 def test_the_loop_puts_the_spacer_ring_on_before_its_gear_and_finishes_the_stack():
     """gear-3-stacked through Stage 1 (oracle points, segment locate), the rule reasoner and the
     scripted skills: the spacer is inserted before its gear, the gear then seats on top of it."""

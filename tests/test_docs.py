@@ -53,8 +53,22 @@ def commands() -> list[tuple[str, list[str]]]:
 COMMANDS = commands()
 
 
-def test_the_docs_show_commands_and_snippets():
-    assert len(COMMANDS) > 20 and len(blocks("python")) >= 2
+COMMAND_LINE = re.compile(r"^\s*(?:[A-Z_]+=\S+\s+)*skillpoint\s", re.M)
+"""A line that starts a ``skillpoint`` command (after any VAR=value), wherever on a page it stands."""
+
+
+@pytest.mark.parametrize("page", PAGES, ids=[p.name for p in PAGES])
+def test_every_page_s_commands_and_snippets_are_read(page):
+    """Each page on its own, counted apart from the fence parser: a page (or a block) whose fence the
+    parser stops reading fails here, however many commands the other pages still give."""
+    text = page.read_text()
+    where = str(page.relative_to(ROOT))
+    fences = re.findall(r"^```(\w*)", text, re.M)[::2]  # the opening fence of each block
+    read = {kind: sum(w.startswith(f"{where}:") for w, _ in blocks(kind)) for kind in ("bash", "python")}
+    assert read == {"bash": fences.count("bash"), "python": fences.count("python")}
+    in_bash = "".join(code for w, code in blocks("bash") if w.startswith(f"{where}:"))
+    parsed = sum(w.startswith(f"{where}:") for w, _ in COMMANDS)
+    assert parsed >= len(COMMAND_LINE.findall(in_bash.replace("\\\n", " "))), where
 
 
 @pytest.mark.parametrize(("where", "argv"), COMMANDS, ids=[f"{w} {' '.join(a[:2])}" for w, a in COMMANDS])
@@ -108,13 +122,24 @@ def _tiny_store(path: Path) -> None:
         )
 
 
-@pytest.mark.parametrize(("where", "code"), blocks("python"), ids=[w for w, _ in blocks("python")])
+SNIPPETS = [
+    # a snippet that trains a policy (on the tiny store, for 2 steps) still takes ~20 s: the slow tier
+    pytest.param(where, code, id=where, marks=[pytest.mark.slow] if "train_policy(" in code else [])
+    for where, code in blocks("python")
+]
+
+
+@pytest.mark.parametrize(("where", "code"), SNIPPETS)
 def test_every_documented_python_snippet_runs(where, code, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     for pattern, replacement in TINY:
         code = re.sub(pattern, replacement, code)
     if "data/pick.zarr" in code:
         _tiny_store(tmp_path / "data" / "pick.zarr")
+    from remote.serving import free_ports
+
+    # a page's example port (tcp://127.0.0.1:5599) may be taken here: a free one instead
+    code = re.sub(r"tcp://127\.0\.0\.1:\d+", lambda _: f"tcp://127.0.0.1:{free_ports(1)[0]}", code)
     try:
         exec(compile(code, where, "exec"), {"__name__": "__doc_snippet__"})
     except Exception as exc:  # the page shows code that does not run

@@ -63,18 +63,37 @@ def _images(size=96) -> SceneImages:
     return SceneImages(images={"object": image, "current": image, "goal": image})
 
 
-@pytest.mark.parametrize("true", [(7.0, 3.0), (7.3, 3.45), (6.6, 2.55), (0.0, 5.2)])
+@pytest.mark.parametrize("true", [(7.0, 3.0), (7.3, 3.45), (6.6, 2.55), (10.2, 6.7)])
 def test_the_parabola_finds_a_gaussian_heatmaps_peak_between_cells(true):
-    ys, xs = np.mgrid[0:12, 0:12]
+    ys, xs = np.mgrid[0:9, 0:12]  # 9 rows, 12 columns: x is the column, y the row
     log_probs = -((xs - true[0]) ** 2 + (ys - true[1]) ** 2) / (2 * 0.8**2)
-    x, y = refine_peak(log_probs)
-    assert y == pytest.approx(true[1], abs=1e-9)
-    # at the border (column 0) the peak stays at the cell centre along that axis
-    assert x == pytest.approx(true[0], abs=1e-9)
+    # a Gaussian is a parabola in log space: the vertex is the true peak exactly, on each axis
+    assert refine_peak(log_probs) == pytest.approx(true, abs=1e-9)
+
+
+@pytest.mark.parametrize(("true", "peak"), [((-0.3, 5.2), (0.0, 5.2)), ((4.6, 8.4), (4.6, 8.0))])
+def test_at_the_border_the_peak_stays_at_the_cell_centre_on_that_axis_alone(true, peak):
+    ys, xs = np.mgrid[0:9, 0:12]
+    log_probs = -((xs - true[0]) ** 2 + (ys - true[1]) ** 2) / (2 * 0.8**2)
+    # argmax in column 0 (first case) or row 8, the last (second): that axis has one neighbour
+    assert refine_peak(log_probs) == pytest.approx(peak, abs=1e-9)
+
+
+def test_the_peak_moves_by_the_vertex_of_the_parabola_through_its_neighbours_on_each_axis():
+    log_probs = np.full((5, 7), -10.0)  # 5 rows, 7 columns
+    log_probs[2, 4] = 0.0  # the argmax: column 4, row 2
+    log_probs[2, 3], log_probs[2, 5] = -1.0, -3.0  # left, right
+    log_probs[1, 4], log_probs[3, 4] = -2.0, -1.0  # above, below
+    # x: 0.5 * (a - c) / (a - 2b + c) = 0.5 * (-1 + 3) / (-1 - 0 - 3) = -0.25: towards the left
+    # y: 0.5 * (-2 + 1) / (-2 - 0 - 1) = +1/6: towards the row below
+    assert refine_peak(log_probs) == pytest.approx((3.75, 2 + 1 / 6), abs=1e-12)
 
 
 def test_a_flat_heatmap_points_at_the_argmax_cell_centre():
-    assert refine_peak(np.zeros((4, 4))) == (0.0, 0.0)
+    assert refine_peak(np.zeros((3, 5))) == (0.0, 0.0)  # every cell the max: the first one
+    isolated = np.full((4, 6), -np.inf)
+    isolated[1, 3] = 0.0  # column 3, row 1; no finite neighbour: no parabola on either axis
+    assert refine_peak(isolated) == (3.0, 1.0)
 
 
 def test_cells_and_pixels_map_both_ways_and_cell_centres_are_pixel_block_centres():
@@ -110,11 +129,29 @@ def test_below_the_threshold_a_name_is_missing_and_the_record_says_its_confidenc
     assert ("current", "left shaft") not in lenient.missing
 
 
+class PeakHead(nn.Module):
+    """A head whose logit maps ignore the features: name 0 a Gaussian bump at (x, y) cells, confident."""
+
+    def __init__(self, x: float, y: float, grid: int = 8) -> None:
+        super().__init__()
+        ys, xs = torch.meshgrid(torch.arange(grid), torch.arange(grid), indexing="ij")
+        bump = 10.0 - ((xs - x) ** 2 + (ys - y) ** 2) / (2 * 0.8**2)  # (grid, grid), rows are y
+        self.register_buffer("maps", torch.stack([bump, torch.full_like(bump, -10.0)]).float())
+
+    def forward(self, features: torch.Tensor) -> torch.Tensor:
+        return self.maps.expand(features.shape[0], -1, -1, -1)  # (N, K=2, grid, grid)
+
+
 def test_points_are_in_the_original_images_pixels_whatever_the_input_size():
-    pointer = _pointer(input_size=64)  # grid 8; constant maps peak at cell 0
-    result = pointer.point(_images(size=160), ["small gear"], [])
+    pointer = _pointer(input_size=64)  # grid 8
+    pointer = LearnedPointer(pointer.config, pointer.features, PeakHead(5.25, 2.3), source="test")
+    image = np.zeros((96, 160, 3), np.uint8)  # 160 wide, 96 high: a cell is 20 x 12 px
+    result = pointer.point(
+        SceneImages({"object": image, "current": image, "goal": image}), ["small gear"], []
+    )
     p = next(p for p in result.points if p.image == "object")
-    assert (p.u, p.v) == pytest.approx((160 / 8 / 2 - 0.5,) * 2)
+    # u = (5.25 + 0.5) * 160 / 8 - 0.5 = 114.5; v = (2.3 + 0.5) * 96 / 8 - 0.5 = 33.1
+    assert (p.u, p.v) == pytest.approx((114.5, 33.1), abs=1e-3)
 
 
 def test_a_checkpoint_round_trip_gives_the_same_heatmaps(tmp_path):

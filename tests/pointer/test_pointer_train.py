@@ -2,6 +2,7 @@
 inside the masks of scenes it has never seen; its checkpoint loads through the stage registry."""
 
 import json
+import time
 
 import numpy as np
 import pytest
@@ -32,8 +33,10 @@ TINY = PointerTrainConfig(
 @pytest.fixture(scope="module")
 def tiny_pointer(tmp_path_factory):
     out = tmp_path_factory.mktemp("pointer")
-    result = train_pointer(TINY, out)
-    return out, result
+    said = [(time.perf_counter(), "start")]  # (when, progress line)
+    result = train_pointer(TINY, out, progress=lambda line: said.append((time.perf_counter(), line)))
+    said.append((time.perf_counter(), "end"))
+    return out, result, said
 
 
 @pytest.fixture(scope="module")
@@ -42,8 +45,9 @@ def held_out():
     return list(render_scenes(config))
 
 
+@pytest.mark.slow
 def test_a_tiny_pointer_points_inside_the_masks_of_scenes_it_has_not_seen(tiny_pointer, held_out):
-    out, _ = tiny_pointer
+    out, *_ = tiny_pointer
     pointer = StageOptions(pointer=f"learned:{out}")
     stages = build_stages(pointer)  # through the POINTERS registry, as run and the benches build it
     assert isinstance(stages.pointer, LearnedPointer)
@@ -55,12 +59,22 @@ def test_a_tiny_pointer_points_inside_the_masks_of_scenes_it_has_not_seen(tiny_p
     assert gears["goal"]["inside_mask"] >= 0.6, gears
     assert gears["current"]["inside_mask"] >= 0.5, gears
     assert gears["current"]["median_px"] <= 15, gears
-    # the oracle row is measured the same way beside it
-    assert oracle.by_image["current"].summary()["names"] == learned.by_image["current"].summary()["names"]
+    # the oracle row is measured beside it on the same names: 3 scenes x 2 current images x 6 names,
+    # 30 of them visible (6 shafts are hidden under the gears seated on them in the later images)
+    mine, theirs = learned.by_image["current"], oracle.by_image["current"]
+    assert (mine.scored, mine.visible) == (theirs.scored, theirs.visible) == (36, 30)
+    # ... each row with its own points: the oracle + gauss 8 px row points at all 36 names, and its
+    # distances (px of a 512-px image) are its noise draws: a 2-D Gaussian of 8 px per axis has a
+    # median distance of 8 * sqrt(2 ln 2) = 9.4 px (between 6 and 13 px for 36 seeded draws); the
+    # learned row's distances are the learned pointer's, not the oracle's
+    assert theirs.missing == 0 and len(theirs.distances) == 36
+    assert 6 <= theirs.summary()["median_px"] <= 13, theirs.summary()
+    assert len(mine.distances) == 36 - mine.missing and sorted(mine.distances) != sorted(theirs.distances)
 
 
+@pytest.mark.slow
 def test_the_checkpoint_holds_the_config_the_trunk_and_the_training_metrics(tiny_pointer):
-    out, result = tiny_pointer
+    out, result, said = tiny_pointer
     meta = json.loads((out / "config.json").read_text())
     assert meta["format"] == "skillpoint.learned_pointer" and meta["pointer"]["input_size"] == 128
     assert meta["trunk"]["encoder"] == "efficientnet-lite0" and meta["trunk"]["fine_block"] == "blocks[4]"
@@ -77,11 +91,27 @@ def test_the_checkpoint_holds_the_config_the_trunk_and_the_training_metrics(tiny
     assert [x["step"] for x in lines] == [100, 200, 300]
     assert lines[-1]["loss"] < lines[0]["loss"] and "val_median_px" in lines[-1]
     assert (out / "model.safetensors").stat().st_size < 200_000  # the head only, not the trunk
-    assert result.final["step"] == 300 and result.timings_s["train_s"] > 0
+    assert result.final["step"] == 300
+    # each timing is the time between the progress lines around its part: rendering from the call
+    # to "rendered ...", features from the split line to "features of ...", training from there to
+    # the last metrics line (step 300); within 50 ms (a few calls and one print between them)
+    when = {line.split()[0]: t for t, line in said}  # the first word of each line -> its time
+    parts = {
+        "render_s": when["rendered"] - when["start"],
+        "features_s": when["features"] - when[f"{result.images}"],
+        "train_s": said[-2][0] - when["features"],
+    }
+    assert said[-2][1].startswith("step=300 ")
+    assert result.timings_s.keys() == parts.keys()
+    for name, seconds in parts.items():
+        assert abs(result.timings_s[name] - seconds) < 0.05, (name, result.timings_s, parts)
+    # and the checkpoint records them, to 0.1 s
+    assert meta["extra"]["timings_s"] == {k: round(v, 1) for k, v in result.timings_s.items()}
 
 
+@pytest.mark.slow
 def test_a_name_the_tiny_pointer_never_saw_is_reported_missing(tiny_pointer, held_out):
-    out, _ = tiny_pointer
+    out, *_ = tiny_pointer
     pointer = build_stages(StageOptions(pointer=f"learned:{out}")).pointer
     images = next(held_out[0].image_sets())
     result = pointer.point(images, ["small gear", "spacer ring"], ["table spot A"])
@@ -89,8 +119,9 @@ def test_a_name_the_tiny_pointer_never_saw_is_reported_missing(tiny_pointer, hel
     assert all(p.label == "small gear" for p in result.points)
 
 
+@pytest.mark.slow
 def test_row_labels_name_the_learned_pointer_as_closed_vocabulary(tiny_pointer):
-    out, _ = tiny_pointer
+    out, *_ = tiny_pointer
     options = StageOptions(pointer=f"learned:{out}")
     assert options.pointer == "learned" and options.pointer_model == str(out)
     # its points are its own: "perfect points" is the oracle's alone
@@ -148,8 +179,9 @@ def test_a_draw_past_the_end_of_a_short_run_takes_its_final_assembled_state_once
     assert len(steps) < 4 and scene.currents[-1].held is None  # the draws past the end gave one image
 
 
+@pytest.mark.slow
 def test_cached_heatmaps_of_repeated_images_are_the_ones_computed_afresh(tiny_pointer, held_out):
-    out, _ = tiny_pointer
+    out, *_ = tiny_pointer
     scene = held_out[0]
     first, second = list(scene.image_sets())
     pointer = build_stages(StageOptions(pointer=f"learned:{out}")).pointer
@@ -166,6 +198,7 @@ def test_cached_heatmaps_of_repeated_images_are_the_ones_computed_afresh(tiny_po
     assert cached.missing == again.missing
 
 
+@pytest.mark.slow
 def test_scenes_rendered_by_two_workers_are_the_scenes_rendered_here_in_the_same_order():
     config = SceneSet(tasks=("gear-3", "gear-3-stacked"), scenes=3, image_size=64, currents=2)
     here = list(render_scenes(config))

@@ -2,12 +2,16 @@
 
 A refactor of `sim/scene.py` must not change the model: `build_spec(...).to_xml()` of each task's
 scene is hashed against the value computed before the change (MuJoCo 3.17.0). A deliberate change of
-the cell updates these hashes in the same commit, with the reason.
+the cell updates these hashes in the same commit, with the reason. Another MuJoCo may print the XML
+differently, so the hashes are checked on 3.17.0 only: CI pins it (.ci/constraints.txt) and fails if
+it installed another; a developer with another MuJoCo sees them skipped.
 """
 
 from __future__ import annotations
 
 import hashlib
+import os
+from pathlib import Path
 
 import mujoco
 import pytest
@@ -25,12 +29,21 @@ GOLDEN_SHA256 = {
     "gear-3-misplaced": "012e15ebaef2da188b6646c08126220e9854d82ab4c2200c70e38583fde3cde1",
     "gear-3-stacked": "97eae24b1a124a081c85ac9c88c0632f0faa99c0218c6434bdbbe99446967ab9",
 }
+ROOT = Path(__file__).parents[2]
 GOLDEN_MUJOCO = "3.17.0"
 """The MuJoCo version the hashes were computed with (another version may print the XML differently)."""
 
 
 def test_every_registered_task_has_a_golden_hash():
     assert set(GOLDEN_SHA256) == set(TASKS)
+
+
+def test_ci_runs_the_golden_mujoco():
+    """CI installs MuJoCo GOLDEN_MUJOCO (.ci/constraints.txt), so there the golden tests never skip."""
+    pins = (ROOT / ".ci" / "constraints.txt").read_text()
+    assert f"mujoco=={GOLDEN_MUJOCO}" in pins.split()
+    if os.environ.get("CI"):
+        assert mujoco.__version__ == GOLDEN_MUJOCO, f"CI installed MuJoCo {mujoco.__version__}"
 
 
 @pytest.mark.skipif(mujoco.__version__ != GOLDEN_MUJOCO, reason=f"golden MJCF from MuJoCo {GOLDEN_MUJOCO}")
