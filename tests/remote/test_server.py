@@ -179,13 +179,25 @@ def test_a_restarted_server_refuses_the_old_session_until_a_new_handshake():
         robot.tcp_pose()
         old = robot.server_id
     with thread_server(ToyRobot(world), ports=ports) as second:
-        time.sleep(0.5)  # ZeroMQ reconnects (before that, the request fails as "closed the connection")
-        with pytest.raises(
-            RobotError,
-            match=rf"the server restarted under this session: it knew server {old}, this is server "
+        # Until ZeroMQ has reconnected (milliseconds here, longer on a loaded machine) a request fails as
+        # "closed the connection"; that is the killed-server case, tested above: wait it out here.
+        deadline = time.monotonic() + 20
+        while True:
+            try:
+                robot.tcp_pose()
+            except RobotError as exc:
+                if "closed the connection" in str(exc) and time.monotonic() < deadline:
+                    robot._channel.down = None  # not reconnected yet: ask again
+                    time.sleep(0.05)
+                    continue
+                refused = str(exc)
+                break
+            pytest.fail("the old session's request was served by the new server")
+        assert re.search(
+            rf"the server restarted under this session: it knew server {old}, this is server "
             rf"{second.server_id}",
-        ):
-            robot.tcp_pose()
+            refused,
+        ), refused
         with pytest.raises(RobotError, match="restarted under this session"):  # down until a handshake
             robot.tcp_pose()
         robot.connect()
@@ -265,27 +277,30 @@ def test_the_emergency_stop_refuses_motion_until_resumed(capsys):
         robot.close()
 
 
-def test_the_watchdog_holds_the_robot_after_half_a_second_without_a_command():
+def test_the_watchdog_holds_the_robot_once_its_limit_passes_without_a_command():
+    """Not before the limit, and soon after it; read off the server's own clock (``since_last_motion_s``,
+    the hold's reason), so a loaded machine that delays the test's requests cannot fail it."""
     toy_robot = HoldingToy(toy())
-    with thread_server(toy_robot) as server:
+    with thread_server(toy_robot, safety=SafetyConfig(watchdog_s=1.0)) as server:
         robot = RemoteRobot(server.config.address)
         robot.connect()
         robot.step(np.array([0.5, 0, 0, 0, 0]))
-        time.sleep(0.25)
         early = control(server.config.address, "status")
-        time.sleep(0.6)
-        late = control(server.config.address, "status")
+        deadline = time.monotonic() + 20
+        while not (late := control(server.config.address, "status"))["held"]:
+            assert time.monotonic() < deadline, late
+            time.sleep(0.05)
         robot.step(np.zeros(5))  # refused (held by the watchdog), then resumed by the client and served
         moving = control(server.config.address, "status")
         robot.close()
-    assert (early["held"], early["watchdog_holds"]) == (False, 0)
-    assert late["session_hold"]["by"] == "watchdog" and late["session_hold"]["reason"] == late["hold_reasons"][-1]
+    # before the limit, not held (however late the status came: its own reading says how long it had been)
+    assert early["since_last_motion_s"] >= 1.0 or (early["held"], early["watchdog_holds"]) == (False, 0)
+    assert (late["watchdog_holds"], toy_robot.holds >= 1) == (1, True)
+    reason = late["hold_reasons"][-1]
+    assert re.fullmatch(r"watchdog: no motion command for \d\.\d\d s \(limit 1 s\)", reason), reason
+    assert 1.0 <= float(reason.split()[5]) < 2.0  # never before the limit; the serve loop looks every 50 ms
+    assert late["session_hold"]["by"] == "watchdog" and late["session_hold"]["reason"] == reason
     assert (moving["session_hold"], moving["refused_motions"], moving["steps"]) == (None, 1, 2)
-    assert (late["held"], late["watchdog_holds"]) == (True, 1) and toy_robot.holds >= 1
-    assert re.fullmatch(
-        r"watchdog: no motion command for 0\.\d\d s \(limit 0\.5 s\)", late["hold_reasons"][-1]
-    )
-    assert 0.5 <= float(late["hold_reasons"][-1].split()[5]) < 0.7
     assert moving["held"] is False
 
 
@@ -353,13 +368,16 @@ def test_a_step_in_flight_when_the_hold_came_is_refused_and_nothing_moves(caplog
         server.close()
     assert (refused["ok"], refused["error"], refused["by"]) == (False, "held", "client")
     assert re.fullmatch(
-        r"this session is held since \S+ \(hold requested: interrupted \(Ctrl-C\) in the client\): its motion "
-        r"is refused until it resumes or a new session connects; nothing moved",
+        r"this session is held since \S+ \(hold requested: interrupted \(Ctrl-C\) in the client\): its "
+        r"motion is refused until it resumes or a new session connects; nothing moved",
         refused["message"],
     ), refused["message"]
     assert world.tcp.tolist() == here.tolist()  # nothing moved after the hold
     assert (server.counts["steps"], server.counts["refused_motions"]) == (1, 1)
-    assert any(m.startswith(f"refused step of session {hello['session']}: this session is held") for m in caplog.messages)
+    assert any(
+        m.startswith(f"refused step of session {hello['session']}: this session is held")
+        for m in caplog.messages
+    )
 
 
 def test_a_held_session_stays_held_until_a_new_session_connects():
@@ -371,8 +389,11 @@ def test_a_held_session_stays_held_until_a_new_session_connects():
         assert robot.hold("terminated (SIGTERM) in the client") is True
         here = world.tcp.copy()
         for _ in range(2):  # every later motion, not only the next one
-            with pytest.raises(RobotError, match=r"refused 'step': this session is held since \S+ \(hold requested: "
-                               r"terminated \(SIGTERM\) in the client\)"):
+            with pytest.raises(
+                RobotError,
+                match=r"refused 'step': this session is held since \S+ \(hold requested: "
+                r"terminated \(SIGTERM\) in the client\)",
+            ):
                 robot.step(np.array([1.0, 0, 0, 0, 0]))
         assert world.tcp.tolist() == here.tolist()
         assert robot.tcp_pose().tolist() == here.tolist()  # reading is still allowed
@@ -390,8 +411,11 @@ def test_an_older_session_may_not_move_the_robot_of_a_newer_one():
         old, new = RemoteRobot(server.config.address), RemoteRobot(server.config.address)
         old.connect()
         new.connect()
-        with pytest.raises(RobotError, match=r"refused 'step': session \w+ may not move the robot: this server's "
-                           r"current session is \w+ \(a newer client connected\)"):
+        with pytest.raises(
+            RobotError,
+            match=r"refused 'step': session \w+ may not move the robot: this server's "
+            r"current session is \w+ \(a newer client connected\)",
+        ):
             old.step(np.array([1.0, 0, 0, 0, 0]))
         new.step(np.zeros(5))
         old.close()

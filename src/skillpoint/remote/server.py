@@ -228,7 +228,7 @@ class RobotServer:
         self.session: str | None = None
         """The latest robot-channel handshake's session: the only one whose motion is served."""
         self.session_hold: dict[str, str] | None = None
-        """Why the session may not move (``{"by", "reason", "at"}``; None: it may): see the module docstring."""
+        """Why the session may not move (``{"by", "reason", "at"}``; None: it may): the module docstring."""
         self._moving = False
         self._workspace: tuple[tuple[float, ...], tuple[float, ...]] | None = None
         self._caller: str | None = None  # the session of the request being served
@@ -542,7 +542,9 @@ class RobotServer:
             "session_hold": self.session_hold,
             "since_last_motion_s": last,
             "privileged": self.config.privileged_at if self.privileged is not None else None,
-            "policy_cameras": self.privileged.env.render_policy_cameras if self.privileged is not None else None,
+            "policy_cameras": self.privileged.env.render_policy_cameras
+            if self.privileged is not None
+            else None,
             **self.counts,
             "safety": asdict(self.config.safety),
         }

@@ -165,7 +165,7 @@ _ERROR_TYPES = {
 
 
 class HeldError(RobotError):
-    """The server refused a motion of a held session; ``by`` says who held it (``watchdog``, ``client``...)."""
+    """The server refused a motion of a held session; ``by`` says who held it (``watchdog``, ``client``)."""
 
     def __init__(self, message: str, by: str) -> None:
         super().__init__(message)
