@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: setup test demo lint format clean
+.PHONY: setup test test-all demo lint format clean
 
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
@@ -15,8 +15,13 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP)
 
+# The fast tier: every unit test and one real episode per path (in process, served, learned).
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -m "not slow"
+
+# Everything, the slow end-to-end tests included (what CI runs), with the 25 longest tests listed.
+test-all: $(STAMP)
+	$(PY) -m pytest -q --durations=25
 
 demo: $(STAMP)
 	$(VENV)/bin/skillpoint demo

@@ -1,9 +1,10 @@
 import json
 
+import pytest
 from typer.testing import CliRunner
 
 from skillpoint.cli import app
-from skillpoint.demo import DemoConfig
+from skillpoint.demo import DemoConfig, demo_skills
 
 runner = CliRunner()
 
@@ -16,6 +17,7 @@ RUNS = (
 )
 
 
+@pytest.mark.slow
 def test_demo_fast_runs_every_stage_and_reuses_its_artefacts(tmp_path):
     out = tmp_path / "demo"
     result = runner.invoke(app, ["demo", "--fast", "--out", str(out)])
@@ -55,9 +57,15 @@ def test_demo_fast_runs_every_stage_and_reuses_its_artefacts(tmp_path):
     kept = [out / "data", *(out / "ckpt" / s / "checkpoints" for s in metrics)]
     before = _stat_tree(*kept)
     assert any("training_state" in f for f in before)
-    again = runner.invoke(app, ["demo", "--fast", "--out", str(out)])
-    assert again.exit_code == 0, again.output
-    assert "1/2 demonstrations" not in again.output
+    said = []
+    demo_skills(DemoConfig.fast(out), said.append)  # the demo's first half again (its loop ran above)
+    assert said == [
+        *(
+            f"collect {s}: 2 demonstrations in {out / 'data' / f'{s}.zarr'}"
+            for s in ("pick", "insert", "place")
+        ),
+        *(f"train {s}: checkpoint {out / 'ckpt' / s}" for s in ("pick", "insert", "place")),
+    ]
     after = _stat_tree(*kept)
     assert after == before, sorted(set(after.items()) ^ set(before.items()))
     assert {s: (out / "ckpt" / s / "metrics.jsonl").read_text() for s in metrics} == metrics

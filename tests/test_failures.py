@@ -368,6 +368,7 @@ def test_bench_execute_records_a_failing_learned_skill_and_runs_the_next(
 # --- Ctrl-C inside a learned-skill episode -------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_ctrl_c_inside_a_learned_episode_loses_and_duplicates_nothing(
     tmp_path, tiny_ckpt, monkeypatch, capsys
 ):

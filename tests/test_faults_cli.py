@@ -378,6 +378,7 @@ def mid_skill(monkeypatch):
     return lambda fault: state.update(fault=fault)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fault", list(ROBOT_FAULTS))
 def test_a_robot_fault_ends_skillpoint_run_cleanly(fault, mid_skill, tmp_path, capsys):
     act, message = ROBOT_FAULTS[fault]
@@ -410,6 +411,7 @@ def _records(out):
     return [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fault", ["killed", "silent", "e-stop"])
 def test_bench_execute_records_a_robot_fault_as_a_failed_episode_and_goes_on(
     fault, mid_skill, tmp_path, capsys
@@ -447,6 +449,7 @@ def test_bench_execute_records_a_robot_fault_as_a_failed_episode_and_goes_on(
     assert (summary["n"], summary["k"], summary["errors"]) == (2, 0, 2) and summary["robot"] == address
 
 
+@pytest.mark.slow
 def test_bench_execute_goes_on_with_a_server_restarted_between_episodes(tmp_path, capsys, monkeypatch):
     from skillpoint.bench import execute
 
@@ -494,7 +497,7 @@ def _default_sigint():
     ("sig", "code", "why"),
     [
         (signal.SIGINT, 130, "interrupted (Ctrl-C) in the client"),
-        (signal.SIGTERM, 143, "terminated (SIGTERM) in the client"),
+        pytest.param(signal.SIGTERM, 143, "terminated (SIGTERM) in the client", marks=pytest.mark.slow),
     ],
     ids=["ctrl_c", "sigterm"],
 )
@@ -528,7 +531,9 @@ def test_a_stopped_client_holds_the_robot_keeps_its_trace_and_exits(tmp_path, si
     assert client.returncode == code, seen
     assert "Traceback" not in stderr, seen
     assert stderr.splitlines()[-1] == ("terminated (SIGTERM)" if code == 143 else "interrupted"), seen
-    assert list(status["hold_reasons"][-2:]) == [f"hold requested: {why}", "the client released the robot"], seen
+    assert list(status["hold_reasons"][-2:]) == [f"hold requested: {why}", "the client released the robot"], (
+        seen
+    )
     assert status["held"] is True and status["session_hold"]["reason"] == f"hold requested: {why}", seen
     after_hold = server_log.split(f"holding: hold requested: {why}", 1)[1]
     assert "moving again after a hold" not in after_hold, seen  # no motion served after the hold

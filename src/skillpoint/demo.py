@@ -161,12 +161,18 @@ def run_demo_episode_job(config: DemoConfig, task: str, point_noise: str) -> dic
 
 
 def run_demo(config: DemoConfig, echo: Callable[[str], None] = print) -> list[dict[str, Any]]:
-    """Run (or resume) the demo.
+    """Run (or resume) the demo: `demo_skills`, then the loop on each task and condition.
 
     Returns:
         The loop's episodes (success, how they ended, iterations, parts), one per task and
         pointing-error condition (tasks outer).
     """
+    demo_skills(config, echo)
+    return demo_episodes(config, echo)
+
+
+def demo_skills(config: DemoConfig, echo: Callable[[str], None] = print) -> None:
+    """Record the demonstrations and train one policy per primitive; what ``config.out`` holds is reused."""
     out = Path(config.out)
     for skill in config.skills:
         store = collect(
@@ -188,6 +194,10 @@ def run_demo(config: DemoConfig, echo: Callable[[str], None] = print) -> list[di
         if "error" in result:
             raise PolicyError(f"training the {job.key[0]} policy failed: {result['error']}")
         echo(f"train {job.key[0]}: checkpoint {result['checkpoint']}")
+
+
+def demo_episodes(config: DemoConfig, echo: Callable[[str], None] = print) -> list[dict[str, Any]]:
+    """The demo's loop episodes with the skills `demo_skills` trained (`run_demo`'s return value)."""
     episodes = [(task, noise) for task in config.tasks for noise in config.point_noise]
     for task, noise in episodes:
         stages = config.run_config(task, noise).stages

@@ -46,6 +46,7 @@ def test_a_disturbed_episode_records_what_the_disturbance_did(tmp_path):
     assert json.loads((tmp_path / "episodes.jsonl").read_text())["disturbances"] == rec["disturbances"]
 
 
+@pytest.mark.slow
 def test_monolithic_row_runs_a_whole_task_checkpoint(tmp_path, train_tiny):
     config = CollectConfig(skill="task", task="gear-1", episodes=1, image_size=32)
     ckpt = train_tiny(collect(tmp_path / "task.zarr", config).path, tmp_path / "mono")

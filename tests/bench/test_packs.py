@@ -46,6 +46,7 @@ def test_the_rule_baseline_stays_right_on_packs_whose_points_carry_pointing_erro
     assert len(results) == 30 and all(results), results
 
 
+@pytest.mark.slow
 def test_misplaced_packs_ask_every_question_and_the_baselines_answer_them_all(tmp_path):
     """gear-3-misplaced: the take-off-first pick, place (a swapped pair's detour), insert and done."""
     packs = export_scene_packs("gear-3-misplaced", 22, tmp_path, first_seed=0, image_size=160)
@@ -62,6 +63,7 @@ def test_misplaced_packs_ask_every_question_and_the_baselines_answer_them_all(tm
             assert set(spec.accept.target) <= set(spec.spots) and spec.holding is not None
 
 
+@pytest.mark.slow
 def test_stacked_packs_carry_the_order_and_the_baselines_answer_them_all(tmp_path):
     """gear-3-stacked: the spacer ring is hidden on the goal image, so the pack says the order (`under`)
     and the rule baseline takes it from there: every pick, insert and done is accepted, and no pick

@@ -69,6 +69,7 @@ def serial_execute(tmp_path_factory) -> dict[tuple[str, int], dict]:
     return episodes
 
 
+@pytest.mark.slow
 def test_bench_execute_on_two_workers_logs_what_a_serial_run_logs(tmp_path, serial_execute):
     rows = run_execute(EXECUTE, tmp_path, workers=2)
     assert _episodes(tmp_path) == serial_execute
@@ -110,6 +111,7 @@ def test_gear_3_with_disturbances_on_two_reused_workers_logs_what_a_serial_run_l
 DIED = "its worker process died twice (killed, or out of memory); recorded as failed"
 
 
+@pytest.mark.slow
 def test_a_job_that_kills_its_worker_fails_after_one_retry_and_the_others_finish(tmp_path):
     """Two workers: a and b start together; b kills its worker while a is still running (a waits for
     b to start, then lingers 20 s on its first run; b waits for a to start, then dies). So a is in
@@ -148,6 +150,7 @@ def test_a_job_runs_on_one_torch_thread_in_this_process_too_and_the_threads_come
         torch.set_num_threads(before)
 
 
+@pytest.mark.slow
 def test_evaluate_skill_on_two_workers_gives_the_serial_trials():
     # With +-3.5 cm of Move noise the scripted pick misses seed 100001 (no gear within its 3.5 cm
     # reach) and grasps the small gear on seed 100002 (seen in a serial run): a result put back on
@@ -175,6 +178,7 @@ def test_evaluate_skill_on_two_workers_gives_the_serial_trials():
     assert sorted(finished) == [("scripted", 100_001, False), ("scripted", 100_002, True)]
 
 
+@pytest.mark.slow
 def test_collect_on_two_workers_writes_the_serial_store_byte_for_byte_and_resumes(tmp_path):
     # The workers try seeds 0-1 (both fail), then 2-3, and commit in seed order.
     config = COLLECT

@@ -13,7 +13,7 @@ import textwrap
 
 import pytest
 
-from mocks.cell_robot import PROTOCOL, ProtocolOnly
+from mocks.cell_robot import ProtocolOnly
 from mocks.chat_server import Reply, ScriptedChatServer
 from remote.serving import sim_server
 from skillpoint.agent import AgentConfig
@@ -60,7 +60,7 @@ def gear1():
         yield server
 
 
-@pytest.mark.parametrize("seed", [3, 5])
+@pytest.mark.parametrize("seed", [3, pytest.param(5, marks=pytest.mark.slow)])
 def test_scripted_skills_through_the_wire_run_the_same_episode_as_in_process(gear1, seed, tmp_path):
     config = RunConfig(task="gear-1", seed=seed, scene_size=SCENE, video_size=0)
     here = run_episode(config, tmp_path / "here")
@@ -85,6 +85,7 @@ def gear1_32px():
         yield server
 
 
+@pytest.mark.slow
 def test_learned_skills_through_the_wire_run_the_same_episode_as_in_process(
     gear1_32px, tiny_skills, tmp_path
 ):
@@ -104,6 +105,7 @@ def test_learned_skills_through_the_wire_run_the_same_episode_as_in_process(
     assert gear1_32px.status()["policy_cameras"] is True  # the learned skills read them
 
 
+@pytest.mark.slow
 def test_the_loop_with_learned_skills_touches_only_the_robot_protocol_of_the_simulator(tiny_skills):
     """The guard (`ProtocolOnly`) around the env itself: the loop path asks for nothing else of it."""
     env = GearAssemblyEnv(EnvConfig(task="gear-1", scene_size=(SCENE, SCENE), policy_size=(32, 32)))
@@ -169,6 +171,7 @@ def test_the_loop_path_on_a_served_robot_imports_nothing_of_the_simulator():
     assert done.stdout.strip() == "[]", done.stdout + done.stderr
 
 
+@pytest.mark.slow
 def test_a_client_of_the_served_simulator_never_imports_mujoco(tmp_path):
     """``skillpoint run --robot`` with the defaults (oracle pointer, scripted skills: privileged) on a
     fresh server: the episode as served, the same as seed 3 in process, and no MuJoCo in the client."""
@@ -218,6 +221,7 @@ def _points_from(table, size):
     return reply
 
 
+@pytest.mark.slow
 def test_model_stages_and_learned_skills_run_with_the_privileged_channel_closed(tiny_skills, tmp_path):
     """An OpenAI-compatible pointer, the rule reasoner, learned skills, the observed judge, against a
     server that serves no privileged channel at all: the episode runs to its budget, scored by what the

@@ -162,6 +162,7 @@ def test_the_schedule_rejects_impossible_settings():
         DisturbSchedule(0, max_events=3, first_iteration=2, last_iteration=3)
 
 
+@pytest.mark.slow
 def test_a_spacer_under_its_gear_is_never_knocked_out_from_under_it():
     """gear-3-stacked with every part assembled: only the uncovered parts can be knocked off."""
     env = GearAssemblyEnv(EnvConfig(task="gear-3-stacked", scene_size=(64, 64), render_policy_cameras=False))

@@ -128,6 +128,7 @@ def stacked_env():
     env.close()
 
 
+@pytest.mark.slow
 def test_the_expert_assembles_the_stack_through_the_actions(stacked_env):
     env = stacked_env
     env.reset(seed=3)
@@ -143,6 +144,7 @@ def test_the_expert_assembles_the_stack_through_the_actions(stacked_env):
     assert "spacer ring" in points["object"]
 
 
+@pytest.mark.slow
 def test_the_expert_recovers_a_gear_that_went_on_before_its_spacer(stacked_env):
     env = stacked_env
     env.reset(seed=5)

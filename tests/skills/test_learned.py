@@ -41,6 +41,7 @@ def _run_pick(skill, env):
     return result, seen, before, env.tcp_pose().copy()
 
 
+@pytest.mark.slow
 def test_a_trained_checkpoint_drives_the_gripper_for_its_fixed_steps(tmp_path, train_tiny):
     from skillpoint.policy import load_policy
 
