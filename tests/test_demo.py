@@ -59,13 +59,10 @@ def test_demo_fast_runs_every_stage_and_reuses_its_artefacts(tmp_path):
     assert any("training_state" in f for f in before)
     said = []
     demo_skills(DemoConfig.fast(out), said.append)  # the demo's first half again (its loop ran above)
-    assert said == [
-        *(
-            f"collect {s}: 2 demonstrations in {out / 'data' / f'{s}.zarr'}"
-            for s in ("pick", "insert", "place")
-        ),
-        *(f"train {s}: checkpoint {out / 'ckpt' / s}" for s in ("pick", "insert", "place")),
-    ]
+    skills = ("pick", "insert", "place")
+    assert said[:3] == [f"collect {s}: 2 demonstrations in {out / 'data' / f'{s}.zarr'}" for s in skills]
+    # the trainings run at once and are reported as they finish: in any order
+    assert sorted(said[3:]) == sorted(f"train {s}: checkpoint {out / 'ckpt' / s}" for s in skills)
     after = _stat_tree(*kept)
     assert after == before, sorted(set(after.items()) ^ set(before.items()))
     assert {s: (out / "ckpt" / s / "metrics.jsonl").read_text() for s in metrics} == metrics

@@ -72,7 +72,9 @@ def test_config_needs_something_to_run():
         ExecuteConfig(skills="scripted")
 
 
-def test_cli_passes_the_scene_size_and_prints_the_table(tmp_path):
+def test_cli_passes_the_scene_size_and_prints_the_table(tmp_path, fake_episodes):
+    """The command line's options reach the bench's config, and its table is printed (fake episodes:
+    the table and the options are what is tested, not the episodes)."""
     from typer.testing import CliRunner
 
     from skillpoint.cli import app
@@ -81,6 +83,7 @@ def test_cli_passes_the_scene_size_and_prints_the_table(tmp_path):
     result = CliRunner().invoke(app, [*args, "--out", str(tmp_path)])
     assert result.exit_code == 0, result.output
     assert json.loads((tmp_path / "config.json").read_text())["scene_size"] == 96
+    assert fake_episodes.ran == [(SCRIPTED, FIRST)]  # seed 100000 is even: the fake assembles it
     assert "scripted skills" in result.output and "1/1" in result.output
 
 
