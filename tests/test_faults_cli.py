@@ -493,6 +493,13 @@ def _default_sigint():
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
+@pytest.fixture(scope="module")
+def stopped_clients_server():
+    """One served gear-1 for the stopped-client tests: each run resets it and starts a session of its own."""
+    with sim_server(task="gear-1", seed=3, scene_size=128) as server:
+        yield server
+
+
 @pytest.mark.parametrize(
     ("sig", "code", "why"),
     [
@@ -501,33 +508,36 @@ def _default_sigint():
     ],
     ids=["ctrl_c", "sigterm"],
 )
-def test_a_stopped_client_holds_the_robot_keeps_its_trace_and_exits(tmp_path, sig, code, why):
+def test_a_stopped_client_holds_the_robot_keeps_its_trace_and_exits(
+    tmp_path, stopped_clients_server, sig, code, why
+):
     """Ctrl-C or SIGTERM (kill, systemd stop, docker stop) in the first skill: a hold, the trace kept."""
     out = tmp_path / "run"
-    with sim_server(task="gear-1", seed=3, scene_size=128) as server:
-        args = [sys.executable, "-m", "skillpoint", "run", "--robot", server.address, *ROBOT_ARGS]
-        args += ["--robot-timeout", "30", "--video-size", "64", "--out", str(out)]
-        client = subprocess.Popen(
-            args,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-            env=dict(os.environ),
-            preexec_fn=_default_sigint,
-        )
-        try:
-            deadline = time.monotonic() + 300
-            while server.status()["steps"] < 40:  # the init and Move are done: in the first skill
-                assert client.poll() is None and time.monotonic() < deadline, client.communicate()
-                time.sleep(0.05)
-            client.send_signal(sig)
-            stdout, stderr = client.communicate(timeout=120)
-        finally:
-            if client.poll() is None:
-                client.kill()
-        status = server.status()
-        server_log = server.log_text()
-        seen = f"client:\n{stdout}{stderr}\nserver holds: {status['hold_reasons']}\nserver log:\n{server_log}"
+    server = stopped_clients_server
+    start = server.status()["steps"]
+    args = [sys.executable, "-m", "skillpoint", "run", "--robot", server.address, *ROBOT_ARGS]
+    args += ["--robot-timeout", "30", "--video-size", "64", "--out", str(out)]
+    client = subprocess.Popen(
+        args,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=dict(os.environ),
+        preexec_fn=_default_sigint,
+    )
+    try:
+        deadline = time.monotonic() + 300
+        while server.status()["steps"] < start + 40:  # the init and Move are done: in the first skill
+            assert client.poll() is None and time.monotonic() < deadline, client.communicate()
+            time.sleep(0.05)
+        client.send_signal(sig)
+        stdout, stderr = client.communicate(timeout=120)
+    finally:
+        if client.poll() is None:
+            client.kill()
+    status = server.status()
+    server_log = server.log_text().split(f"session {status['session']} started", 1)[1]  # this run's
+    seen = f"client:\n{stdout}{stderr}\nserver holds: {status['hold_reasons']}\nserver log:\n{server_log}"
     assert client.returncode == code, seen
     assert "Traceback" not in stderr, seen
     assert stderr.splitlines()[-1] == ("terminated (SIGTERM)" if code == 143 else "interrupted"), seen
