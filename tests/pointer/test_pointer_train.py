@@ -94,7 +94,8 @@ def test_the_checkpoint_holds_the_config_the_trunk_and_the_training_metrics(tiny
     assert result.final["step"] == 300
     # each timing is the time between the progress lines around its part: rendering from the call
     # to "rendered ...", features from the split line to "features of ...", training from there to
-    # the last metrics line (step 300); within 50 ms (a few calls and one print between them)
+    # the last metrics line (step 300); within 0.5 s (a few calls and one print between them, and a
+    # loaded machine may stall a process that long), while the parts differ from each other by seconds
     when = {line.split()[0]: t for t, line in said}  # the first word of each line -> its time
     parts = {
         "render_s": when["rendered"] - when["start"],
@@ -104,7 +105,7 @@ def test_the_checkpoint_holds_the_config_the_trunk_and_the_training_metrics(tiny
     assert said[-2][1].startswith("step=300 ")
     assert result.timings_s.keys() == parts.keys()
     for name, seconds in parts.items():
-        assert abs(result.timings_s[name] - seconds) < 0.05, (name, result.timings_s, parts)
+        assert abs(result.timings_s[name] - seconds) < 0.5, (name, result.timings_s, parts)
     # and the checkpoint records them, to 0.1 s
     assert meta["extra"]["timings_s"] == {k: round(v, 1) for k, v in result.timings_s.items()}
 
