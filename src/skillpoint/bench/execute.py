@@ -284,23 +284,25 @@ class _EpisodeRunner:
     def __init__(self, config: ExecuteConfig) -> None:
         self.config = config
         self.rows = {r.label: r for r in config.row_specs()}
-        self.envs: dict[tuple[int, bool], GearAssemblyEnv] = {}  # (policy size, renders the cameras)
+        self.envs: dict[int, GearAssemblyEnv] = {}
         self.skills: dict[str, dict[str, Any]] = {}
         self.monolithic: dict[str, MonolithicPolicy] = {}
         self.session: Any = None  # the served robot (`skillpoint.remote.loop.RemoteSession`), if any
 
     def _env(self, size: int, cameras: bool = True) -> GearAssemblyEnv:
-        """The env at policy-camera ``size``; ``cameras`` False renders none (no skill reads them)."""
-        if (size, cameras) not in self.envs:
-            self.envs[size, cameras] = GearAssemblyEnv(
+        """The env at policy-camera ``size``, rendering its policy cameras only if ``cameras``.
+
+        One env per size serves every row: the row's skills say whether it renders them this episode.
+        """
+        if size not in self.envs:
+            self.envs[size] = GearAssemblyEnv(
                 EnvConfig(
-                    task=self.config.task,
-                    scene_size=(self.config.scene_size,) * 2,
-                    policy_size=(size, size),
-                    render_policy_cameras=cameras,
+                    task=self.config.task, scene_size=(self.config.scene_size,) * 2, policy_size=(size, size)
                 )
             )
-        return self.envs[size, cameras]
+        env = self.envs[size]
+        env.render_policy_cameras = cameras
+        return env
 
     def close(self) -> None:
         for env in self.envs.values():

@@ -332,16 +332,7 @@ class RobotServer:
                 result = self._robot(op, args, message.get("session"))
         except _HeldError as exc:
             log.warning("refused %s of session %s: %s", op, message.get("session"), exc)
-            return pack(
-                {
-                    "ok": False,
-                    "server": self.server_id,
-                    "error": "held",
-                    "by": exc.by,
-                    "type": None,
-                    "message": str(exc),
-                }
-            )
+            return self._error("held", str(exc), by=exc.by)
         except _RefusedError as exc:
             log.warning("refused %s: %s", op, exc)
             return self._error("refused", str(exc))
@@ -358,9 +349,16 @@ class RobotServer:
             {"ok": True, "server": self.server_id, "episode": self.episode, "took_s": took, "result": result}
         )
 
-    def _error(self, kind: str, message: str, type_name: str | None = None) -> bytes:
+    def _error(self, kind: str, message: str, type_name: str | None = None, **extra: Any) -> bytes:
         return pack(
-            {"ok": False, "server": self.server_id, "error": kind, "type": type_name, "message": message}
+            {
+                "ok": False,
+                "server": self.server_id,
+                "error": kind,
+                "type": type_name,
+                "message": message,
+                **extra,
+            }
         )
 
     def _robot(self, op: str, args: dict[str, Any], session: str | None = None) -> Any:
