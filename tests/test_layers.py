@@ -19,6 +19,7 @@ LAYERS: list[tuple[str, ...]] = [
         "primitives",
         "stats",
         "types",
+        "sensor",
         "cell",
         "photos",
         "robot",
@@ -36,7 +37,7 @@ LAYERS: list[tuple[str, ...]] = [
     # a robot behind a server: the client (the loop on a served robot) and the server
     ("remote",),
     # what runs the loop: one run, the experiments, the report, the demo
-    ("decide", "runs", "report", "bench", "demo"),
+    ("decide", "runs", "cellcheck", "report", "bench", "demo"),
     # the command line
     ("cli", "cli_options", "__main__"),
 ]

@@ -23,6 +23,7 @@ from typing import Any
 
 from skillpoint.errors import ConfigError
 from skillpoint.geometry import CameraModel
+from skillpoint.sensor import IDEAL, DepthNoise
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -111,6 +112,9 @@ class Cell:
             something: below, the jaws met (nothing held); above, it is open.
         camera: the scene camera (the Stage-1 images and their depth): intrinsics and extrinsics,
             or None when the robot reports its own with every image.
+        camera_noise: the scene camera's stated errors (its datasheet's depth noise, holes, depth
+            unit; a cell file's ``[camera.noise]`` table): the perception's tolerances grow with them
+            (`skillpoint.perception.tolerances`). Default: an exact camera.
     """
 
     name: str
@@ -128,6 +132,7 @@ class Cell:
     stack_levels: Mapping[str, str] = field(default_factory=dict)
     holding_opening_m: tuple[float, float] = (0.002, 0.043)
     camera: CameraModel | None = None
+    camera_noise: DepthNoise = IDEAL
 
     def __post_init__(self) -> None:
         for name, table in (("parts", self.parts), ("shafts", self.shafts)):
@@ -214,8 +219,15 @@ class Cell:
             "work_area_m": list(self.work_area_m),
             "stack_levels": dict(self.stack_levels),
             "holding_opening_m": list(self.holding_opening_m),
-            **({"camera": self.camera.to_dict()} if self.camera is not None else {}),
+            **self._camera_table(),
         }
+
+    def _camera_table(self) -> dict[str, Any]:
+        """The ``camera`` table: the model, and its ``noise`` sub-table unless the camera is exact."""
+        table = self.camera.to_dict() if self.camera is not None else {}
+        if not self.camera_noise.exact:
+            table["noise"] = self.camera_noise.to_dict()
+        return {"camera": table} if table else {}
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> Cell:
@@ -248,10 +260,13 @@ class Cell:
                 for k in ("table_z_m", "base_z_m", "travel_z_m", "max_part_z_m")
                 if k in data
             }
-            camera = CameraModel.from_dict(data["camera"]) if data.get("camera") is not None else None
+            table = dict(data.get("camera") or {})
+            noise = DepthNoise.from_dict(table.pop("noise")) if "noise" in table else IDEAL
+            camera = CameraModel.from_dict(table) if table else None
             return cls(
                 name=str(data.get("name", "cell")),
                 camera=camera,
+                camera_noise=noise,
                 parts=parts,
                 shafts=shafts,
                 spots={k: tuple(v) for k, v in data.get("spots", {}).items()},
@@ -325,8 +340,9 @@ def save_cell(cell: Cell, path: str | Path) -> Path:
     lines += [f"{k} = {_toml(v)}" for k, v in data.items() if k not in tables]
     for name, table in tables.items():
         nested = {k: v for k, v in table.items() if isinstance(v, dict)}
-        if not nested:
-            lines += ["", f"[{name}]", *(f"{_key(k)} = {_toml(v)}" for k, v in table.items())]
+        flat = {k: v for k, v in table.items() if k not in nested}
+        if flat or not nested:
+            lines += ["", f"[{name}]", *(f"{_key(k)} = {_toml(v)}" for k, v in flat.items())]
         for key, sub in nested.items():
             lines += ["", f"[{name}.{_key(key)}]"]
             lines += [f"{_key(k)} = {_toml(v)}" for k, v in sub.items() if k != "label"]

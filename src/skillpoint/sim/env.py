@@ -23,9 +23,11 @@ import numpy as np
 from skillpoint.cell import Cell, PartGeometry, Shaft
 from skillpoint.errors import SimulationError, SkillpointError
 from skillpoint.geometry import CameraModel
+from skillpoint.sensor import CameraSetup
 from skillpoint.sim import constants as C
 from skillpoint.sim import predicates as P
 from skillpoint.sim import views
+from skillpoint.sim.rgbd import RGBDCamera
 from skillpoint.sim.scene import CLEARANCE_M, SceneConfig, build_model
 from skillpoint.sim.tasks import EpisodeLayout, TaskSpec, get_task, instruction, sample_layout
 from skillpoint.types import CameraView, ImageName, Observation, SceneImages
@@ -45,6 +47,8 @@ class EnvConfig:
         policy_size: (width, height) of the wrist, front and side cameras.
         render_policy_cameras: render the policy cameras into every observation (off for fast
             scripted rollouts that need no images).
+        camera: the scene camera's noise profile and calibration error (`skillpoint.sim.rgbd`); the
+            default is the exact camera, exactly calibrated.
     """
 
     task: str = "gear-3"
@@ -55,6 +59,7 @@ class EnvConfig:
     scene_size: tuple[int, int] = (512, 512)
     policy_size: tuple[int, int] = (96, 96)
     render_policy_cameras: bool = True
+    camera: CameraSetup = field(default_factory=CameraSetup)
 
     def __post_init__(self) -> None:
         get_task(self.task)
@@ -184,6 +189,8 @@ class GearAssemblyEnv(gym.Env):
         self._goal_data = mujoco.MjData(self.model)
         self._object_data = mujoco.MjData(self.model)
         self._vlm_cache: dict[str, np.ndarray] = {}
+        self.rgbd = RGBDCamera(self.config.camera, None)
+        """The scene camera as the robot's driver returns it (noise, calibration error); per episode."""
         self._base_light = self.model.light_diffuse[self._ids.key_light].copy()
         self._target = np.zeros(4)
         self._grip_cmd = -1.0
@@ -212,6 +219,11 @@ class GearAssemblyEnv(gym.Env):
         )
 
     # ------------------------------------------------------------------ set-up
+    def _state_changed(self) -> None:
+        """Forget the renders of the state before (the current image and its depth)."""
+        for key in ("current", "depth", "current_exact", "depth_exact"):
+            self._vlm_cache.pop(key, None)
+
     def _lookup_ids(self) -> _Ids:
         m = self.model
         gear_body = {k: m.body(C.gear_body(k)).id for k in self.task.gears}
@@ -295,6 +307,7 @@ class GearAssemblyEnv(gym.Env):
         self._check_stable(warnings, "while settling the reset")
         self._tare = self._raw_wrench()
         self._vlm_cache.clear()
+        self.rgbd = RGBDCamera(self.config.camera, seed)
         self._steps = 0
         return self._observation(), self.task_info()
 
@@ -330,7 +343,7 @@ class GearAssemblyEnv(gym.Env):
         for _ in range(self._n_substeps):
             mujoco.mj_step(self.model, self.data)
         self._check_stable(warnings, f"during step {index}")
-        self._vlm_cache.pop("current", None)
+        self._state_changed()
         info = self.task_info()
         success = info["is_success"]
         return self._observation(), float(success), success, False, info
@@ -416,7 +429,7 @@ class GearAssemblyEnv(gym.Env):
         self.data.qvel[dof : dof + 6] = 0.0
         mujoco.mj_forward(self.model, self.data)
         self._settle(SETTLE_TELEPORT_S)
-        self._vlm_cache.pop("current", None)
+        self._state_changed()
         self._check_stable(warnings, f"while settling after the {C.PARTS[gear].label} was set down")
 
     def _set_gripper(self, d: mujoco.MjData, pose: np.ndarray, opening: float) -> None:
@@ -612,7 +625,22 @@ class GearAssemblyEnv(gym.Env):
         return views.ground_truth_points(self)
 
     def camera_view(self, camera: str, size: tuple[int, int]) -> CameraView:
-        """One camera's RGB image, metric depth and model at ``size`` (e.g. a close-up wrist view)."""
+        """One camera's RGB image, metric depth and model at ``size`` (e.g. a close-up wrist view).
+
+        The scene camera's is a new frame of the camera model (`rgbd`): new noise, its reported model.
+        """
+        if camera == C.SCENE_CAMERA and not self.rgbd.ideal:
+            cache = self._vlm_cache
+            if tuple(size) == tuple(self.config.scene_size) and "current_exact" in cache:
+                image, depth = cache["current_exact"], cache["depth_exact"]  # this state's exact render
+            else:
+                image, depth = self.render_camera(camera, size), self.render_camera(camera, size, depth=True)
+            true = self.camera_model(camera, size)
+            return CameraView(
+                image=self.rgbd.rgb(image),
+                depth=self.rgbd.depth(depth, image, true),
+                camera=self.rgbd.camera(true),
+            )
         return CameraView(
             image=self.render_camera(camera, size),
             depth=self.render_camera(camera, size, depth=True),
@@ -685,7 +713,8 @@ class GearAssemblyEnv(gym.Env):
             max_part_z_m=0.08,
             work_area_m=(-C.TABLE_HALF[0], -C.TABLE_HALF[1], C.TABLE_HALF[0], C.TABLE_HALF[1]),
             stack_levels=dict(self.stack_order()),
-            camera=self.camera_model(C.SCENE_CAMERA),
+            camera=self.rgbd.camera(self.camera_model(C.SCENE_CAMERA)),
+            camera_noise=self.config.camera.noise,
         )
 
     def table_spots(self) -> dict[str, np.ndarray]:

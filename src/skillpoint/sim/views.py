@@ -64,22 +64,33 @@ def scene_images(env: GearAssemblyEnv) -> SceneImages:
     Goal (with its depth: the assembled cell as an RGB-D camera sees it) and object are rendered once
     per episode; current and its depth once per state.
     """
-    cache, size = env._vlm_cache, env.config.scene_size
-    if "goal" not in cache:
+    cache, size, rgbd = env._vlm_cache, env.config.scene_size, env.rgbd
+    true = env.camera_model(C.SCENE_CAMERA)
+    if "goal" not in cache:  # taken once per episode, by the same (noisy) camera
         goal = goal_state(env)
-        cache["goal"] = env.render_camera(C.SCENE_CAMERA, size, goal)
-        cache["goal_depth"] = env.render_camera(C.SCENE_CAMERA, size, goal, depth=True)
-        cache["object"] = env.render_camera(
-            C.SCENE_CAMERA, size, object_state(env), groups=(C.GROUP_PARTS, C.GROUP_BACKDROP)
+        image = env.render_camera(C.SCENE_CAMERA, size, goal)
+        cache["goal"] = rgbd.rgb(image)
+        cache["goal_depth"] = rgbd.depth(
+            env.render_camera(C.SCENE_CAMERA, size, goal, depth=True), image, true
+        )
+        cache["object"] = rgbd.rgb(
+            env.render_camera(
+                C.SCENE_CAMERA, size, object_state(env), groups=(C.GROUP_PARTS, C.GROUP_BACKDROP)
+            )
         )
     if "current" not in cache:
-        cache["current"] = env.render_camera(C.SCENE_CAMERA, size)
-        cache["depth"] = env.render_camera(C.SCENE_CAMERA, size, depth=True)
+        image, depth = (
+            env.render_camera(C.SCENE_CAMERA, size),
+            env.render_camera(C.SCENE_CAMERA, size, depth=True),
+        )
+        if not rgbd.ideal:  # the exact render, for more frames of this state (`GearAssemblyEnv.camera_view`)
+            cache["current_exact"], cache["depth_exact"] = image, depth
+        cache["current"], cache["depth"] = rgbd.rgb(image), rgbd.depth(depth, image, true)
     images: dict[ImageName, np.ndarray] = {n: cache[n] for n in ("object", "current", "goal")}
     return SceneImages(
         images=images,
         depth=cache["depth"],
-        camera=env.camera_model(C.SCENE_CAMERA),
+        camera=rgbd.camera(true),
         goal_depth=cache["goal_depth"],
     )
 
