@@ -70,12 +70,15 @@ class SceneImages:
         camera: the camera of the current image, or None.
         goal_depth: (H, W) metric depth of the goal image, taken by the same camera (an RGB-D capture
             of the assembled cell), or None; the observed judge reads the goal from it.
+        depth_frames: how many frames ``depth`` is fused from (`skillpoint.perception.fusion`): its
+            noise is the camera's, divided by about their square root.
     """
 
     images: Mapping[ImageName, np.ndarray]
     depth: np.ndarray | None = None
     camera: CameraModel | None = None
     goal_depth: np.ndarray | None = None
+    depth_frames: int = 1
 
     def __post_init__(self) -> None:
         missing = [n for n in IMAGE_NAMES if n not in self.images]

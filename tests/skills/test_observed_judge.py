@@ -183,7 +183,7 @@ def test_the_goal_level_holds_a_seated_part_to_within_5_mm(monkeypatch, above_pl
     not (a tolerance ten times too wide, 50 mm, would take it)."""
     bottom = PLATE_Z + above_plate
     seen = Sighting("medium gear", "middle shaft", "down", MIDDLE, bottom + 0.024, bottom, 0.023, 0)
-    monkeypatch.setattr(observed, "view_cell", lambda depth, camera, cell, config: CellView((seen,)))
+    monkeypatch.setattr(observed, "view_cell", lambda *args, **kwargs: CellView((seen,)))
     images = SceneImages(scene().images, np.zeros((4, 4), np.float32), CAMERA)
     status = ObservedJudge(ONE_GEAR).task_status(images, {"medium gear": "middle shaft"})
     assert status == (at_goal, {"medium gear": at_goal})

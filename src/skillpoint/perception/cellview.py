@@ -26,7 +26,7 @@ in the gripper is simply not seen.
 from __future__ import annotations
 
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -146,28 +146,35 @@ def view_cell(
     cell: Cell,
     config: CellViewConfig | None = None,
     objects: SceneObjects | None = None,
+    frames: int = 1,
 ) -> CellView:
     """Read a depth image against the cell (see the module docstring).
 
     Args:
         depth: (H, W) metric planar depth.
         camera: its camera.
-        cell: the cell's geometry.
+        cell: the cell's geometry (its camera's stated noise widens the height tolerance).
         config: measurement tolerances.
         objects: the depth map's objects when already found (`find_objects`), else found here.
+        frames: how many frames ``depth`` is fused from.
     """
     cfg = config or CellViewConfig()
+    seg = segment_config(cell)
+    if seg.noisy:  # a height is a top minus a floor: two readings, each with the camera's RMS
+        z_m = float(camera.position[2] - cell.table_z_m)
+        tol = seg.step_m(cfg.height_tolerance_m, z_m, frames) * 2**0.5
+        cfg = replace(cfg, height_tolerance_m=tol)
     if objects is None:
-        objects = objects_of(depth, camera, segment_config(cell))
+        objects = objects_of(depth, camera, seg, frames)
     sightings: list[Sighting] = []
     for i in range(len(objects.points)):
-        sightings.extend(_read(objects, i, cell, cfg))
+        sightings.extend(_read(objects, i, cell, cfg, seg.noisy))
     return CellView(tuple(sightings), objects)
 
 
 def segment_config(cell: Cell) -> SegmentConfig:
-    """The height-map settings for this cell: its work area and its height cap."""
-    return SegmentConfig(max_height_m=cell.max_part_z_m, area_m=tuple(cell.work_area_m))
+    """The height-map settings for this cell: its work area, height cap and camera noise."""
+    return SegmentConfig.for_cell(cell)
 
 
 def _fit_radius(radius: float, cell: Cell, labels: list[str] | None = None) -> list[str]:
@@ -178,7 +185,9 @@ def _fit_radius(radius: float, cell: Cell, labels: list[str] | None = None) -> l
     return sorted(fits, key=lambda p: abs(cell.parts[p].radius_m - radius))
 
 
-def _read(objects: SceneObjects, i: int, cell: Cell, cfg: CellViewConfig) -> list[Sighting]:
+def _read(
+    objects: SceneObjects, i: int, cell: Cell, cfg: CellViewConfig, noisy: bool = False
+) -> list[Sighting]:
     """The sighting(s) of object ``i``: the part seen, and a part it implies hidden under it."""
     x, y, top = (float(v) for v in objects.points[i])
     radius, floor = float(objects.radii[i]), float(objects.floors[i])
@@ -190,7 +199,8 @@ def _read(objects: SceneObjects, i: int, cell: Cell, cfg: CellViewConfig) -> lis
                 return [Sighting(part, None, "flat", (x, y), top, top - height, radius, i)]
         return [Sighting(None, None, "unknown", (x, y), top, None, radius, i)]
     # at a shaft: the bare shaft, or the part on it (the widest thing there is what is seen)
-    if radius <= shaft.radius_m + cell.radius_tolerance_m:
+    bare = shaft.radius_m + cell.radius_tolerance_m
+    if radius <= bare or (noisy and objects.spans[i] <= bare):  # noise widens the footprint, not the span
         return [Sighting(None, shaft.label, "bare", shaft.xy_m, top, None, radius, i)]
     fits = _fit_radius(radius, cell)
     if not fits:

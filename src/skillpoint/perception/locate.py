@@ -82,6 +82,24 @@ class SegmentConfig:
             on it), never to a part on the table.
         area_m: (x_min, y_min, x_max, y_max) of the work area, world metres: points outside it (the
             room beyond the table) are not mapped (the cell's table, when known).
+        noise_1m_m: the camera's stated depth RMS at 1 m, metres (`skillpoint.sensor.DepthNoise`);
+            0: an exact camera. With noise, the depth is median-filtered, flying pixels are dropped,
+            each map cell takes its median height, and every height threshold below is at least
+            ``noise_sigmas`` times the depth's RMS at the cell (`sigma_at`).
+        unit_m: the camera's depth unit, metres (its quantisation adds to the RMS).
+        noise_sigmas: how many RMS a height must clear to be read as a step (a part above its floor,
+            the top band, a flying pixel off its neighbours).
+        median_px: side of the median filter a noisy depth image is smoothed with, pixels (odd).
+        centre_jump_m: an axis fitted to the wall farther than this from the top's box centre is
+            not the part's (a wall of a neighbour in the fit): the top's hull centroid is used.
+        circle_residual_m: the wall's points lie on one circle within this (median), metres (at
+            least ``noise_sigmas`` RMS with noise).
+        circle_radius_m: (lowest, highest) radius of a part's wall, metres.
+        snap_to_fixtures: with the cell given, an object standing at a fixture (a shaft, or a part on
+            it) is located on the cell file's axis of that shaft, at its seen top: the cell file knows
+            where its shafts are better than a depth camera sees a 9 mm shaft.
+        lowest_part_m: the height of the cell's lowest part, metres (0: unknown): with noise, an
+            object rising less than half of it above the floor beside it is a floor's edge.
     """
 
     cell_m: float = 0.002
@@ -95,12 +113,52 @@ class SegmentConfig:
     max_height_m: float = 0.08
     fixture_radius_m: float = 0.012
     area_m: tuple[float, float, float, float] = (-1.0, -1.0, 1.0, 1.0)
+    noise_1m_m: float = 0.0
+    unit_m: float = 0.0
+    noise_sigmas: float = 4.0
+    median_px: int = 5
+    centre_jump_m: float = 0.006
+    circle_residual_m: float = 0.0008
+    circle_radius_m: tuple[float, float] = (0.002, 0.04)
+    snap_to_fixtures: bool = True
+    lowest_part_m: float = 0.0
 
     def __post_init__(self) -> None:
         if not (0 < self.cell_m <= 0.005 and self.floor_m > 0 and self.raise_m > 0 and self.snap_px > 0):
             raise ValueError(f"inconsistent segment settings: {self}")
         if not 0.0 < self.wall_fraction < 1.0:
             raise ValueError(f"wall_fraction must be in (0, 1), got {self.wall_fraction}")
+
+    @classmethod
+    def for_cell(cls, cell: Cell, **overrides: float) -> SegmentConfig:
+        """The settings for ``cell``: its work area, its height cap and its camera's stated noise."""
+        noise = cell.camera_noise
+        base = {
+            "max_height_m": cell.max_part_z_m,
+            "area_m": tuple(cell.work_area_m),
+            "noise_1m_m": noise.sigma_1m_m,
+            "unit_m": noise.unit_m,
+            "lowest_part_m": min(p.height_m for p in cell.parts.values()),
+        }
+        return cls(**{**base, **overrides})
+
+    @property
+    def noisy(self) -> bool:
+        """The camera's depth has noise (the robust path of `find_objects`)."""
+        return self.noise_1m_m > 0 or self.unit_m > 0
+
+    def sigma_at(self, z_m: float, frames: int = 1) -> float:
+        """The RMS of a depth at ``z_m`` fused from ``frames`` frames (their median), metres.
+
+        The median of n Gaussian draws has 1.25 / sqrt(n) of one draw's RMS (for n > 2); the
+        quantisation's uniform error does not average out of identical steps, so it is kept whole.
+        """
+        fused = 1.0 if frames <= 2 else 1.25 / float(np.sqrt(frames))
+        return float(np.hypot(self.noise_1m_m * z_m**2 * fused, self.unit_m / np.sqrt(12)))
+
+    def step_m(self, floor: float, z_m: float, frames: int = 1) -> float:
+        """A height threshold: ``floor`` (the exact camera's), or ``noise_sigmas`` RMS when larger."""
+        return max(floor, self.noise_sigmas * self.sigma_at(z_m, frames))
 
 
 @dataclass(eq=False)
@@ -114,6 +172,9 @@ class SceneObjects:
             radius, a shaft's radius; what tells the parts apart).
         floors: object index -> the height of the surface it stands on, metres (table or plate).
         clouds: object index -> (K, 3) its full-resolution world points, metres.
+        spans: object index -> half its width across the camera's line of sight, metres (the 2.5th
+            to 97.5th percentile of its points): depth noise moves points along the camera's rays,
+            so across them a noisy shaft is as wide as it is, while its footprint grows.
     """
 
     pixels: list[np.ndarray] = field(default_factory=list)
@@ -121,13 +182,16 @@ class SceneObjects:
     radii: list[float] = field(default_factory=list)
     floors: list[float] = field(default_factory=list)
     clouds: list[np.ndarray] = field(default_factory=list)
+    spans: list[float] = field(default_factory=list)
 
     def distances(self, u: float, v: float) -> np.ndarray:
         """(N,) pixel distance from (u, v) to the nearest pixel of each object."""
         return np.array([np.hypot(p[:, 0] - u, p[:, 1] - v).min() for p in self.pixels])
 
 
-def find_objects(depth: np.ndarray, camera: CameraModel, config: SegmentConfig | None = None) -> SceneObjects:
+def find_objects(
+    depth: np.ndarray, camera: CameraModel, config: SegmentConfig | None = None, frames: int = 1
+) -> SceneObjects:
     """The objects standing on the table or the plate, from one depth image (no colour, no simulator).
 
     1. The pixels, one per map cell, are back-projected into a top-down height map (Transporter-style);
@@ -138,6 +202,11 @@ def find_objects(depth: np.ndarray, camera: CameraModel, config: SegmentConfig |
        height, its axis the centre of the circle fitted to its outer wall (`SegmentConfig.wall_fraction`;
        the centroid of the hull of its top band when the wall shows too few points), its radius that
        of the disc with the area of its footprint (the unseen cells the map filled included).
+
+    A camera with noise (`SegmentConfig.noise_1m_m`; ``frames``: how many frames ``depth`` is the
+    median of) first has its depth median-filtered and its flying pixels dropped (`clean_depth`),
+    and every height threshold is at least `SegmentConfig.noise_sigmas` of its RMS. A hole (0 m, no
+    depth) is never read as geometry: the map fills it from its seen neighbours.
     """
     from scipy import ndimage
 
@@ -146,6 +215,21 @@ def find_objects(depth: np.ndarray, camera: CameraModel, config: SegmentConfig |
     valid = np.isfinite(depth) & (depth > 0) & (depth < 10.0)
     if not valid.any():
         return SceneObjects()
+    raise_m, band_m = cfg.raise_m, cfg.top_band_m
+    if cfg.noisy:
+        z_m = float(np.median(depth[valid]))
+        depth = clean_depth(depth, cfg.sigma_at(z_m, frames), cfg)
+        valid = depth > 0
+        raise_m, band_m = cfg.step_m(cfg.raise_m, z_m, frames), cfg.step_m(cfg.top_band_m, z_m, frames)
+        # a face seen edge-on (the plate's front) spreads along the camera's rays by the noise: a strip
+        # that wide is no part
+        cfg = replace(
+            cfg,
+            raise_m=raise_m,
+            top_band_m=band_m,
+            circle_residual_m=cfg.step_m(cfg.circle_residual_m, z_m, frames),
+            min_width_m=cfg.step_m(cfg.min_width_m, z_m, frames),
+        )
     # about one pixel per map cell: the pixel footprint at the median depth sets the stride, and the
     # cell size when the image is too coarse for the configured cells (a sparse map splits objects)
     footprint_m = float(np.median(depth[valid])) / camera.focal_px
@@ -182,6 +266,8 @@ def find_objects(depth: np.ndarray, camera: CameraModel, config: SegmentConfig |
         mine = point_label == obj
         if width < cfg.min_width_m or not mine.any():
             continue
+        if cfg.noisy and _a_ledge(filled, floor, labels, box, obj, max(raise_m, cfg.lowest_part_m / 2)):
+            continue
         # the full-resolution pixels of the object's image box that fall in its cells
         lo = np.maximum(uv[mine].min(axis=0) - stride, 0).astype(int)
         hi = np.minimum(uv[mine].max(axis=0) + stride + 1, (w, h)).astype(int)
@@ -200,7 +286,83 @@ def find_objects(depth: np.ndarray, camera: CameraModel, config: SegmentConfig |
         out.radii.append(_footprint_radius(labels, up, box, obj, cfg.cell_m))
         out.floors.append(ground)
         out.clouds.append(xyz)
+        out.spans.append(_span(xyz, camera.position))
     return out
+
+
+def _span(xyz: np.ndarray, eye: np.ndarray) -> float:
+    """Half the (K, 3) points' horizontal width across the line of sight from ``eye``, metres."""
+    sight = xyz[:, :2].mean(axis=0) - eye[:2]
+    norm = float(np.linalg.norm(sight))
+    if norm < 1e-9:  # seen from straight above: the narrower of x and y
+        return float(min(np.ptp(xyz[:, 0]), np.ptp(xyz[:, 1])) / 2)
+    across = xyz[:, :2] @ np.array([-sight[1], sight[0]]) / norm
+    lo, hi = np.percentile(across, [2.5, 97.5])
+    return float(hi - lo) / 2
+
+
+def _a_ledge(
+    filled: np.ndarray,
+    floor: np.ndarray,
+    labels: np.ndarray,
+    box: tuple[slice, slice],
+    obj: int,
+    rise_m: float,
+) -> bool:
+    """Object ``obj`` is the edge of a raised floor (the plate's front), not a part standing on a floor.
+
+    The noise spreads the plate's front face towards the camera into a strip above the table in
+    front of it; behind the strip, the floor is the plate, nearly as high as the strip's top. A
+    part's floor is below its top all around it, even beside a taller part (which the floor's
+    opening removes): the strip is a ledge when its top (the 98th percentile of its heights) rises
+    less than ``rise_m`` (half the lowest part's height) above the upper quartile of the floor
+    around it.
+    """
+    from scipy import ndimage
+
+    grow = 3
+    area = (
+        slice(max(0, box[0].start - grow), box[0].stop + grow),
+        slice(max(0, box[1].start - grow), box[1].stop + grow),
+    )
+    mine = labels[area] == obj
+    ring = ndimage.binary_dilation(mine, iterations=grow) & (labels[area] == 0)
+    if not ring.any():
+        return False
+    return bool(np.percentile(filled[area][mine], 98) - np.percentile(floor[area][ring], 75) < rise_m)
+
+
+def clean_depth(depth: np.ndarray, sigma_m: float, config: SegmentConfig) -> np.ndarray:
+    """A noisy depth image smoothed: its median filter, without flying pixels; holes stay 0.
+
+    Args:
+        depth: (H, W) metres, 0 (or not finite) where the camera gave none.
+        sigma_m: the depth's RMS noise.
+        config: the filter's size and how many RMS a flying pixel is off its neighbours' median.
+    """
+    from scipy import ndimage
+
+    valid = np.isfinite(depth) & (depth > 0)
+    if not valid.any():
+        return np.zeros_like(depth)
+    # the holes take their nearest seen pixel's depth for the filter only: they stay holes
+    nearest = ndimage.distance_transform_edt(~valid, return_distances=False, return_indices=True)
+    filled = depth[tuple(nearest)]
+    median = _median_filter(filled, config.median_px)
+    flying = np.abs(filled - median) > config.noise_sigmas * sigma_m
+    return np.where(valid & ~flying, median, 0.0).astype(depth.dtype)
+
+
+def _median_filter(image: np.ndarray, size: int) -> np.ndarray:
+    """The ``size`` x ``size`` median of each pixel of ``image`` (edges: the nearest pixel repeated).
+
+    `np.partition` over the windows: three times faster than `scipy.ndimage.median_filter` here.
+    """
+    half = size // 2
+    windows = np.lib.stride_tricks.sliding_window_view(np.pad(image, half, mode="edge"), (size, size))
+    flat = windows.reshape(*image.shape, size * size)
+    middle = size * size // 2
+    return np.partition(flat, middle, axis=-1)[..., middle]
 
 
 def _footprint_radius(
@@ -255,14 +417,16 @@ _RECENT: list[tuple[weakref.ref, tuple, SceneObjects]] = []
 for the identity check, the locate and the judge."""
 
 
-def objects_of(depth: np.ndarray, camera: CameraModel, config: SegmentConfig | None = None) -> SceneObjects:
+def objects_of(
+    depth: np.ndarray, camera: CameraModel, config: SegmentConfig | None = None, frames: int = 1
+) -> SceneObjects:
     """`find_objects`, remembered for the same depth array (the same object, not an equal copy)."""
     cfg = config or SegmentConfig()
-    key = (cfg, camera.width, camera.height, camera.position.tobytes(), camera.rotation.tobytes())
+    key = (cfg, frames, camera.width, camera.height, camera.position.tobytes(), camera.rotation.tobytes())
     for ref, k, objects in _RECENT:
         if ref() is depth and k == key:
             return objects
-    objects = find_objects(depth, camera, cfg)
+    objects = find_objects(depth, camera, cfg, frames)
     _RECENT.insert(0, (weakref.ref(depth), key, objects))
     del _RECENT[4:]
     return objects
@@ -292,12 +456,13 @@ def _axis_top(xyz: np.ndarray, ground: float, cfg: SegmentConfig) -> np.ndarray:
     z = xyz[:, 2]
     top = float(np.percentile(z, 98))
     band = xyz[z >= top - cfg.top_band_m, :2]  # (B, 2)
+
     rough = (band.min(axis=0) + band.max(axis=0)) / 2  # the top's box centre: which wall is the outer one
     wall = xyz[(z > top - cfg.wall_fraction * (top - ground)) & (z < top - cfg.top_band_m), :2]
     reach = np.linalg.norm(band - rough, axis=1).max()
     wall = wall[np.linalg.norm(wall - rough, axis=1) >= 0.75 * reach]  # the outer wall, not a bore's
-    centre = _fit_circle(wall)
-    if centre is None or np.linalg.norm(centre - rough) > 0.006:
+    centre = _fit_circle(wall, cfg.circle_residual_m, cfg.circle_radius_m)
+    if centre is None or np.linalg.norm(centre - rough) > cfg.centre_jump_m:
         try:
             hull = ConvexHull(band)
             centre = _polygon_centroid(band[hull.vertices])
@@ -306,8 +471,12 @@ def _axis_top(xyz: np.ndarray, ground: float, cfg: SegmentConfig) -> np.ndarray:
     return np.array([centre[0], centre[1], top])
 
 
-def _fit_circle(xy: np.ndarray, max_residual_m: float = 0.0008) -> np.ndarray | None:
-    """The centre of the circle through (K, 2) points (algebraic least squares); None if not one."""
+def _fit_circle(xy: np.ndarray, max_residual_m: float, radius_m: tuple[float, float]) -> np.ndarray | None:
+    """The centre of the circle through (K, 2) points (algebraic least squares); None if not one.
+
+    Not one: fewer than 6 points, a radius outside ``radius_m``, or a median residual over
+    ``max_residual_m``.
+    """
     if len(xy) < 6:
         return None
     a = np.stack([xy[:, 0], xy[:, 1], np.ones(len(xy))], axis=1)  # x^2 + y^2 = 2cx x + 2cy y + c
@@ -318,7 +487,7 @@ def _fit_circle(xy: np.ndarray, max_residual_m: float = 0.0008) -> np.ndarray | 
         return None
     radius = float(np.sqrt(r2))
     residual = np.abs(np.linalg.norm(xy - centre, axis=1) - radius)
-    if not 0.002 < radius < 0.04 or np.median(residual) > max_residual_m:
+    if not radius_m[0] < radius < radius_m[1] or np.median(residual) > max_residual_m:
         return None
     return centre
 
@@ -369,11 +538,7 @@ def segment_locate(
         cell: the cell's geometry, or None.
     """
     if config is None:
-        config = (
-            SegmentConfig(max_height_m=cell.max_part_z_m, area_m=tuple(cell.work_area_m))
-            if cell is not None
-            else SegmentConfig()
-        )
+        config = SegmentConfig.for_cell(cell) if cell is not None else SegmentConfig()
     cfg = config
     fallback = depth_locate(window_px)
     cache: weakref.WeakKeyDictionary[MarkedScene, tuple[SceneObjects, dict[str, dict[int, int]]]]
@@ -395,7 +560,7 @@ def segment_locate(
         assert images.depth is not None and images.camera is not None
         key = scene
         if key not in cache:
-            objects = objects_of(images.depth, images.camera, cfg)
+            objects = objects_of(images.depth, images.camera, cfg, images.depth_frames)
             max_px = cfg.snap_px * images.depth.shape[1] / 512
             current = scene.in_image("current")
             parts = [m for m in current if m.kind == "object"]
@@ -410,7 +575,14 @@ def segment_locate(
             cache[key] = (objects, matches)
         objects, matches = cache[key]
         index = matches[marker.kind].get(marker.id)
-        return fallback(marker, scene) if index is None else objects.points[index].copy()
+        if index is None:
+            return fallback(marker, scene)
+        point = objects.points[index].copy()
+        if cell is not None and cfg.snap_to_fixtures:  # what stands at a shaft is on its axis
+            shaft, off = cell.nearest_shaft((point[0], point[1]))
+            if off <= cfg.fixture_radius_m:
+                point[:2] = shaft.xy_m
+        return point
 
     return locate
 

@@ -60,7 +60,8 @@ class ObservedJudge:
             return None
         views = self._views.setdefault(images, {})
         if which not in views:
-            views[which] = view_cell(depth, images.camera, self.cell, self.config)
+            frames = images.depth_frames if which == "current" else 1
+            views[which] = view_cell(depth, images.camera, self.cell, self.config, frames=frames)
         return views[which]
 
     def closed(self, opening_m: float) -> bool:
