@@ -20,6 +20,7 @@ the decision judge's, never used to decide, and one of them may score the episod
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
@@ -31,6 +32,8 @@ import numpy as np
 from skillpoint.control import CLOSE, OPEN, StepCallback, drive, hold, move_to
 from skillpoint.errors import BackendUnavailableError, DecisionError, SkillpointError, WorkspaceError
 from skillpoint.perception import mark
+from skillpoint.perception.calibration import CameraCorrection, register_camera
+from skillpoint.perception.fusion import capture
 from skillpoint.perception.identity import IdentityCheck, check_identity
 from skillpoint.perception.locate import LocateFn, depth_locate, segment_locate
 from skillpoint.perception.pointing import Pointer
@@ -70,6 +73,12 @@ class AgentConfig:
             or dropped when that part is not seen.
         confirm_done: accept ``done`` only when the judge sees every part at its goal; otherwise the
             answer is refused (an invalid decision that says what is not assembled).
+        depth_frames: how many frames of the scene camera every capture fuses (their per-pixel
+            median, `skillpoint.perception.fusion`); 0: one on an exact camera, `NOISY_DEPTH_FRAMES`
+            when the cell states camera noise (`skillpoint.cell.Cell.camera_noise`).
+        register_camera: at the episode's first capture, register the camera against the cell's table
+            and fixtures and correct its model for the rest of the episode
+            (`skillpoint.perception.calibration`).
     """
 
     max_iterations: int = 12
@@ -78,6 +87,8 @@ class AgentConfig:
     max_repeats: int = 2
     check_identity: bool = True
     confirm_done: bool = True
+    depth_frames: int = 0
+    register_camera: bool = True
 
     def __post_init__(self) -> None:
         if not 1 <= self.max_iterations <= 200:
@@ -86,6 +97,12 @@ class AgentConfig:
             raise ValueError(f"depth_window_px must be in [0, 50], got {self.depth_window_px}")
         if not 1 <= self.max_repeats <= 10:
             raise ValueError(f"max_repeats must be in [1, 10], got {self.max_repeats}")
+        if not 0 <= self.depth_frames <= 30:
+            raise ValueError(f"depth_frames must be in [0, 30], got {self.depth_frames}")
+
+
+NOISY_DEPTH_FRAMES = 5
+"""Frames fused per capture on a camera with stated noise (docs/SIM.md: locate error vs frames)."""
 
 
 class Judge(Protocol):
@@ -132,6 +149,7 @@ class IterationTrace:
         event: what the world did to the scene before this iteration (a disturbance), if anything.
         judges: each judge's outcome of the skill (the decision judge first, then the witnesses).
         seen: what the decision judge saw after the skill (the observed cell, in words).
+        camera: the camera registration of the episode's first capture (`CameraCorrection`), if any.
         record: the step record (outcome, target, timings, tokens).
         trajectory: (T, 4) tool-centre-point poses during Move and the skill.
     """
@@ -148,6 +166,7 @@ class IterationTrace:
     event: str | None = None
     judges: dict[str, SkillOutcome] = field(default_factory=dict)
     seen: str = ""
+    camera: CameraCorrection | None = None
     record: StepRecord | None = None
     trajectory: list[np.ndarray] = field(default_factory=list)
 
@@ -312,6 +331,9 @@ class AssemblyAgent:
         self._steps: list[StepRecord] = []
         self._invalid_streak: tuple[str, int] = ("", 0)  # the latest invalid note, times in a row
         self._last_scene: MarkedScene | None = None
+        frames = self.config.depth_frames
+        self._frames = frames or (1 if self.cell.camera_noise.exact else NOISY_DEPTH_FRAMES)
+        self._correction: CameraCorrection | None = None  # found at the first capture
 
     # ------------------------------------------------------------------ motions
     def _on_step(self, trace: IterationTrace | None) -> StepCallback | None:
@@ -396,7 +418,7 @@ class AssemblyAgent:
         """Every judge's final task status; the scorer's is the episode's success (False unlooked)."""
         if not final:
             return EpisodeResult(False, tuple(self._steps), ended_by, {}, {}, self.scorer.name)
-        images = self.robot.scene_images()
+        images = self._capture()
         markers = self._goal_markers()
         judged = {}
         for judge in (self.judge, *self.witnesses):
@@ -490,10 +512,27 @@ class AssemblyAgent:
         return None
 
     # ------------------------------------------------------------------ the stages around the models
+    def _capture(self, trace: IterationTrace | None = None) -> SceneImages:
+        """The Stage-1 images: the current depth fused from the configured frames, the camera corrected.
+
+        The first capture of the episode registers the camera against the cell (`register_camera`);
+        its correction goes to ``trace`` and applies to every capture after it.
+        """
+        images = capture(self.robot, self._frames)
+        if images.depth is None or images.camera is None or not self.config.register_camera:
+            return images
+        if self._correction is None:
+            self._correction = register_camera(images.depth, images.camera, self.cell, images.depth_frames)
+            if trace is not None:
+                trace.camera = self._correction
+        if not self._correction.applied:
+            return images
+        return dataclasses.replace(images, camera=self._correction.apply(images.camera))
+
     def _observe(self, step: _Iteration) -> SceneImages:
         with step.timed("observe"):
             self._park(step.trace)
-            images = step.trace.images = self.robot.scene_images()
+            images = step.trace.images = self._capture(step.trace)
         return images
 
     def _check_identity(
@@ -530,7 +569,7 @@ class AssemblyAgent:
         self._park(step.trace, CLOSE if self._observer.closed(self.robot.gripper_opening()) else OPEN)
         evidence = Evidence(
             before=before,
-            after=self.robot.scene_images(),
+            after=self._capture(),
             opening_m=float(self.robot.gripper_opening()),
             wrench=np.asarray(self.robot.wrench(), float),
             target=np.asarray(point, float),

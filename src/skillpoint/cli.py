@@ -17,6 +17,8 @@ import typer
 from skillpoint.agent import AgentConfig
 from skillpoint.cli_options import (
     AddressArg,
+    CalibErrorOpt,
+    CameraOpt,
     DisturbOpt,
     OutDir,
     RayOpt,
@@ -59,6 +61,10 @@ robot_app = typer.Typer(
     no_args_is_help=True,
 )
 app.add_typer(robot_app, name="robot")
+cell_app = typer.Typer(
+    help="A cell file against the cell: is the camera's calibration good enough?", no_args_is_help=True
+)
+app.add_typer(cell_app, name="cell")
 pointer_app = typer.Typer(
     help="The learned Stage-1 pointer: train it on the cell's own labels, score it on held-out scenes.",
     no_args_is_help=True,
@@ -380,13 +386,25 @@ def sim_cell_file(
     task: TaskOpt = "gear-3",
     seed: Annotated[int, typer.Option(help="Episode seed (the table spots are drawn per episode).")] = 0,
     scene_size: Annotated[int, typer.Option(help="Scene camera size (square), pixels.")] = 512,
+    camera: CameraOpt = "ideal",
+    calib_error: CalibErrorOpt = None,
 ) -> None:
-    """Write the simulated cell's geometry as a cell file: what a real cell writes for its own."""
+    """Write the simulated cell's geometry as a cell file: what a real cell writes for its own.
+
+    With --camera, the file states that camera's noise (its [camera.noise] table); with --calib-error,
+    its camera model is off by that much (what `skillpoint cell check` is for).
+    """
     from skillpoint.cell import save_cell
+    from skillpoint.sensor import CameraSetup
     from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 
     env = GearAssemblyEnv(
-        EnvConfig(task=task, scene_size=(scene_size, scene_size), render_policy_cameras=False)
+        EnvConfig(
+            task=task,
+            scene_size=(scene_size, scene_size),
+            render_policy_cameras=False,
+            camera=CameraSetup.parse(camera, calib_error),
+        )
     )
     try:
         env.reset(seed=seed)
@@ -621,6 +639,8 @@ def run(
     skills: SkillsOpt = "scripted",
     video_size: Annotated[int, typer.Option(help="Episode video size in pixels (0: no video).")] = 320,
     scene_size: SceneSizeOpt = 512,
+    camera: CameraOpt = "ideal",
+    calib_error: CalibErrorOpt = None,
     disturb: DisturbOpt = 0,
     overwrite: Annotated[
         bool,
@@ -650,8 +670,10 @@ def run(
     An --out that already holds a run is refused unless --overwrite.
     """
     from skillpoint.runs import RunConfig, run_episode
+    from skillpoint.sensor import CameraSetup
 
     config = RunConfig(
+        camera=CameraSetup.parse(camera, calib_error),
         task=task,
         seed=seed,
         stages=stages,
@@ -690,7 +712,11 @@ def bench_execute(
     loop: AgentConfig,
     link: RobotLink,
     task: TaskOpt = "gear-3",
-    episodes: Annotated[int, typer.Option(help="Held-out episodes per row (seeds from 100000).")] = 50,
+    episodes: Annotated[int, typer.Option(help="Held-out episodes per row (seeds from --first-seed).")] = 50,
+    first_seed: Annotated[
+        int | None,
+        typer.Option(help="Seed of the first episode (default: the held-out range's first, 100000)."),
+    ] = None,
     skills: Annotated[str | None, typer.Option(help="learned:DIR for the proposed system's row.")] = None,
     monolithic: Annotated[
         list[str] | None,
@@ -708,6 +734,8 @@ def bench_execute(
         ),
     ] = None,
     scene_size: SceneSizeOpt = 512,
+    camera: CameraOpt = "ideal",
+    calib_error: CalibErrorOpt = None,
     disturb: DisturbOpt = 0,
     workers: WorkersOpt = 1,
     ray: RayOpt = None,
@@ -717,8 +745,11 @@ def bench_execute(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from skillpoint.bench.execute import ExecuteConfig, render_judges, render_table, run_execute
+    from skillpoint.sensor import CameraSetup
 
     config = ExecuteConfig(
+        camera=CameraSetup.parse(camera, calib_error),
+        **({} if first_seed is None else {"first_seed": first_seed}),
         task=task,
         episodes=episodes,
         stages=stages,
@@ -764,6 +795,8 @@ def robot_serve(
     seed: Annotated[int, typer.Option(help="Seed of the first episode.")] = 0,
     scene_size: SceneSizeOpt = 512,
     policy_size: Annotated[int, typer.Option(help="Policy camera size (square), pixels.")] = 96,
+    camera: CameraOpt = "ideal",
+    calib_error: CalibErrorOpt = None,
 ) -> None:
     """Serve a robot's Robot protocol on --address until Ctrl-C (the simulator's truth: privileged)."""
     import logging
@@ -779,7 +812,10 @@ def robot_serve(
             "driver (a skillpoint.robot.Robot) in skillpoint.remote.server.RobotServer"
         )
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    server = serve_sim(task, seed, config, scene_size=scene_size, policy_size=policy_size)
+    from skillpoint.sensor import CameraSetup
+
+    setup = CameraSetup.parse(camera, calib_error)
+    server = serve_sim(task, seed, config, scene_size=scene_size, policy_size=policy_size, camera=setup)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())  # a clean hold and close on kill -TERM
     where = f"privileged channel on {config.privileged_at}" if config.privileged else "no privileged channel"
@@ -822,6 +858,86 @@ def robot_status(address: AddressArg) -> None:
     typer.echo(json.dumps(control(address, "status"), indent=2))
 
 
+@cell_app.command("check")
+def cell_check(
+    cell: Annotated[
+        Path | None,
+        typer.Option(help="The cell file to check (default: the robot's own cell, e.g. the simulator's)."),
+    ] = None,
+    robot: Annotated[
+        str | None, typer.Option(help="A served robot's address (tcp://HOST:PORT); default: the simulator.")
+    ] = None,
+    task: TaskOpt = "gear-3",
+    seed: Annotated[int, typer.Option(help="The simulated episode's seed.")] = 0,
+    camera: CameraOpt = "ideal",
+    calib_error: CalibErrorOpt = None,
+    scene_size: SceneSizeOpt = 512,
+    captures: Annotated[int, typer.Option(min=1, max=20, help="Parked captures registered.")] = 3,
+    frames: Annotated[int, typer.Option(min=1, max=30, help="Depth frames fused per capture.")] = 5,
+    json_out: Annotated[Path | None, typer.Option("--json", help="Also write the result as JSON.")] = None,
+) -> None:
+    """Park, capture, find the cell file's table and fixtures, report their offsets (mm); exit 1 if refused.
+
+    The arm moves to the cell's home pose first. Without --robot the simulated cell is checked (its
+    camera set by --camera and --calib-error); a served robot's camera is its own.
+    """
+    import json
+
+    from rich.console import Console
+    from rich.table import Table
+
+    from skillpoint.cell import load_cell
+    from skillpoint.cellcheck import check_cell
+    from skillpoint.errors import ConfigError
+    from skillpoint.sensor import CAMERA_WHERE_SERVED, CameraSetup
+
+    setup = CameraSetup.parse(camera, calib_error)
+    if robot is not None:
+        if not setup.ideal:
+            raise ConfigError(CAMERA_WHERE_SERVED)
+        from skillpoint.remote.client import RemoteRobot
+
+        bot = RemoteRobot(robot)
+    else:
+        from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
+
+        bot = GearAssemblyEnv(
+            EnvConfig(
+                task=task, scene_size=(scene_size, scene_size), render_policy_cameras=False, camera=setup
+            )
+        )
+        bot.reset(seed=seed)
+    try:
+        bot.connect()
+        target = load_cell(cell) if cell is not None else bot.cell()
+        result = check_cell(bot, target, captures=captures, frames=frames)
+    finally:
+        bot.close()
+    table = Table(title=f"cell check: {result.cell} ({captures} captures x {frames} frames)")
+    for column in ("fixture", "offset before, mm", "after the correction, mm"):
+        table.add_column(column)
+    for label in target.shafts:
+        before, after = result.before_m.get(label), result.after_m.get(label)
+        table.add_row(
+            label,
+            "not seen" if before is None else f"{before * 1000:.1f}",
+            "-" if after is None else f"{after * 1000:.1f}",
+        )
+    Console().print(table)
+    if result.captures:
+        typer.echo(result.captures[0].describe())
+    if json_out is not None:
+        json_out.write_text(json.dumps(result.to_dict(), indent=2) + "\n")
+    if not result.ok:
+        for problem in result.problems:
+            typer.echo(f"refused: {problem}", err=True)
+        raise typer.Exit(1)
+    typer.echo(
+        f"ok: every fixture within {result.config.max_residual_m * 1000:.0f} mm after the correction the "
+        "loop applies"
+    )
+
+
 @app.command()
 def demo(
     fast: Annotated[
@@ -837,15 +953,19 @@ def demo(
             "--no-place: pick and insert on gear-3 only."
         ),
     ] = True,
+    camera: CameraOpt = "ideal",
+    calib_error: CalibErrorOpt = None,
 ) -> None:
     """Collect demonstrations, train the primitives, run the loop offline; prints where the reports are."""
+    import dataclasses
+
     from skillpoint.demo import DemoConfig, run_demo
+    from skillpoint.sensor import CameraSetup
 
     config = DemoConfig.fast() if fast else DemoConfig()
     if not place:
         config = config.without_place()
     if out is not None:
-        import dataclasses
-
         config = dataclasses.replace(config, out=out)
+    config = dataclasses.replace(config, camera=CameraSetup.parse(camera, calib_error))
     run_demo(config, echo=typer.echo)

@@ -252,6 +252,32 @@ SkillsOpt = Annotated[
 SceneSizeOpt = Annotated[int, typer.Option(help="Scene camera size (the VLM images), pixels.")]
 
 
+def _known_camera(value: str) -> str:
+    """Typer callback: a camera profile `skillpoint.sensor.profile` knows."""
+    from skillpoint.sensor import PROFILES
+
+    if value not in PROFILES:
+        raise typer.BadParameter(f"unknown camera profile {value!r}; known: {', '.join(PROFILES)}")
+    return value
+
+
+CameraOpt = Annotated[
+    str,
+    typer.Option(
+        help="The simulated scene camera: ideal (exact depth) | d435 | d405 (RealSense-like depth noise, "
+        "holes, flying pixels, quantisation, colour noise; docs/SIM.md).",
+        callback=_known_camera,
+    ),
+]
+CalibErrorOpt = Annotated[
+    str | None,
+    typer.Option(
+        help="MM,DEG: the camera model the loop is given is this far off the one that renders (a "
+        "hand-eye calibration's error, its direction drawn per episode), e.g. 2,0.3.",
+    ),
+]
+
+
 def _disturb_count(value: int) -> int:
     """Typer callback: a number of disturbances per episode `DisturbSchedule` can give (0-5)."""
     from skillpoint.runs import check_disturb

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +33,7 @@ from skillpoint.errors import PolicyError
 from skillpoint.parallel import Job, run_jobs
 from skillpoint.policy.config import DiffusionPolicyConfig, TrainConfig
 from skillpoint.runs import RunConfig, run_episode
+from skillpoint.sensor import CameraSetup
 from skillpoint.stages import StageOptions
 
 SKILL_POLICY = DiffusionPolicyConfig(d_model=128, feature_input_size=128)
@@ -68,6 +69,8 @@ class DemoConfig:
         point_noise: the pointing-error conditions the loop runs under, one episode each (on the
             same seed): the first writes ``run/``, each other one ``run-<condition>/``.
         workers: demonstrations recorded, and episodes run, this many at a time (worker processes).
+        camera: the simulated scene camera of the loop's episodes (`skillpoint.sensor.CameraSetup`);
+            the demonstrations are recorded with the exact one (the expert reads no camera).
         train_workers: primitives trained at once, one process and one torch thread each. On two cores
             three one-thread trainings make 5.1 steps/s between them, one two-thread training 3.9
             (the denoiser's small matmuls do not split well over threads).
@@ -89,6 +92,7 @@ class DemoConfig:
     point_noise: tuple[str, ...] = ("perfect", "mask+miss=0.1")
     workers: int = 2
     train_workers: int = 3
+    camera: CameraSetup = field(default_factory=CameraSetup)
 
     @property
     def tasks(self) -> tuple[str, ...]:
@@ -118,6 +122,7 @@ class DemoConfig:
             skills=f"learned:{Path(self.out) / 'ckpt'}",
             agent=AgentConfig(max_iterations=self.max_iterations),
             scene_size=self.scene_size,
+            camera=self.camera,
         )
 
     @classmethod
@@ -201,23 +206,27 @@ def demo_episodes(config: DemoConfig, echo: Callable[[str], None] = print) -> li
     episodes = [(task, noise) for task in config.tasks for noise in config.point_noise]
     for task, noise in episodes:
         stages = config.run_config(task, noise).stages
-        echo(f"run: {task} seed {config.seed}, {stages.label()} (baselines), learned skills")
+        echo(
+            f"run: {task} seed {config.seed}, {stages.label()} (baselines), camera {config.camera.label()}, "
+            "learned skills"
+        )
     jobs = [
         Job("skillpoint.demo:run_demo_episode_job", {"config": config, "task": t, "point_noise": n}, (t, n))
         for t, n in episodes
     ]
     done: dict[tuple[str, str], dict[str, Any]] = {}
+    camera = f"camera {config.camera.label()}"
     for job, result in run_jobs(jobs, workers=config.workers):
         task, noise = job.key
         done[task, noise] = result
         run_dir = config.run_dir(noise, task)
         if "error" in result:
-            echo(f"{task} ({noise}): failed: {result['error']}; report: {run_dir / 'report.html'}")
+            echo(f"{task} ({noise}, {camera}): failed: {result['error']}; report: {run_dir / 'report.html'}")
             continue
         verdict = "assembled" if result["success"] else "not assembled"
         parts = ", ".join(f"{k} {'seated' if v else 'not seated'}" for k, v in result["parts"].items())
         echo(
-            f"{task} ({noise}): {verdict} in {result['iterations']} iterations ({parts}); "
+            f"{task} ({noise}, {camera}): {verdict} in {result['iterations']} iterations ({parts}); "
             f"report: {run_dir / 'report.html'}"
         )
     if config.train_steps < 500:

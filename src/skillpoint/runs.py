@@ -22,6 +22,7 @@ from skillpoint.photos import load_photos
 from skillpoint.remote.link import RobotLink
 from skillpoint.report.trace import RUN_FILES, TraceWriter, held_run
 from skillpoint.robot import Robot, WithCell
+from skillpoint.sensor import CAMERA_WHERE_SERVED, CameraSetup
 from skillpoint.skills import load_skills, skills_image_size, skills_read_cameras
 from skillpoint.stages import StageOptions, build_agent
 from skillpoint.types import EpisodeResult
@@ -53,6 +54,8 @@ class RunConfig:
         goal_image: a photo of the assembled cell from the scene camera, instead of the robot's.
         goal_depth: the goal's depth map (``.npy`` metres or 16-bit PNG millimetres, same camera).
         link: the robot: the simulator in this process, or one served at an address.
+        camera: the simulated scene camera's noise profile and calibration error (in process only:
+            a served simulator's is set where it is served).
     """
 
     task: str | None = "gear-3"
@@ -68,9 +71,12 @@ class RunConfig:
     goal_image: Path | None = None
     goal_depth: Path | None = None
     link: RobotLink = field(default_factory=RobotLink)
+    camera: CameraSetup = field(default_factory=CameraSetup)
 
     def __post_init__(self) -> None:
         check_disturb(self.disturb)
+        if self.link.remote and not self.camera.ideal:
+            raise ConfigError(CAMERA_WHERE_SERVED)
         if not self.link.remote:  # in process, nothing is served to take the task or seed from
             object.__setattr__(self, "task", self.task or "gear-3")
             object.__setattr__(self, "seed", 0 if self.seed is None else self.seed)
@@ -85,6 +91,7 @@ class RunConfig:
             "max_iterations": self.agent.max_iterations,
             "scene_size": self.scene_size,
             "disturb": self.disturb,
+            "camera": self.camera.to_dict(),
             **{
                 k: str(getattr(self, k))
                 for k in ("cell_file", "object_image", "goal_image", "goal_depth")
@@ -251,6 +258,7 @@ def run_episode(
             scene_size=(config.scene_size, config.scene_size),
             policy_size=(image_size, image_size),
             render_policy_cameras=skills_read_cameras(config.skills),  # scripted skills read none
+            camera=config.camera,
         )
     )
     writer = TraceWriter(

@@ -36,6 +36,7 @@ from skillpoint.parallel import Job, run_jobs
 from skillpoint.policy.view import checkpoint_image_size
 from skillpoint.remote.link import RobotLink
 from skillpoint.runs import check_disturb, disturbances, sim_agent
+from skillpoint.sensor import CAMERA_WHERE_SERVED, CameraSetup
 from skillpoint.sim import constants as C
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.tasks import get_task
@@ -105,6 +106,8 @@ class ExecuteConfig:
         disturb: seeded disturbances per loop episode (a seated gear knocked off, a table gear
             moved; `skillpoint.sim.disturb`); 0: none. The monolithic policy gets none.
         link: the robot the loop's rows run on: the simulator in this process, or a served one.
+        camera: the simulated scene camera's noise profile and calibration error
+            (`skillpoint.sensor.CameraSetup`); every loop row carries its label.
     """
 
     task: str = "gear-3"
@@ -120,6 +123,7 @@ class ExecuteConfig:
     scene_size: int = 256
     disturb: int = 0
     link: RobotLink = field(default_factory=RobotLink)
+    camera: CameraSetup = field(default_factory=CameraSetup)
 
     def __post_init__(self) -> None:
         if self.episodes < 1:
@@ -130,6 +134,8 @@ class ExecuteConfig:
                 "simulator in this process: leave out --monolithic, or --robot"
             )
         check_disturb(self.disturb)
+        if self.link.remote and not self.camera.ideal:
+            raise ConfigError(CAMERA_WHERE_SERVED)
         if self.skills is not None and not self.skills.startswith("learned:"):
             raise ConfigError(f"skills must be learned:DIR for the proposed row, got {self.skills!r}")
         if self.monolithic is None:
@@ -158,7 +164,7 @@ class ExecuteConfig:
                 stages = replace(o, point_noise=noise)
                 stage1 = LEARNED_LABEL if o.pointer == "learned" else f"{o.pointer} pointer"
                 where = f"{stage1}, {stages.noise_label()}, {LOCATE_LABELS[o.locate]}"
-                where += f", {JUDGE_LABELS[o.judge]}"
+                where += f", {JUDGE_LABELS[o.judge]}, camera {self.camera.label()}"
                 if self.disturb:
                     where += f", {self.disturb} disturbance" + ("s" if self.disturb > 1 else "")
                 rows.append(RowSpec(system, f"{reasoner} + {what} [{where}]", stages))
@@ -297,7 +303,10 @@ class _EpisodeRunner:
         if size not in self.envs:
             self.envs[size] = GearAssemblyEnv(
                 EnvConfig(
-                    task=self.config.task, scene_size=(self.config.scene_size,) * 2, policy_size=(size, size)
+                    task=self.config.task,
+                    scene_size=(self.config.scene_size,) * 2,
+                    policy_size=(size, size),
+                    camera=self.config.camera,
                 )
             )
         env = self.envs[size]

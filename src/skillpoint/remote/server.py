@@ -44,6 +44,7 @@ from skillpoint.remote.link import PROTOCOL_VERSION, WATCHDOG, next_port, parse_
 from skillpoint.remote.safety import SafetyConfig, UnsafeActionError, limit_action
 from skillpoint.remote.wire import _zmq, pack, unpack
 from skillpoint.robot import Robot
+from skillpoint.sensor import CameraSetup
 
 log = logging.getLogger(__name__)
 
@@ -636,13 +637,23 @@ def serve_sim(
     config: ServeConfig,
     scene_size: int = 512,
     policy_size: int = 96,
+    camera: CameraSetup | None = None,
 ) -> RobotServer:
-    """A server of the simulated cell: a reset `GearAssemblyEnv`, its privileged channel (unless off)."""
+    """A server of the simulated cell: a reset `GearAssemblyEnv`, its privileged channel (unless off).
+
+    ``camera``: the scene camera's noise profile and calibration error (default: the exact camera).
+    """
     from skillpoint.sim.constants import SCENE_CAMERA
     from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 
+    camera = camera or CameraSetup()
     env = GearAssemblyEnv(
-        EnvConfig(task=task, scene_size=(scene_size, scene_size), policy_size=(policy_size, policy_size))
+        EnvConfig(
+            task=task,
+            scene_size=(scene_size, scene_size),
+            policy_size=(policy_size, policy_size),
+            camera=camera,
+        )
     )
     env.reset(seed=seed)
     # Warm up the renderers (GL contexts are made on first use: ~1 s on a CPU), so a client's first
@@ -656,6 +667,7 @@ def serve_sim(
         "seed": seed,
         "scene_size": scene_size,
         "policy_size": policy_size,
+        "camera": camera.to_dict(),
     }
     privileged = PrivilegedSim(env) if config.privileged else None
     return RobotServer(env, config, privileged, served)

@@ -98,6 +98,8 @@ def _step_html(step_dir: Path) -> str:
         if summary.get("disturbance")
         else []
     )
+    if summary.get("camera_registration"):
+        rows.append(("camera", esc(str(summary["camera_registration"]["summary"]))))
     rows += [
         ("decision", what),
         ("rationale", rationale),

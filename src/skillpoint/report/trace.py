@@ -139,6 +139,8 @@ class TraceWriter:
             summary["disturbance"] = trace.event
         if trace.seen:
             summary["seen_after"] = trace.seen  # what the decision judge saw after the skill
+        if trace.camera is not None:  # the camera's registration against the cell (first capture)
+            summary["camera_registration"] = {"summary": trace.camera.describe(), **trace.camera.to_dict()}
         if trace.pointing is not None and trace.pointing.perturbed:  # what the pointing-error model did
             summary["pointing_error"] = [dataclasses.asdict(p) for p in trace.pointing.perturbed]
         if trace.scene is not None:
