@@ -9,7 +9,7 @@ camera nearly straight above the plate, and read by the judge's real depth pipel
 - the level tolerance is half the smallest height step, kept to [2, 5] mm: the steps are 24 mm (a
   part's height) and 20 mm (tip above plate), half of 20 mm is 10 mm, so 5 mm;
 - the fingers are closed on something between 2 mm and 43 mm of opening (`Cell`'s default);
-- a placed part must lie within `PLACE_TOL_M` = 20 mm of its spot.
+- a placed part must lie within `CellViewConfig.place_tolerance_m` = 20 mm of its spot.
 
 The goal-level tolerance is also tested on hand-built sightings (`test_the_goal_level_...`): a depth
 map cannot show a part seated off its level, since the view reads the level with the same tolerance.

@@ -44,6 +44,7 @@ class RegistrationConfig:
         inlier_sigmas: a point is on the table plane within this many depth RMS (plus ``floor_m``).
         floor_m: the plane's inlier band on an exact camera, metres.
         stride_px: every this many pixels are used for the plane.
+        bin_m: the height histogram's bin, metres: the table is first found as its fullest bin.
         apply_above_m: a correction that moves no fixture and no table point by more than this is not
             applied (the camera and the cell file agree; an exact camera's registration is left alone).
         apply_above_px: nor one below this many pixel footprints at the table: a fixture's axis is
@@ -63,6 +64,7 @@ class RegistrationConfig:
     inlier_sigmas: float = 3.0
     floor_m: float = 0.001
     stride_px: int = 2
+    bin_m: float = 0.001
     apply_above_m: float = 0.0005
     apply_above_px: float = 1.0
     max_residual_m: float = 0.003
@@ -185,8 +187,8 @@ def _table_plane(
         return None
     z_m = float(np.median(d[ok]))
     band = cfg.floor_m + cfg.inlier_sigmas * seg.sigma_at(z_m, frames)
-    # the table's height: the densest 1 mm bin, then a plane through the points near it, refitted
-    hist, edges = np.histogram(near[:, 2], bins=max(4, round(2 * reach / 0.001)))
+    # the table's height: the fullest bin, then a plane through the points near it, refitted
+    hist, edges = np.histogram(near[:, 2], bins=max(4, round(2 * reach / cfg.bin_m)))
     mode = float(edges[np.argmax(hist)] + (edges[1] - edges[0]) / 2)
     inliers = near[np.abs(near[:, 2] - mode) < max(band, 2 * reach / len(hist))]
     for _ in range(3):

@@ -45,11 +45,19 @@ class CellViewConfig:
             depth camera's height error at the table; the simulator's is under 0.5 mm).
         shaft_clearance_m: points this far beyond the shaft's radius from its axis belong to a part
             on the shaft, not to the shaft.
+        place_tolerance_m: a placed part must lie within this of the table spot it was sent to,
+            horizontally (the observed judge's ``place``).
+        estimate_samples: a height read from a depth with noise is a statistic of at least this many
+            independent points of a surface (a top, a floor): its error is the depth's RMS over the
+            square root of this; ``height_tolerance_m`` is widened to 4 such errors (of two
+            readings) when that is larger.
     """
 
     fixture_radius_m: float = 0.012
     height_tolerance_m: float = 0.0025
     shaft_clearance_m: float = 0.0015
+    place_tolerance_m: float = 0.02
+    estimate_samples: float = 16.0
 
 
 @dataclass(frozen=True)
@@ -162,7 +170,8 @@ def view_cell(
     seg = segment_config(cell)
     if seg.noisy:  # a height is a top minus a floor: two readings, each with the camera's RMS
         z_m = float(camera.position[2] - cell.table_z_m)
-        tol = seg.step_m(cfg.height_tolerance_m, z_m, frames) * 2**0.5
+        error = seg.sigma_at(z_m, frames) / cfg.estimate_samples**0.5  # of a median of many points
+        tol = max(cfg.height_tolerance_m, seg.noise_sigmas * error * 2**0.5)
         cfg = replace(cfg, height_tolerance_m=tol)
     if objects is None:
         objects = objects_of(depth, camera, seg, frames)
@@ -213,6 +222,8 @@ def _read(
     ring_top = float(np.percentile(ring, 98)) if len(ring) else top
     rim = cloud[off_axis > geometry.hub_radius_m + cfg.shaft_clearance_m, 2] if geometry.stepped else ring
     if geometry.stepped and len(rim) >= 5:  # a gear's disc says where its bottom is, whatever is on top
+        if noisy:  # the noise spreads hub points past the hub's radius: the disc's top is the bulk
+            rim = rim[rim <= np.median(rim) + cell.level_tolerance_m]
         bottom = float(np.percentile(rim, 98)) - geometry.rim_height_m
     else:
         bottom = ring_top - geometry.height_m

@@ -60,6 +60,8 @@ class SegmentConfig:
         cell_m: side of a height-map cell, metres. The map only splits the scene into objects; each
             object's point is then measured on the full-resolution pixels, so 2 mm cells cost nothing
             in accuracy and a quarter of the work of 1 mm ones.
+        max_cell_m: the largest map cell, metres: an image too coarse for ``cell_m`` (one pixel per
+            cell at its median depth) gets cells of its pixel footprint, up to this.
         floor_m: side of the square that the local floor is opened with: wider than the largest part
             (a 60 mm gear), narrower than the base plate, so parts stand out and the plate does not.
         raise_m: a cell is part of an object when it is this much above the local floor.
@@ -77,6 +79,8 @@ class SegmentConfig:
         max_height_m: points higher than this are not parts on the cell (the robot's own gripper,
             parked above the plate, and what it holds): they are left out of the height map, so the
             robot neither hides nor joins the parts below it.
+        min_height_m: points lower than this are not of the cell (under the table: a hole's
+            nonsense, a floor far below).
         fixture_radius_m: with the cell's fixtures given (`segment_locate`), a location marker is
             matched only to an object centred within this of a fixture (a shaft, bare or with parts
             on it), never to a part on the table.
@@ -103,6 +107,7 @@ class SegmentConfig:
     """
 
     cell_m: float = 0.002
+    max_cell_m: float = 0.005
     floor_m: float = 0.07
     raise_m: float = 0.003
     top_band_m: float = 0.003
@@ -111,6 +116,7 @@ class SegmentConfig:
     min_width_m: float = 0.0025
     snap_px: float = 90.0
     max_height_m: float = 0.08
+    min_height_m: float = -0.2
     fixture_radius_m: float = 0.012
     area_m: tuple[float, float, float, float] = (-1.0, -1.0, 1.0, 1.0)
     noise_1m_m: float = 0.0
@@ -124,7 +130,9 @@ class SegmentConfig:
     lowest_part_m: float = 0.0
 
     def __post_init__(self) -> None:
-        if not (0 < self.cell_m <= 0.005 and self.floor_m > 0 and self.raise_m > 0 and self.snap_px > 0):
+        if not (
+            0 < self.cell_m <= self.max_cell_m and self.floor_m > 0 and self.raise_m > 0 and self.snap_px > 0
+        ):
             raise ValueError(f"inconsistent segment settings: {self}")
         if not 0.0 < self.wall_fraction < 1.0:
             raise ValueError(f"wall_fraction must be in (0, 1), got {self.wall_fraction}")
@@ -235,7 +243,7 @@ def find_objects(
     footprint_m = float(np.median(depth[valid])) / camera.focal_px
     stride = max(1, int(cfg.cell_m / footprint_m))
     if footprint_m > cfg.cell_m:
-        cfg = replace(cfg, cell_m=min(footprint_m * 1.05, 0.005))
+        cfg = replace(cfg, cell_m=min(footprint_m * 1.05, cfg.max_cell_m))
     uv, pts = _back_project(depth, camera, cfg, (slice(0, h, stride), slice(0, w, stride)))
     out = SceneObjects()
     if len(pts) == 0:
@@ -252,6 +260,10 @@ def find_objects(
     filled = height[tuple(nearest)]
     k = max(3, round(cfg.floor_m / cfg.cell_m))
     floor = ndimage.grey_opening(filled, size=(k, k))  # the table or plate under the parts
+    if cfg.noisy:  # the opening follows the noise's lows: lift it by the median of what it left out
+        flat = seen & (filled - floor <= cfg.raise_m)
+        if flat.any():
+            floor = floor + float(np.median((filled - floor)[flat]))
     up = filled - floor > cfg.raise_m  # seen or filled from a seen neighbour
     raised = seen & up
     joined = ndimage.binary_closing(raised, structure=np.ones((3, 3))) | raised
@@ -445,7 +457,7 @@ def _back_project(
     pts = camera.position + d[ok, None] * _rays(camera)[rows, cols].reshape(-1, 3)[ok]  # (N, 3)
     x0, y0, x1, y1 = cfg.area_m
     near = (pts[:, 0] > x0) & (pts[:, 0] < x1) & (pts[:, 1] > y0) & (pts[:, 1] < y1)
-    near &= (pts[:, 2] > -0.2) & (pts[:, 2] <= cfg.max_height_m)
+    near &= (pts[:, 2] > cfg.min_height_m) & (pts[:, 2] <= cfg.max_height_m)
     return uv[near], pts[near]
 
 

@@ -12,7 +12,8 @@ the point Move went to. A real cell has all of these.
 - **insert**: the held part must be released (the fingers open) and seen at a shaft, gone down to the
   base or onto a part the cell stacks under others (a spacer ring, `Cell.stack_levels`); resting on
   the tip (its bottom at the tip's height), or on a gear, is not seated.
-- **place**: released, lying flat on the table, within `PLACE_TOL_M` of the table spot it was sent to.
+- **place**: released, lying flat on the table, within `CellViewConfig.place_tolerance_m` of the table
+  spot it was sent to.
 - **task status**: every part seen at its goal shaft at its goal level, where the goal is what the goal
   image's depth shows (a photo of the assembled cell), or, without one, where the goal markers point.
 
@@ -31,9 +32,6 @@ from skillpoint.cell import Cell
 from skillpoint.perception.cellview import CellView, CellViewConfig, Sighting, view_cell
 from skillpoint.skills.base import Evidence, SkillOutcome
 from skillpoint.types import SceneImages
-
-PLACE_TOL_M = 0.02
-"""A placed part must lie within this of the table spot it was sent to, horizontally, metres."""
 
 
 class ObservedJudge:
@@ -160,7 +158,7 @@ class ObservedJudge:
         spot = self.cell.spots.get(target) if target is not None else None
         if spot is not None:
             off = float(np.hypot(seen.xy[0] - spot[0], seen.xy[1] - spot[1]))
-            if off > PLACE_TOL_M:
+            if off > self.config.place_tolerance_m:
                 return SkillOutcome(
                     False, f"the {part} was put down {off * 100:.0f} cm from the {target}", None
                 )
