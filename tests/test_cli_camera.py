@@ -94,8 +94,10 @@ def test_a_served_d435_gives_new_frames_and_its_reported_model_over_the_wire():
             try:
                 one, fused = robot.scene_images(), capture(robot, 3)
                 a, b = (robot.camera_view("scene", (96, 96)).depth for _ in range(2))
+                stated = robot.cell().camera_noise  # the served cell states its camera's noise
             finally:
                 robot.close()
+        assert stated == D435 and one.goal_depth_frames == 5
         assert fused.depth_frames == 3 and not np.array_equal(fused.depth, one.depth)
         # every frame is the camera's: its own noise and holes, unlike the exact render
         exact = env.render_camera("scene", (96, 96), depth=True)

@@ -147,4 +147,12 @@ class WithCell:
         camera = (
             own.camera if own.camera is not None else (self._cell.camera if self._cell is not None else None)
         )
-        return SceneImages(images=images, depth=own.depth, camera=camera, goal_depth=goal_depth)
+        own_goal = goal_depth is own.goal_depth
+        return SceneImages(
+            images=images,
+            depth=own.depth,
+            camera=camera,
+            goal_depth=goal_depth,
+            depth_frames=own.depth_frames,
+            goal_depth_frames=own.goal_depth_frames if own_goal else 1,
+        )

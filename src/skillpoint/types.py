@@ -72,6 +72,7 @@ class SceneImages:
             of the assembled cell), or None; the observed judge reads the goal from it.
         depth_frames: how many frames ``depth`` is fused from (`skillpoint.perception.fusion`): its
             noise is the camera's, divided by about their square root.
+        goal_depth_frames: how many frames ``goal_depth`` is fused from.
     """
 
     images: Mapping[ImageName, np.ndarray]
@@ -79,6 +80,7 @@ class SceneImages:
     camera: CameraModel | None = None
     goal_depth: np.ndarray | None = None
     depth_frames: int = 1
+    goal_depth_frames: int = 1
 
     def __post_init__(self) -> None:
         missing = [n for n in IMAGE_NAMES if n not in self.images]

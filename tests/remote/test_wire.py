@@ -8,6 +8,7 @@ from skillpoint.errors import ConfigError
 from skillpoint.geometry import CameraModel
 from skillpoint.remote.link import RobotLink, next_port, parse_address
 from skillpoint.remote.wire import decode_array, encode_array, pack, unpack
+from skillpoint.sensor import D435
 from skillpoint.skills.base import SkillOutcome
 from skillpoint.types import SceneImages
 
@@ -60,17 +61,26 @@ def test_the_projects_dataclasses_cross_whole():
         home_pose=(0.2, 0.06, 0.16, 0.5),
         stack_levels={},
         camera=camera,
+        camera_noise=D435,
     )
     back = unpack(pack(cell))
     assert isinstance(back, Cell) and back.to_dict() == cell.to_dict()
+    assert back.camera_noise == D435  # the stated noise crosses: a served cell's perception reads it
     assert back.parts["large gear"].rim_height_m == 0.008 and back.parts["large gear"].stepped
     assert back.home_pose == (0.2, 0.06, 0.16, 0.5) and isinstance(back.home_pose, tuple)
     _same(back.camera.rotation, camera.rotation)
     assert back.camera.intrinsics.tolist() == camera.intrinsics.tolist()
 
     images = {n: rng.integers(0, 256, (96, 128, 3), dtype=np.uint8) for n in ("object", "current", "goal")}
-    scene = SceneImages(images, depth=rng.random((96, 128)).astype(np.float32), camera=camera)
+    scene = SceneImages(
+        images,
+        depth=rng.random((96, 128)).astype(np.float32),
+        camera=camera,
+        depth_frames=5,
+        goal_depth_frames=3,
+    )
     got = unpack(pack(scene))
+    assert (got.depth_frames, got.goal_depth_frames) == (5, 3)
     for n in images:
         _same(got.images[n], images[n])
     _same(got.depth, scene.depth)

@@ -10,26 +10,9 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-import numpy as np
-
+from skillpoint.geometry import fuse_depth
 from skillpoint.robot import Robot
 from skillpoint.types import SceneImages
-
-
-def fuse_depth(frames: list[np.ndarray]) -> np.ndarray:
-    """(H, W) float32: the per-pixel median of the frames' valid depths; 0 where most have none."""
-    stack = np.stack([np.asarray(f, np.float32) for f in frames])  # (N, H, W)
-    valid = np.isfinite(stack) & (stack > 0)
-    if len(frames) == 1:
-        return np.where(valid[0], stack[0], 0.0).astype(np.float32)
-    # the median of the valid values: holes sort last (inf), the middle of the valid ones is taken
-    keyed = np.sort(np.where(valid, stack, np.inf), axis=0)
-    count = valid.sum(axis=0)
-    lo = np.clip((count - 1) // 2, 0, len(frames) - 1)
-    hi = np.clip(count // 2, 0, len(frames) - 1)
-    rows, cols = np.indices(count.shape)
-    median = (keyed[lo, rows, cols] + keyed[hi, rows, cols]) / 2
-    return np.where(2 * count > len(frames), median, 0.0).astype(np.float32)
 
 
 def capture(robot: Robot, frames: int) -> SceneImages:

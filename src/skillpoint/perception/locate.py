@@ -260,11 +260,14 @@ def find_objects(
     filled = height[tuple(nearest)]
     k = max(3, round(cfg.floor_m / cfg.cell_m))
     floor = ndimage.grey_opening(filled, size=(k, k))  # the table or plate under the parts
-    if cfg.noisy:  # the opening follows the noise's lows: lift it by the median of what it left out
-        flat = seen & (filled - floor <= cfg.raise_m)
-        if flat.any():
-            floor = floor + float(np.median((filled - floor)[flat]))
     up = filled - floor > cfg.raise_m  # seen or filled from a seen neighbour
+    ground_map = floor  # what a part's height is measured from
+    if cfg.noisy:  # the opening follows the noise's lows: heights are read from it lifted by the
+        # median of what it left out on the floor's own cells (not near a part). The footprints keep
+        # the opening itself: lifted, it would cut a gear's 10 mm disc off a one-frame map.
+        flat = seen & ~ndimage.binary_dilation(up, iterations=3)
+        if flat.any():
+            ground_map = floor + float(np.median((filled - floor)[flat]))
     raised = seen & up
     joined = ndimage.binary_closing(raised, structure=np.ones((3, 3))) | raised
     labels, _ = ndimage.label(joined, structure=np.ones((3, 3)))
@@ -278,7 +281,7 @@ def find_objects(
         mine = point_label == obj
         if width < cfg.min_width_m or not mine.any():
             continue
-        if cfg.noisy and _a_ledge(filled, floor, labels, box, obj, max(raise_m, cfg.lowest_part_m / 2)):
+        if cfg.noisy and _a_ledge(filled, ground_map, labels, box, obj, max(raise_m, cfg.lowest_part_m / 2)):
             continue
         # the full-resolution pixels of the object's image box that fall in its cells
         lo = np.maximum(uv[mine].min(axis=0) - stride, 0).astype(int)
@@ -288,11 +291,11 @@ def find_objects(
         inside = (bij >= 0).all(axis=1) & (bij < shape).all(axis=1)
         bij = np.clip(bij, 0, np.array(shape) - 1)
         sel = inside & (cell_label[bij[:, 0], bij[:, 1]] == obj)
-        sel &= bpts[:, 2] - floor[bij[:, 0], bij[:, 1]] > cfg.raise_m
+        sel &= bpts[:, 2] - ground_map[bij[:, 0], bij[:, 1]] > cfg.raise_m
         if sel.sum() < 3:
             continue
         xyz = bpts[sel]
-        ground = float(np.median(floor[box][region]))
+        ground = float(np.median(ground_map[box][region]))
         out.pixels.append(buv[sel])
         out.points.append(_axis_top(xyz, ground, cfg))
         out.radii.append(_footprint_radius(labels, up, box, obj, cfg.cell_m))

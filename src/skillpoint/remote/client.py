@@ -213,6 +213,7 @@ class RemoteRobot:
         reply = self._call("scene_images", have=have)
         if "goal" in reply:
             self._still = {k: reply[k] for k in ("goal", "object", "goal_depth")}
+            self._still["goal_depth_frames"] = int(reply.get("goal_depth_frames", 1))
             self._still_episode = self._channel.episode
         return SceneImages(
             images={
@@ -223,6 +224,7 @@ class RemoteRobot:
             depth=reply["depth"],
             camera=reply["camera"],
             goal_depth=self._still["goal_depth"],
+            goal_depth_frames=self._still["goal_depth_frames"],
         )
 
     def camera_view(self, camera: str, size: tuple[int, int]) -> CameraView:

@@ -443,6 +443,7 @@ class RobotServer:
                 "goal": images.images["goal"],
                 "object": images.images["object"],
                 "goal_depth": images.goal_depth,
+                "goal_depth_frames": images.goal_depth_frames,
             }
         return out
 

@@ -59,12 +59,13 @@ def _dataclasses() -> dict[str, type]:
     """The dataclasses that may cross, by name (imported here: the registry is the codec's)."""
     from skillpoint.cell import Cell, PartGeometry, Shaft
     from skillpoint.geometry import CameraModel
+    from skillpoint.sensor import DepthNoise
     from skillpoint.skills.base import SkillOutcome
     from skillpoint.types import CameraView, SceneImages
 
     return {
         cls.__name__: cls
-        for cls in (Cell, PartGeometry, Shaft, CameraModel, CameraView, SceneImages, SkillOutcome)
+        for cls in (Cell, PartGeometry, Shaft, CameraModel, DepthNoise, CameraView, SceneImages, SkillOutcome)
     }
 
 

@@ -16,12 +16,17 @@ from typing import TYPE_CHECKING
 import mujoco
 import numpy as np
 
+from skillpoint.geometry import fuse_depth
 from skillpoint.sim import constants as C
 from skillpoint.sim import predicates as P
 from skillpoint.types import ImageName, SceneImages
 
 if TYPE_CHECKING:
     from skillpoint.sim.env import GearAssemblyEnv
+
+
+GOAL_DEPTH_FRAMES = 5
+"""Frames the goal image's depth is fused from on a noisy camera (a cell photographs its goal parked)."""
 
 
 def goal_state(env: GearAssemblyEnv) -> mujoco.MjData:
@@ -70,9 +75,10 @@ def scene_images(env: GearAssemblyEnv) -> SceneImages:
         goal = goal_state(env)
         image = env.render_camera(C.SCENE_CAMERA, size, goal)
         cache["goal"] = rgbd.rgb(image)
-        cache["goal_depth"] = rgbd.depth(
-            env.render_camera(C.SCENE_CAMERA, size, goal, depth=True), image, true
-        )
+        exact = env.render_camera(C.SCENE_CAMERA, size, goal, depth=True)
+        # the goal is photographed once, parked, fused from as many frames as the loop's captures
+        frames = [rgbd.depth(exact, image, true) for _ in range(1 if rgbd.ideal else GOAL_DEPTH_FRAMES)]
+        cache["goal_depth"] = frames[0] if len(frames) == 1 else fuse_depth(frames)
         cache["object"] = rgbd.rgb(
             env.render_camera(
                 C.SCENE_CAMERA, size, object_state(env), groups=(C.GROUP_PARTS, C.GROUP_BACKDROP)
@@ -92,6 +98,7 @@ def scene_images(env: GearAssemblyEnv) -> SceneImages:
         depth=cache["depth"],
         camera=rgbd.camera(true),
         goal_depth=cache["goal_depth"],
+        goal_depth_frames=1 if rgbd.ideal else GOAL_DEPTH_FRAMES,
     )
 
 

@@ -58,7 +58,7 @@ class ObservedJudge:
             return None
         views = self._views.setdefault(images, {})
         if which not in views:
-            frames = images.depth_frames if which == "current" else 1
+            frames = images.depth_frames if which == "current" else images.goal_depth_frames
             views[which] = view_cell(depth, images.camera, self.cell, self.config, frames=frames)
         return views[which]
 
