@@ -1,6 +1,7 @@
 """Per-iteration overhead of the loop, excluding model time: render, point, check, mark, locate, judge.
 
     python benchmarks/loop_overhead.py --repeats 30
+    python benchmarks/loop_overhead.py --repeats 30 --camera d435   # a RealSense-like camera
 
 Renders the current image and depth (the goal and object images, and the goal's depth map read
 against the cell, are once per episode), projects the ground-truth points (the oracle pointer's
@@ -9,33 +10,42 @@ the depth image's objects are found here, once per image), draws the markers, re
 prompt a model would receive, locates the chosen marker (the segment locate: the same objects), and
 reads the cell from the depth image as the observed judge does after a skill. The depth locate (the
 seed's) is timed beside it, out of the total. Prints medians (ms) per stage and their sum.
+
+With ``--camera`` the scene camera has that profile's noise (`skillpoint.sim.rgbd`): each capture
+fuses the loop's frames (`skillpoint.agent.NOISY_DEPTH_FRAMES`) and the perception takes its noisy
+path; the judge's capture after the skill is timed apart from its reading.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import time
 
 from rich.console import Console
 from rich.table import Table
 
+from skillpoint.agent import NOISY_DEPTH_FRAMES
 from skillpoint.perception import OraclePointer, mark
+from skillpoint.perception.fusion import capture
 from skillpoint.perception.identity import check_identity
 from skillpoint.perception.locate import depth_locate, segment_locate
 from skillpoint.reasoning import render_prompt
+from skillpoint.sensor import CameraSetup
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.skills.observed import ObservedJudge
 from skillpoint.stats import median
 from skillpoint.types import DecisionContext
 
 STAGES = (
-    "render current + depth",
+    "capture current + depth",
     "point (oracle)",
     "identity check",
     "mark",
     "prompt",
     "locate (segment, default)",
+    "capture after the skill",
     "judge (read the cell)",
 )
 
@@ -44,13 +54,18 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=30)
     parser.add_argument("--scene-size", type=int, default=512)
+    parser.add_argument("--camera", default="ideal", help="ideal | d435 | d405")
     args = parser.parse_args()
     size = (args.scene_size, args.scene_size)
-    env = GearAssemblyEnv(EnvConfig(task="gear-3", scene_size=size, render_policy_cameras=False))
+    setup = CameraSetup.parse(args.camera)
+    frames = 1 if setup.noise.exact else NOISY_DEPTH_FRAMES
+    env = GearAssemblyEnv(
+        EnvConfig(task="gear-3", scene_size=size, render_policy_cameras=False, camera=setup)
+    )
     env.reset(seed=0)
     cell = env.cell()
     judge = ObservedJudge(cell)
-    first = env.scene_images()  # goal and object images: once per episode, and the goal's reading
+    first = capture(env, frames)  # goal and object images: once per episode, and the goal's reading
     goal_view = judge.view(first, "goal")
     pointer = OraclePointer(env.ground_truth_points)
     depth, segment = depth_locate(), segment_locate(cell=cell)
@@ -60,7 +75,7 @@ def main() -> None:
     for i in range(args.repeats):
         env.step(env.action_space.sample() * 0.1)  # a new state: the current image must be rendered again
         t = [time.perf_counter()]
-        images = env.scene_images()
+        images = capture(env, frames)
         t.append(time.perf_counter())
         points = pointer.point(images, context.objects, context.locations)
         t.append(time.perf_counter())
@@ -75,7 +90,10 @@ def main() -> None:
         marker = scene.in_image("current")[i % 3]
         segment(marker, scene)
         t.append(time.perf_counter())
-        judge.view(env.scene_images())  # the judge's reading after a skill (here: the same state)
+        after = capture(env, frames)  # the judge's capture after a skill (here: the same state)
+        after = dataclasses.replace(after, depth=after.depth.copy())  # a new image, as after a skill
+        t.append(time.perf_counter())
+        judge.view(after)  # and its reading: its objects found again
         t.append(time.perf_counter())
         t5 = time.perf_counter()
         depth(marker, scene)
@@ -84,7 +102,8 @@ def main() -> None:
             times[key].append((b - a) * 1e3)
     env.close()
     table = Table(
-        title=f"loop overhead per iteration, {args.repeats} repeats, scene {size[0]}x{size[1]} (median ms)"
+        title=f"loop overhead per iteration, {args.repeats} repeats, scene {size[0]}x{size[1]}, camera "
+        f"{setup.label()} ({frames} frame{'s' if frames > 1 else ''} per capture; median ms)"
     )
     table.add_column("stage")
     table.add_column("median ms", justify="right")

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
 from skillpoint.errors import ConfigError
@@ -145,22 +145,13 @@ D435 = DepthNoise(
 )
 """Intel RealSense D435/D435i (docs/SIM.md names the datasheet figures)."""
 
-D405 = DepthNoise(
+D405 = replace(
+    D435,  # the same matcher, holes and colour sensor; a shorter baseline, finer depth unit, closer range
     name="d405",
     # 18 mm baseline, 650 px focal at 1280x720: 6.8 mm at 1 m (a close-range camera: 0.07-0.5 m)
     sigma_1m_m=0.0068,
-    correlation_px=1.5,
     unit_m=0.0001,  # the D405's default depth scale: 0.1 mm
-    hole_fraction=0.01,
-    hole_blob_px=6.0,
     baseline_m=0.018,
-    flying_fraction=0.3,
-    dark_level=0.08,
-    dark_hole_p=0.3,
-    specular_level=0.97,
-    specular_hole_p=0.5,
-    rgb_sigma=2.0,
-    exposure_spread=0.1,
     min_z_m=0.07,
     max_z_m=1.0,
 )
