@@ -18,8 +18,8 @@ are what the loop captures: with camera noise, the depth fused from the loop's f
 and fixtures (`skillpoint.perception.calibration`), as `AssemblyAgent` does.
 
 Prints, per camera and condition, the median and 90th-percentile horizontal error, the median height
-error, and the share of markers located more than 4 mm off horizontally (an insert from >= 4 mm off
-leaves the gear on the shaft tip).
+error (absolute, and signed: the bias), and the share of markers located more than 4 mm off
+horizontally (an insert from >= 4 mm off leaves the gear on the shaft tip).
 """
 
 from __future__ import annotations
@@ -55,7 +55,11 @@ def parse_camera(text: str) -> CameraSetup:
 
 
 def measure(
-    seeds: int, conditions: tuple[str, ...], camera: CameraSetup, frames: int | None = None
+    seeds: int,
+    conditions: tuple[str, ...],
+    camera: CameraSetup,
+    frames: int | None = None,
+    first_seed: int = HELD_OUT_SEED,
 ) -> dict[tuple[str, str, str], list[tuple[float, float]]]:
     """(condition, gear|shaft, locate) -> (horizontal, vertical) errors in mm, one per marker."""
     env = GearAssemblyEnv(EnvConfig(task="gear-3", render_policy_cameras=False, camera=camera))
@@ -63,7 +67,7 @@ def measure(
     n_frames = frames or (1 if camera.noise.exact else NOISY_DEPTH_FRAMES)
     errors: dict[tuple[str, str, str], list[tuple[float, float]]] = {}
     try:
-        for seed in range(HELD_OUT_SEED, HELD_OUT_SEED + seeds):
+        for seed in range(first_seed, first_seed + seeds):
             env.reset(seed=seed)
             cell = env.cell()
             images = capture(env, n_frames)
@@ -102,27 +106,30 @@ def main() -> None:
     parser.add_argument("--conditions", nargs="*", default=None)
     parser.add_argument("--camera", action="append", default=None, help="PROFILE or PROFILE:MM,DEG")
     parser.add_argument("--frames", type=int, default=None, help="depth frames fused (default: the loop's)")
+    parser.add_argument("--first-seed", type=int, default=HELD_OUT_SEED, help="seed of the first scene")
     args = parser.parse_args()
     cameras = args.camera or ["ideal"]
     conditions = tuple(args.conditions or (CONDITIONS if cameras == ["ideal"] else ("perfect", "8")))
     for text in cameras:
         camera = parse_camera(text)
-        errors = measure(args.seeds, conditions, camera, args.frames)
+        errors = measure(args.seeds, conditions, camera, args.frames, args.first_seed)
         for kind in ("gear", "shaft"):
             title = (
-                f"camera {camera.label()}, {kind} markers, {args.seeds} scenes: error of the located point"
+                f"camera {camera.label()}, {kind} markers, seeds {args.first_seed}-"
+                f"{args.first_seed + args.seeds - 1}: error of the located point"
             )
             table = Table(title=title)
             table.add_column("pointing error")
             for name in LOCATES:
-                table.add_column(f"{name}: xy median / p90 mm, z median mm, xy > 4 mm")
+                table.add_column(f"{name}: xy median / p90 mm, |z| median (bias) mm, xy > 4 mm")
             for condition in conditions:
                 cells = []
                 for name in LOCATES:
                     e = np.array(errors[(condition, kind, name)])
                     xy, z = e[:, 0], e[:, 1]
                     cells.append(
-                        f"{np.median(xy):.1f} / {np.percentile(xy, 90):.1f}, {np.median(z):+.1f}, "
+                        f"{np.median(xy):.1f} / {np.percentile(xy, 90):.1f}, "
+                        f"{np.median(np.abs(z)):.1f} ({np.median(z):+.1f}), "
                         f"{(xy > 4).mean():.1%} of {len(xy)}"
                     )
                 table.add_row(PointNoise.parse(condition).label(), *cells)
