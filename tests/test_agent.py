@@ -3,11 +3,13 @@ import pytest
 
 from skillpoint.agent import AgentConfig, AssemblyAgent
 from skillpoint.errors import BackendUnavailableError, DecisionError
+from skillpoint.sensor import CameraSetup
 from skillpoint.sim import constants as C
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.oracle import SimTruth
 from skillpoint.skills import load_skills
-from skillpoint.skills.base import SkillRun
+from skillpoint.skills.base import SkillOutcome, SkillRun
+from skillpoint.skills.observed import ObservedJudge
 from skillpoint.stages import StageOptions, build_stages
 from skillpoint.types import Decision, DecisionContext
 
@@ -305,3 +307,52 @@ def test_a_done_the_observations_do_not_agree_with_is_refused_and_says_what_is_n
     assert first.startswith("done refused: the observations disagree")
     assert "the medium gear on the table (flat) (goal: the middle shaft)" in first
     assert not result.success and result.judged == {"observed": False}
+
+
+class UnsureThenSure:
+    """A decision judge whose first reading of every skill cannot tell, its second can."""
+
+    name = "unsure"
+
+    def __init__(self, cell):
+        self.readings = []
+        self._observed = ObservedJudge(cell)
+
+    def skill_outcome(self, skill, intended, held_before, target, evidence):
+        self.readings.append(evidence.after)
+        if len(self.readings) % 2:
+            return SkillOutcome(False, "the medium gear is not seen on the cell", None, certain=False)
+        return SkillOutcome(False, "the gripper closed on nothing: no part is held", None)
+
+    def task_status(self, images, markers=None):
+        return self._observed.task_status(images, markers)
+
+
+@pytest.mark.parametrize("camera", ["ideal", "d435"])
+def test_a_reading_that_cannot_tell_is_read_again_from_a_new_capture_on_a_noisy_camera(camera):
+    setup = CameraSetup.parse(camera)
+    env = GearAssemblyEnv(
+        EnvConfig(task="gear-1", scene_size=(160, 160), render_policy_cameras=False, camera=setup)
+    )
+    try:
+        env.reset(seed=3)
+        pointer, _, locate = sim_stages(env)
+        judge = UnsureThenSure(env.cell())
+        reasoner = ScriptedReasoner([("pick", "medium gear", None)])
+        config = AgentConfig(max_iterations=2, confirm_done=False)
+        result = AssemblyAgent(
+            env, pointer, reasoner, {"pick": FailingSkill()}, config, locate, judge=judge
+        ).run()
+        first = result.steps[0]
+        if setup.noise.exact:  # the same image again would say the same: the reading stands
+            assert len(judge.readings) == 1
+            assert first.judges["unsure"]["certain"] is False
+            assert first.error == "the medium gear is not seen on the cell"
+        else:  # one more capture (its own noise), and the loop acts on the reading that can tell
+            assert len(judge.readings) == 2
+            assert judge.readings[0].depth is not judge.readings[1].depth
+            assert not np.array_equal(judge.readings[0].depth, judge.readings[1].depth)
+            assert first.judges["unsure"]["certain"] is True
+            assert first.error == "the gripper closed on nothing: no part is held"
+    finally:
+        env.close()

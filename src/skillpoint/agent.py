@@ -79,6 +79,10 @@ class AgentConfig:
         register_camera: at the episode's first capture, register the camera against the cell's table
             and fixtures and correct its model for the rest of the episode
             (`skillpoint.perception.calibration`).
+        look_again: on a camera with stated noise, a judge's reading that could not tell
+            (`SkillOutcome.certain` False: the part not seen, a level that fits no part) is read
+            again from a new capture, up to this many times, before the loop acts on it (an exact
+            camera would show the same image again).
     """
 
     max_iterations: int = 12
@@ -89,6 +93,7 @@ class AgentConfig:
     confirm_done: bool = True
     depth_frames: int = 0
     register_camera: bool = True
+    look_again: int = 1
 
     def __post_init__(self) -> None:
         if not 1 <= self.max_iterations <= 200:
@@ -99,6 +104,8 @@ class AgentConfig:
             raise ValueError(f"max_repeats must be in [1, 10], got {self.max_repeats}")
         if not 0 <= self.depth_frames <= 30:
             raise ValueError(f"depth_frames must be in [0, 30], got {self.depth_frames}")
+        if not 0 <= self.look_again <= 5:
+            raise ValueError(f"look_again must be in [0, 5], got {self.look_again}")
 
 
 NOISY_DEPTH_FRAMES = 5
@@ -149,6 +156,8 @@ class IterationTrace:
         event: what the world did to the scene before this iteration (a disturbance), if anything.
         judges: each judge's outcome of the skill (the decision judge first, then the witnesses).
         seen: what the decision judge saw after the skill (the observed cell, in words).
+        looks: how many more captures the judge took because a reading could not tell
+            (`AgentConfig.look_again`).
         camera: the camera registration of the episode's first capture (`CameraCorrection`), if any.
         record: the step record (outcome, target, timings, tokens).
         trajectory: (T, 4) tool-centre-point poses during Move and the skill.
@@ -166,6 +175,7 @@ class IterationTrace:
     event: str | None = None
     judges: dict[str, SkillOutcome] = field(default_factory=dict)
     seen: str = ""
+    looks: int = 0
     camera: CameraCorrection | None = None
     record: StepRecord | None = None
     trajectory: list[np.ndarray] = field(default_factory=list)
@@ -208,6 +218,7 @@ def _outcome_dict(outcome: SkillOutcome) -> dict[str, Any]:
         "note": outcome.note,
         "holding": outcome.holding,
         "location": outcome.location,
+        "certain": outcome.certain,
     }
 
 
@@ -567,21 +578,26 @@ class AssemblyAgent:
         """Park, look again, and ask every judge what the skill did; the decision judge's answer counts."""
         # keep the fingers as the skill left them: closed on whatever they stopped on, else open
         self._park(step.trace, CLOSE if self._observer.closed(self.robot.gripper_opening()) else OPEN)
-        evidence = Evidence(
-            before=before,
-            after=self._capture(),
-            opening_m=float(self.robot.gripper_opening()),
-            wrench=np.asarray(self.robot.wrench(), float),
-            target=np.asarray(point, float),
-        )
         intended = step.object_label if decision.skill == "pick" else self.holding
         target = step.target_label if decision.skill == "place" else None
         moved = self.holding
-        for judge in (self.judge, *self.witnesses):
-            step.trace.judges.setdefault(
-                judge.name, judge.skill_outcome(decision.skill, intended, self.holding, target, evidence)
+        again = 0 if self.cell.camera_noise.exact else self.config.look_again
+        while True:
+            evidence = Evidence(
+                before=before,
+                after=self._capture(),
+                opening_m=float(self.robot.gripper_opening()),
+                wrench=np.asarray(self.robot.wrench(), float),
+                target=np.asarray(point, float),
             )
-        outcome = step.trace.judges[self.judge.name]
+            step.trace.judges = {
+                judge.name: judge.skill_outcome(decision.skill, intended, self.holding, target, evidence)
+                for judge in (self.judge, *self.witnesses)
+            }
+            outcome = step.trace.judges[self.judge.name]
+            if outcome.certain or step.trace.looks >= again:
+                break
+            step.trace.looks += 1  # the reading could not tell: a new capture, read again
         view = self._observer.view(evidence.after)
         step.trace.seen = view.describe() if view is not None else ""
         self.holding = outcome.holding

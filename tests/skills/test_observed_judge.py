@@ -75,7 +75,7 @@ def test_a_pick_whose_fingers_stopped_on_the_part_that_left_the_map_holds_it(ope
 def test_fingers_stopped_on_something_but_no_part_left_the_map_hold_nothing_known():
     outcome = judge("pick", "small gear", None, scene(SMALL_ON_TABLE), scene(SMALL_ON_TABLE), ON_A_HUB)
     note = "the fingers closed on something, but no part left where it was: nothing known held"
-    assert outcome == SkillOutcome(False, note, None)
+    assert outcome == SkillOutcome(False, note, None, certain=False)  # the loop looks again
 
 
 def test_a_grasp_of_another_part_is_a_failed_pick_that_names_the_part_held():
@@ -114,6 +114,15 @@ def test_an_insert_that_left_the_part_on_the_table_is_not_on_a_shaft():
     assert outcome == SkillOutcome(False, "the medium gear is not on a shaft", None)
 
 
+@pytest.mark.parametrize("skill", ["insert", "place"])
+def test_a_part_let_go_but_seen_nowhere_is_a_reading_that_cannot_tell(skill):
+    """The fingers open, the cell empty (the part hidden or lost in the depth's holes): not a verdict
+    on the skill, a reading that is not certain, which the loop reads again on a noisy camera."""
+    outcome = judge(skill, None, "medium gear", scene(), scene(), OPEN, spot="table spot A")
+    note = f"the medium gear is not seen on the cell after the {skill}"
+    assert outcome == SkillOutcome(False, note, None, certain=False)
+
+
 @pytest.mark.parametrize("bottom_z", [TIP_Z, TIP_Z - 0.0045], ids=["on-the-tip", "4.5mm-below"])
 def test_a_part_left_on_a_shaft_tip_is_not_inserted(bottom_z):
     """Its bottom on the 32 mm tip, or 4.5 mm below it (within the 5 mm level tolerance): resting on the
@@ -132,9 +141,8 @@ def test_a_part_on_a_shaft_between_the_levels_is_not_at_its_level(bottom_z):
     5.5 mm above the plate is no part's 24 mm height): on the shaft, neither seated nor on the tip."""
     after = scene(Gear("medium gear", MIDDLE, bottom_z))
     outcome = judge("insert", None, "medium gear", scene(), after, OPEN)
-    assert outcome == SkillOutcome(
-        False, "the medium gear is on the middle shaft but not at its level", None, "middle shaft"
-    )
+    note = "the medium gear is on the middle shaft but not at its level"
+    assert outcome == SkillOutcome(False, note, None, "middle shaft", certain=False)  # a level no part fits
 
 
 @pytest.mark.parametrize("bottom_z", [PLATE_Z, PLATE_Z + 0.0045], ids=["on-the-plate", "4.5mm-above"])

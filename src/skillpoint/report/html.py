@@ -105,6 +105,9 @@ def _step_html(step_dir: Path) -> str:
         ("rationale", rationale),
         ("outcome", f'<span class="{_outcome_class(outcome)}">{esc(str(outcome))}</span>'),
     ]
+    if summary.get("judge_looked_again"):
+        n = int(summary["judge_looked_again"])
+        rows.append(("judge", f"the first reading could not tell: looked again {n}x"))
     if summary.get("error"):
         rows.append(("what happened", esc(str(summary["error"]))))
     if summary.get("target_world"):

@@ -139,6 +139,8 @@ class TraceWriter:
             summary["disturbance"] = trace.event
         if trace.seen:
             summary["seen_after"] = trace.seen  # what the decision judge saw after the skill
+        if trace.looks:  # captures the judge added because a reading could not tell
+            summary["judge_looked_again"] = trace.looks
         if trace.camera is not None:  # the camera's registration against the cell (first capture)
             summary["camera_registration"] = {"summary": trace.camera.describe(), **trace.camera.to_dict()}
         if trace.pointing is not None and trace.pointing.perturbed:  # what the pointing-error model did

@@ -39,12 +39,16 @@ class SkillOutcome:
             and its reasoners use for "holding".
         location: where the part a place or insert moved ended up (the label of the shaft it is on),
             or None when it is not on a shaft.
+        certain: False when the observation could not tell (the part not seen, a level that fits no
+            part, fingers closed on something no part is missing for): the agent looks again
+            before it acts on the reading (`skillpoint.agent.AgentConfig.look_again`).
     """
 
     success: bool
     note: str
     holding: str | None = None
     location: str | None = None
+    certain: bool = True
 
 
 @dataclass(frozen=True, eq=False)

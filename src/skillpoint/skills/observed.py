@@ -123,6 +123,7 @@ class ObservedJudge:
                 False,
                 "the fingers closed on something, but no part left where it was: nothing known held",
                 None,
+                certain=False,
             )
         held = gone[0]
         if intended is not None and held != intended:
@@ -133,7 +134,9 @@ class ObservedJudge:
 
     def _insert(self, part: str, seen: Sighting | None) -> SkillOutcome:
         if seen is None:
-            return SkillOutcome(False, f"the {part} is not seen on the cell after the insert", None)
+            return SkillOutcome(
+                False, f"the {part} is not seen on the cell after the insert", None, certain=False
+            )
         if seen.shaft is None:
             return SkillOutcome(False, f"the {part} is not on a shaft", None)
         if self._seated(seen):
@@ -143,18 +146,29 @@ class ObservedJudge:
                 False, f"the {part} rests on the {seen.shaft} but is not seated", None, seen.shaft
             )
         return SkillOutcome(
-            False, f"the {part} is on the {seen.shaft} but not at its level", None, seen.shaft
+            False,
+            f"the {part} is on the {seen.shaft} but not at its level",
+            None,
+            seen.shaft,
+            certain=seen.level != "unknown",
         )
 
     def _place(self, part: str, seen: Sighting | None, target: str | None) -> SkillOutcome:
         if seen is None:
-            return SkillOutcome(False, f"the {part} is not seen on the cell after the place", None)
+            return SkillOutcome(
+                False, f"the {part} is not seen on the cell after the place", None, certain=False
+            )
         if seen.shaft is not None:
             return SkillOutcome(
                 False, f"the {part} went onto the {seen.shaft}, not the table", None, seen.shaft
             )
         if seen.level != "flat":
-            return SkillOutcome(False, f"the {part} was released but is not lying flat on the table", None)
+            return SkillOutcome(
+                False,
+                f"the {part} was released but is not lying flat on the table",
+                None,
+                certain=seen.level != "unknown",
+            )
         spot = self.cell.spots.get(target) if target is not None else None
         if spot is not None:
             off = float(np.hypot(seen.xy[0] - spot[0], seen.xy[1] - spot[1]))
