@@ -9,7 +9,7 @@ from skillpoint.errors import ConfigError
 
 SCRIPTED = (
     "rule reasoner + scripted skills (upper bound) "
-    "[oracle pointer, perfect points, segment locate, observed judge]"
+    "[oracle pointer, perfect points, segment locate, observed judge, camera ideal]"
 )
 
 
@@ -245,9 +245,9 @@ def test_the_console_table_names_each_rows_condition_in_its_brackets(tmp_path, f
     result = CliRunner().invoke(app, [*args, *noises], env={"COLUMNS": "250"})
     assert result.exit_code == 0, result.output
     for condition in ("perfect points", "gauss 8 px"):
-        assert f"[oracle pointer, {condition}, segment locate, observed judge]" in result.output, (
-            result.output
-        )
+        assert (
+            f"[oracle pointer, {condition}, segment locate, observed judge, camera ideal]" in result.output
+        ), result.output
 
 
 @pytest.mark.parametrize("count", [9, -1])

@@ -25,7 +25,7 @@ from skillpoint.skills.scripted import ScriptedSkill
 # seed, or noise drawn from anything but the episode's seed, shows.
 SCRIPTED = (
     "rule reasoner + scripted skills (upper bound) "
-    "[oracle pointer, mask + miss 30%, segment locate, observed judge]"
+    "[oracle pointer, mask + miss 30%, segment locate, observed judge, camera ideal]"
 )
 EXECUTE = ExecuteConfig(
     task="gear-1",
