@@ -93,3 +93,25 @@ def test_a_point_noise_wraps_any_pointer_and_is_labelled():
     assert not isinstance(build_stages(StageOptions(locate="depth"), truth).pointer, NoisyPointer)
     with pytest.raises(ConfigError, match="no masks"):  # a pack exported without masks.npz
         build_stages(StageOptions(point_noise="mask", locate="depth"), truth)
+
+
+def test_whatever_reads_the_simulators_truth_makes_the_stages_a_baseline_and_says_so():
+    """A learned pointer, a model reasoner and the observed judge read no truth: the proposed system.
+    Mask noise redraws its points in the simulator's masks, the sim judge reads the simulator's
+    outcome: each is named, and either makes the stages a baseline."""
+    model = dict(pointer="learned", pointer_model="ckpt", reasoner="openai", model="gpt-4.1")
+    own = StageOptions(**model)
+    assert own.reads_truth == () and not own.baseline
+    masked = StageOptions(**model, point_noise="mask+miss=0.1")
+    assert masked.reads_truth == ("mask noise (points redrawn in the simulator's masks)",)
+    assert masked.baseline and masked.noise_label() == "mask (simulator masks) + miss 10%"
+    judged = StageOptions(**model, judge="sim")
+    assert judged.reads_truth == ("the sim judge (the simulator's outcome)",) and judged.baseline
+    assert StageOptions(**{**model, "reasoner": "rule"}).baseline  # no model: a baseline, no truth read
+    oracle = StageOptions(point_noise="mask", locate="true")
+    assert oracle.noise_label() == "mask"  # the oracle's points are the simulator's either way
+    assert oracle.reads_truth == (
+        "the oracle pointer (true points)",
+        "mask noise (points redrawn in the simulator's masks)",
+        "the true locate (the simulator's positions)",
+    )

@@ -191,9 +191,29 @@ class StageOptions:
         return PointNoise.parse(self.point_noise)
 
     @property
+    def reads_truth(self) -> tuple[str, ...]:
+        """What in these stages reads the simulator's truth on the way to a decision, in words."""
+        reads = []
+        if self.pointer == "oracle":
+            reads.append("the oracle pointer (true points)")
+        if self.noise.mode == "mask":
+            reads.append("mask noise (points redrawn in the simulator's masks)")
+        if self.locate == "true":
+            reads.append("the true locate (the simulator's positions)")
+        if self.judge == "sim":
+            reads.append("the sim judge (the simulator's outcome)")
+        if self.reasoner == "oracle":
+            reads.append("the oracle reasoner (the simulator's state)")
+        return tuple(reads)
+
+    @property
     def baseline(self) -> bool:
-        """Whether a baseline (no model) produced the decisions: an oracle or rule stage, the sim judge."""
-        return self.pointer == "oracle" or self.reasoner in ("rule", "oracle") or self.judge == "sim"
+        """Whether a baseline produced the decisions: a model-free stage, or one that reads the truth.
+
+        A stage without a model is an oracle or the rule reasoner; one that reads the simulator's
+        truth is in `reads_truth` (mask noise, the true locate, the sim judge).
+        """
+        return self.reasoner == "rule" or bool(self.reads_truth)
 
     def noise_label(self) -> str:
         """The pointing-error condition as tables name it, for this Stage 1 (`PointNoise.label`)."""

@@ -12,6 +12,7 @@ from mocks.chat_server import Reply, ScriptedChatServer
 from skillpoint.bench.select import (
     RESULTS_FILE,
     TRIALS_FILE,
+    Column,
     ReasonerSpec,
     SelectConfig,
     TrialLog,
@@ -24,7 +25,7 @@ from skillpoint.errors import ConfigError
 from skillpoint.perception import OraclePointer, mark
 from skillpoint.reasoning import RuleReasoner
 from skillpoint.scenepack import ScenePackSpec, load_scene_pack, write_scene_pack
-from skillpoint.stages import REASONERS
+from skillpoint.stages import REASONERS, StageOptions
 from skillpoint.types import Decision, SceneImages
 
 OBJECTS = ["small gear", "large gear"]
@@ -466,3 +467,12 @@ def test_a_bench_into_a_directory_another_bench_holds_is_refused(packs, tmp_path
         run_select(config, out)
     assert not (out / TRIALS_FILE).exists() and not (out / RESULTS_FILE).exists()
     assert run_select(config, out).complete  # once it is free
+
+
+def test_a_model_column_whose_points_were_redrawn_in_the_simulators_masks_is_a_baseline():
+    """Ground-truth points under a model's reasoning are the paper's setting, not a baseline; the same
+    column under mask noise reads the simulator's masks, and says so."""
+    model = dict(pointer="oracle", reasoner="openai", model="gpt-4.1")
+    assert not Column("oracle+openai:gpt-4.1", StageOptions(**model)).baseline
+    masked = Column("oracle+openai:gpt-4.1", StageOptions(**model, point_noise="mask+miss=0.1"))
+    assert masked.baseline and masked.header() == "oracle+openai:gpt-4.1 (mask + miss 10%) [baseline]"

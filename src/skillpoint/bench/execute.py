@@ -81,8 +81,9 @@ class RowSpec:
             "judge": o.judge,
             "reasoner": o.reasoner,
             "model": o.model if o.uses_model else None,
-            # a baseline produced the row: a non-model stage, or the scripted skills
+            # a baseline produced the row: a non-model stage, the simulator's truth, the scripted skills
             "baseline": o.baseline or self.system == "scripted",
+            "reads_truth": [*o.reads_truth, *(["the scripted skills"] if self.system == "scripted" else [])],
         }
 
 

@@ -116,8 +116,13 @@ class Column:
 
     @property
     def baseline(self) -> bool:
-        """Whether Stage 2 is a baseline without a model (``rule``, ``oracle``)."""
-        return self.options.reasoner in BASELINES
+        """Whether a baseline answered: a Stage 2 without a model, or points from the simulator's masks.
+
+        That is the ``rule`` or ``oracle`` reasoner, or Stage 1's points redrawn in the simulator's
+        masks (``mask`` noise). Ground-truth points under a model's reasoning are the experiment's own
+        setting (the paper's), and the description says so.
+        """
+        return self.options.reasoner in BASELINES or self.options.noise.mode == "mask"
 
     @property
     def description(self) -> str:

@@ -130,9 +130,14 @@ class PointNoise:
                 no Gaussian or mask error, the oracle's points are ``perfect points`` (``true points``
                 under miss or confusion); any other pointer's are its own, with ``no added error``
                 (``own points`` under miss or confusion): a learned or VLM pointer is not perfect.
+                Under ``mask`` any other pointer's points are redrawn in the simulator's masks, which
+                the label says (``mask (simulator masks)``).
         """
         off = "perfect points" if true_points else "no added error"
-        head = {"off": off, "gaussian": f"gauss {self.std_px:g} px", "mask": "mask"}[self.mode]
+        # mask redraws the pixel inside the simulator's true mask: over a pointer of its own that reads
+        # the simulator, and the label says so (the oracle's points are the simulator's anyway)
+        mask = "mask" if true_points else "mask (simulator masks)"
+        head = {"off": off, "gaussian": f"gauss {self.std_px:g} px", "mask": mask}[self.mode]
         extra = [f"miss {self.miss_rate:.0%}"] if self.miss_rate else []
         extra += [f"confusion {self.confusion_rate:.0%}"] if self.confusion_rate else []
         if extra and self.mode == "off":
