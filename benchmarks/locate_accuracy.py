@@ -2,8 +2,10 @@
 
     python benchmarks/locate_accuracy.py --seeds 50
     python benchmarks/locate_accuracy.py --seeds 20 --camera ideal --camera d435 --camera d435:2,0.3
+    python benchmarks/locate_accuracy.py --seeds 20 --split test ...   # the sealed seeds, final tables
 
-On held-out gear-3 scenes (seeds from 100000, the 512-px scene camera), Stage 1 is the ``oracle``
+On gear-3 scenes the pointer and skills never trained on (development seeds from 100000 by default,
+`skillpoint.seeds`; the 512-px scene camera), Stage 1 is the ``oracle``
 pointer with the pointing-error model; every current-image marker of a part or a shaft is located
 three ways and compared with the true 3-D point (a gear's hub top, a shaft's tip):
 
@@ -38,10 +40,10 @@ from skillpoint.perception.fusion import capture
 from skillpoint.perception.locate import depth_locate, segment_locate
 from skillpoint.perception.noise import NoisyPointer, PointNoise
 from skillpoint.perception.oracle import OraclePointer
+from skillpoint.seeds import DEV_SEED, check_range, start_of
 from skillpoint.sensor import CameraSetup
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.oracle import SimTruth
-from skillpoint.skills.evaluate import HELD_OUT_SEED
 from skillpoint.types import MarkedScene
 
 CONDITIONS = ("perfect", "4", "8", "16", "mask", "mask+miss=0.1")
@@ -59,7 +61,7 @@ def measure(
     conditions: tuple[str, ...],
     camera: CameraSetup,
     frames: int | None = None,
-    first_seed: int = HELD_OUT_SEED,
+    first_seed: int = DEV_SEED,
 ) -> dict[tuple[str, str, str], list[tuple[float, float]]]:
     """(condition, gear|shaft, locate) -> (horizontal, vertical) errors in mm, one per marker."""
     env = GearAssemblyEnv(EnvConfig(task="gear-3", render_policy_cameras=False, camera=camera))
@@ -106,8 +108,11 @@ def main() -> None:
     parser.add_argument("--conditions", nargs="*", default=None)
     parser.add_argument("--camera", action="append", default=None, help="PROFILE or PROFILE:MM,DEG")
     parser.add_argument("--frames", type=int, default=None, help="depth frames fused (default: the loop's)")
-    parser.add_argument("--first-seed", type=int, default=HELD_OUT_SEED, help="seed of the first scene")
+    parser.add_argument("--split", choices=("dev", "test"), default="dev", help="skillpoint.seeds split")
+    parser.add_argument("--first-seed", type=int, default=None, help="seed of the first scene (in --split)")
     args = parser.parse_args()
+    args.first_seed = start_of(args.split) if args.first_seed is None else args.first_seed
+    check_range(args.first_seed, args.seeds, args.split)
     cameras = args.camera or ["ideal"]
     conditions = tuple(args.conditions or (CONDITIONS if cameras == ["ideal"] else ("perfect", "8")))
     for text in cameras:
@@ -115,7 +120,7 @@ def main() -> None:
         errors = measure(args.seeds, conditions, camera, args.frames, args.first_seed)
         for kind in ("gear", "shaft"):
             title = (
-                f"camera {camera.label()}, {kind} markers, seeds {args.first_seed}-"
+                f"camera {camera.label()}, {kind} markers, {args.split} seeds {args.first_seed}-"
                 f"{args.first_seed + args.seeds - 1}: error of the located point"
             )
             table = Table(title=title)

@@ -24,6 +24,8 @@ def test_run_with_scripted_skills_writes_trace_video_and_report(tmp_path, policy
     assert episode["success"] and episode["iterations"] == 3
     meta = json.loads((out / "run.json").read_text())
     assert meta["pointer"] == "oracle" and meta["reasoner"] == "rule" and meta["skills"] == "scripted"
+    assert meta["seed"] == 2 and meta["split"] == "train"  # a training scene, and the run says so
+    assert "seed 2 (train split)" in (out / "report.html").read_text()
     assert (out / "report.html").stat().st_size > 10_000 and (out / "episode.mp4").is_file()
     assert policy_renders == {"wrist": 0, "front": 0, "side": 0}  # no scripted skill reads them
 

@@ -18,6 +18,7 @@ LAYERS: list[tuple[str, ...]] = [
         "geometry",
         "primitives",
         "stats",
+        "seeds",
         "types",
         "sensor",
         "cell",

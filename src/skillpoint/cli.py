@@ -24,6 +24,7 @@ from skillpoint.cli_options import (
     RayOpt,
     SceneSizeOpt,
     SkillsOpt,
+    SplitOpt,
     TaskOpt,
     WorkersOpt,
     known_task,
@@ -632,8 +633,9 @@ def run(
     seed: Annotated[
         int | None,
         typer.Option(
-            help="Episode seed; default 0. With --robot, the served episode as it is; a seed resets "
-            "the served simulator to it (over its privileged channel)."
+            help="Episode seed; default 100000, the first development seed (skillpoint.seeds). With "
+            "--robot, the served episode as it is; a seed resets the served simulator to it (over its "
+            "privileged channel)."
         ),
     ] = None,
     skills: SkillsOpt = "scripted",
@@ -712,10 +714,11 @@ def bench_execute(
     loop: AgentConfig,
     link: RobotLink,
     task: TaskOpt = "gear-3",
-    episodes: Annotated[int, typer.Option(help="Held-out episodes per row (seeds from --first-seed).")] = 50,
+    episodes: Annotated[int, typer.Option(help="Episodes per row (seeds from --first-seed).")] = 50,
+    split: SplitOpt = "dev",
     first_seed: Annotated[
         int | None,
-        typer.Option(help="Seed of the first episode (default: the held-out range's first, 100000)."),
+        typer.Option(help="Seed of the first episode (default: the split's first); inside --split."),
     ] = None,
     skills: Annotated[str | None, typer.Option(help="learned:DIR for the proposed system's row.")] = None,
     monolithic: Annotated[
@@ -749,7 +752,8 @@ def bench_execute(
 
     config = ExecuteConfig(
         camera=CameraSetup.parse(camera, calib_error),
-        **({} if first_seed is None else {"first_seed": first_seed}),
+        split=split,
+        first_seed=first_seed,
         task=task,
         episodes=episodes,
         stages=stages,
@@ -768,7 +772,9 @@ def bench_execute(
         bar = progress.add_task("episodes", total=total)
         rows = run_execute(config, out, on_episode=lambda *_: progress.advance(bar), workers=workers, ray=ray)
         progress.update(bar, completed=sum(r.n for r in rows))
-    title = f"Experiment 2 ({task}, seeds {config.first_seed}..{config.first_seed + episodes - 1})"
+    title = (
+        f"Experiment 2 ({task}, {config.split} seeds {config.first_seed}..{config.first_seed + episodes - 1})"
+    )
     Console().print(render_table(rows, title))
     judges = render_judges(rows)
     if judges is not None:

@@ -269,6 +269,23 @@ CameraOpt = Annotated[
         callback=_known_camera,
     ),
 ]
+
+
+def _eval_split(value: str) -> str:
+    """Typer callback: a split a bench may run on (`skillpoint.seeds`; train is the demonstrations')."""
+    if value not in ("dev", "test"):
+        raise typer.BadParameter(f"split must be dev or test, got {value!r}")
+    return value
+
+
+SplitOpt = Annotated[
+    str,
+    typer.Option(
+        help="Which seeds (skillpoint.seeds): dev (development, 100000-499999) or test (the sealed "
+        "split, 500000-999999, for final tables only; a bench reaches it only when it is named).",
+        callback=_eval_split,
+    ),
+]
 CalibErrorOpt = Annotated[
     str | None,
     typer.Option(

@@ -22,6 +22,7 @@ from skillpoint.photos import load_photos
 from skillpoint.remote.link import RobotLink
 from skillpoint.report.trace import RUN_FILES, TraceWriter, held_run
 from skillpoint.robot import Robot, WithCell
+from skillpoint.seeds import DEV_SEED, split_of
 from skillpoint.sensor import CAMERA_WHERE_SERVED, CameraSetup
 from skillpoint.skills import load_skills, skills_image_size, skills_read_cameras
 from skillpoint.stages import StageOptions, build_agent
@@ -39,8 +40,9 @@ class RunConfig:
 
     Attributes:
         task: simulated task variant; None: gear-3, or with a robot link the served robot's.
-        seed: episode seed; None: 0, or with a robot link the served episode as it is (a seed resets
-            the served simulator to it, over its privileged channel).
+        seed: episode seed; None: the first development seed (`skillpoint.seeds.DEV_SEED`, 100000), or
+            with a robot link the served episode as it is (a seed resets the served simulator to it,
+            over its privileged channel). ``run.json`` says which split it is from.
         stages: Stage-1/Stage-2 choices and model settings.
         skills: ``scripted`` or ``learned:DIR``.
         agent: loop settings.
@@ -59,7 +61,7 @@ class RunConfig:
     """
 
     task: str | None = "gear-3"
-    seed: int | None = 0
+    seed: int | None = DEV_SEED
     stages: StageOptions = field(default_factory=StageOptions)
     skills: str = "scripted"
     agent: AgentConfig = field(default_factory=AgentConfig)
@@ -79,13 +81,14 @@ class RunConfig:
             raise ConfigError(CAMERA_WHERE_SERVED)
         if not self.link.remote:  # in process, nothing is served to take the task or seed from
             object.__setattr__(self, "task", self.task or "gear-3")
-            object.__setattr__(self, "seed", 0 if self.seed is None else self.seed)
+            object.__setattr__(self, "seed", DEV_SEED if self.seed is None else self.seed)
 
     def meta(self) -> dict[str, Any]:
         """What ``run.json`` records."""
         return {
             "task": self.task,
             "seed": self.seed,
+            "split": None if self.seed is None else split_of(self.seed),  # skillpoint.seeds
             **self.stages.settings(),
             "skills": self.skills,
             "max_iterations": self.agent.max_iterations,

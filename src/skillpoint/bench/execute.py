@@ -36,12 +36,12 @@ from skillpoint.parallel import Job, run_jobs
 from skillpoint.policy.view import checkpoint_image_size
 from skillpoint.remote.link import RobotLink
 from skillpoint.runs import check_disturb, disturbances, sim_agent
+from skillpoint.seeds import Split, check_range, start_of
 from skillpoint.sensor import CAMERA_WHERE_SERVED, CameraSetup
 from skillpoint.sim import constants as C
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.tasks import get_task
 from skillpoint.skills import load_skills, skills_image_size, skills_read_cameras
-from skillpoint.skills.evaluate import HELD_OUT_SEED
 from skillpoint.stages import JUDGE_LABELS, LEARNED_LABEL, LOCATE_LABELS, StageOptions
 from skillpoint.stats import format_rate, median, wilson_interval
 
@@ -94,7 +94,10 @@ class ExecuteConfig:
     Attributes:
         task: simulated task variant.
         episodes: held-out episodes per row.
-        first_seed: seed of the first episode (the same seeds for every row).
+        split: the seed split the episodes are from (`skillpoint.seeds`): ``dev`` (development) or
+            ``test`` (the sealed split, final tables only); every seed must lie in it.
+        first_seed: seed of the first episode (the same seeds for every row); default, the split's
+            first.
         stages: the proposed system's Stage 1 / Stage 2 (its ``point_noise`` is set per row).
         noises: pointing-error conditions (`skillpoint.perception.noise.PointNoise.parse` specs); the
             loop's rows are repeated for each, on the same seeds.
@@ -113,7 +116,8 @@ class ExecuteConfig:
 
     task: str = "gear-3"
     episodes: int = 50
-    first_seed: int = HELD_OUT_SEED
+    split: Split = "dev"
+    first_seed: int | None = None
     stages: StageOptions = field(default_factory=StageOptions)
     noises: tuple[str, ...] = ("perfect",)
     skills: str | None = None
@@ -129,6 +133,11 @@ class ExecuteConfig:
     def __post_init__(self) -> None:
         if self.episodes < 1:
             raise ConfigError(f"episodes must be >= 1, got {self.episodes}")
+        if self.split == "train":
+            raise ConfigError("the train split's scenes are the demonstrations': benches use dev or test")
+        if self.first_seed is None:
+            object.__setattr__(self, "first_seed", start_of(self.split))
+        check_range(self.first_seed, self.episodes, self.split)
         if self.link.remote and self.monolithic:
             raise ConfigError(
                 "--robot runs the loop's rows on the served robot; the monolithic baseline runs on the "
@@ -195,6 +204,7 @@ class ExecuteConfig:
         if self.link.remote:  # the robot is part of what ran (its timeout is not); in process: as before
             data["robot"] = link["robot"]
         data.pop("episodes")
+        data.pop("split")  # the seeds say it (`split_of(first_seed)`); a bench from before splits resumes
         return data
 
 
@@ -536,6 +546,7 @@ def _run_execute(
         summary = {
             "config": config.to_json(),
             "episodes": config.episodes,
+            "split": config.split,  # the seeds' purpose (`skillpoint.seeds`): dev, or the sealed test
             "complete": all(r.n == config.episodes for r in rows.values()),
             "rows": [r.summary() for r in rows.values()],
         }

@@ -33,6 +33,7 @@ from skillpoint.data.store import DemoStore
 from skillpoint.errors import ConfigError, SimulationError, SkillpointError
 from skillpoint.parallel import Job, run_jobs
 from skillpoint.policy.view import policy_frame
+from skillpoint.seeds import SPLITS, split_of
 from skillpoint.sim import constants as C
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.expert import ScriptedExpert
@@ -86,6 +87,12 @@ class CollectConfig:
             raise ConfigError(f"skill must be one of pick, place, insert, task; got {self.skill!r}")
         if not 1 <= self.episodes <= 100_000:
             raise ConfigError(f"episodes must be in [1, 100000], got {self.episodes}")
+        train = SPLITS["train"]
+        if self.seed not in train:  # demonstrations never come from a scene a bench evaluates on
+            raise ConfigError(
+                f"seed {self.seed} is in the {split_of(self.seed) or 'no'} split: demonstrations come from "
+                f"the train split, {train.start}-{train.stop - 1} (skillpoint.seeds)"
+            )
         if not 16 <= self.image_size <= 512:
             raise ConfigError(f"image_size must be in [16, 512], got {self.image_size}")
         if not 0.0 <= self.search_fraction <= 1.0:

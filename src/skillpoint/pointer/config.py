@@ -13,6 +13,7 @@ from typing import Any
 from skillpoint.errors import ConfigError
 from skillpoint.perception.learned_pointer import LearnedPointerConfig
 from skillpoint.perception.noise import PointNoise
+from skillpoint.seeds import DEV_SEED
 from skillpoint.sim.tasks import TASKS
 
 DEFAULT_TASKS = ("gear-3", "gear-3-misplaced", "gear-3-stacked")
@@ -20,8 +21,9 @@ DEFAULT_TASKS = ("gear-3", "gear-3-misplaced", "gear-3-stacked")
 ring, three shafts, table spots A-C; ``gear-3-shuffled`` and ``gear-3-distractor`` use a subset)."""
 MIN_EXPERT_STEP = 8
 """The earliest control step a current image is taken at after reset (the gripper has left home)."""
-HELD_OUT_FIRST_SEED = 100_000
-"""Evaluation scenes start at this seed, far from the training seeds (0, 1, ...)."""
+HELD_OUT_FIRST_SEED = DEV_SEED
+"""Evaluation scenes start at the first development seed (`skillpoint.seeds`), far from the training
+seeds (0, 1, ...)."""
 
 
 @dataclass(frozen=True)

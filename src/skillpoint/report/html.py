@@ -210,6 +210,8 @@ def render_report(run_dir: str | Path) -> Path:
 
     steps = "".join(_step_html(d) for d in sorted((run_dir / "steps").glob("[0-9][0-9][0-9]")) if d.is_dir())
     title = f"skillpoint run: {esc(str(meta.get('task', '')))} seed {esc(str(meta.get('seed', '')))}"
+    if meta.get("split"):  # which seeds it is from (skillpoint.seeds): train, dev or the sealed test
+        title += f" ({esc(str(meta['split']))} split)"
     page = (
         f"<!doctype html><html><head><meta charset='utf-8'><title>{title}</title><style>{_CSS}</style></head>"
         f"<body><div class='meta'><h1>{title}</h1><p>{status}</p><table>{settings}</table>{video}</div>"

@@ -12,6 +12,7 @@ import torch
 
 from skillpoint.errors import ConfigError, SkillpointError
 from skillpoint.parallel import Job, run_jobs
+from skillpoint.seeds import DEV_SEED
 from skillpoint.sim import constants as C
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.oracle import SimTruth
@@ -19,8 +20,9 @@ from skillpoint.skills.base import Skill
 from skillpoint.skills.handover import HandoverError, HandoverNoise, start_skill
 from skillpoint.skills.outcome import skill_outcome
 
-HELD_OUT_SEED = 100_000
-"""Evaluation seeds start here; demonstrations use small seeds, so evaluation scenes are unseen."""
+HELD_OUT_SEED = DEV_SEED
+"""Evaluation seeds start here, at the first development seed (`skillpoint.seeds`): demonstrations
+come from the train split, so evaluation scenes are unseen."""
 
 
 @dataclass
