@@ -22,6 +22,7 @@ from skillpoint.cli_options import (
     DisturbOpt,
     OutDir,
     RayOpt,
+    RerunOpt,
     SceneSizeOpt,
     SkillsOpt,
     SplitOpt,
@@ -666,6 +667,7 @@ def run(
         Path | None,
         typer.Option(help="The goal's depth map, same camera: .npy metres or 16-bit PNG millimetres."),
     ] = None,
+    rerun: RerunOpt = None,
 ) -> None:
     """Run the assembly loop once: trace, episode video and HTML report in --out.
 
@@ -689,6 +691,7 @@ def run(
         goal_image=goal_image,
         goal_depth=goal_depth,
         link=link,
+        rerun=rerun,
     )
     try:
         result = run_episode(config, out, echo=typer.echo, overwrite=overwrite)
@@ -742,6 +745,7 @@ def bench_execute(
     disturb: DisturbOpt = 0,
     workers: WorkersOpt = 1,
     ray: RayOpt = None,
+    rerun: RerunOpt = None,
 ) -> None:
     """Experiment 2: full-task and per-gear success of reasoner + learned skills vs a monolithic policy."""
     from rich.console import Console
@@ -765,6 +769,7 @@ def bench_execute(
         scene_size=scene_size,
         disturb=disturb,
         link=link,
+        rerun=rerun,
     )
     total = episodes * len(config.rows())
     columns = (TextColumn("bench execute"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())

@@ -271,6 +271,16 @@ CameraOpt = Annotated[
 ]
 
 
+RerunOpt = Annotated[
+    Path | None,
+    typer.Option(
+        help="Also log to a Rerun recording (FILE.rrd for run, a folder of one FILE per episode for "
+        "bench execute): images and markers, decisions, targets, the TCP, the policy cameras, the "
+        "judges; open with `rerun FILE.rrd` (the rerun extra).",
+    ),
+]
+
+
 def _eval_split(value: str) -> str:
     """Typer callback: a split a bench may run on (`skillpoint.seeds`; train is the demonstrations')."""
     if value not in ("dev", "test"):

@@ -20,6 +20,7 @@ from skillpoint.cell import load_cell
 from skillpoint.errors import ConfigError
 from skillpoint.photos import load_photos
 from skillpoint.remote.link import RobotLink
+from skillpoint.report.rerun_log import RerunRecorder, require_rerun
 from skillpoint.report.trace import RUN_FILES, TraceWriter, held_run
 from skillpoint.robot import Robot, WithCell
 from skillpoint.seeds import DEV_SEED, split_of
@@ -58,6 +59,7 @@ class RunConfig:
         link: the robot: the simulator in this process, or one served at an address.
         camera: the simulated scene camera's noise profile and calibration error (in process only:
             a served simulator's is set where it is served).
+        rerun: also log the episode to this Rerun ``.rrd`` file (`skillpoint.report.rerun_log`).
     """
 
     task: str | None = "gear-3"
@@ -74,9 +76,12 @@ class RunConfig:
     goal_depth: Path | None = None
     link: RobotLink = field(default_factory=RobotLink)
     camera: CameraSetup = field(default_factory=CameraSetup)
+    rerun: Path | None = None
 
     def __post_init__(self) -> None:
         check_disturb(self.disturb)
+        if self.rerun is not None:
+            require_rerun()  # refused now, before anything is built or moves
         if self.link.remote and not self.camera.ideal:
             raise ConfigError(CAMERA_WHERE_SERVED)
         if not self.link.remote:  # in process, nothing is served to take the task or seed from
@@ -97,7 +102,7 @@ class RunConfig:
             "camera": self.camera.to_dict(),
             **{
                 k: str(getattr(self, k))
-                for k in ("cell_file", "object_image", "goal_image", "goal_depth")
+                for k in ("cell_file", "object_image", "goal_image", "goal_depth", "rerun")
                 if getattr(self, k) is not None
             },
             "skillpoint": __version__,
@@ -267,7 +272,7 @@ def run_episode(
     writer = TraceWriter(
         out, config.meta(), video_size=(config.video_size,) * 2 if config.video_size else None
     )
-    recorder = _Echo(writer, echo) if echo is not None else writer
+    recorder = _logged(_Echo(writer, echo) if echo is not None else writer, config, config.meta())
     try:
         env.reset(seed=config.seed)
         torch.manual_seed(config.seed)  # learned skills' sampling noise: same seed, same episode
@@ -287,7 +292,14 @@ def run_episode(
         return agent.run()
     finally:
         writer.close()
+        if isinstance(recorder, RerunRecorder):
+            recorder.close()
         env.close()
+
+
+def _logged(recorder: Recorder, config: RunConfig, meta: dict[str, Any]) -> Recorder:
+    """``recorder``, logging to ``config.rerun`` as well when it is set (a `RerunRecorder`)."""
+    return recorder if config.rerun is None else RerunRecorder(config.rerun, meta, inner=recorder)
 
 
 def _run_remote(
@@ -311,7 +323,8 @@ def _run_remote(
         resolved = replace(config, task=(served.task if served else None) or config.task, seed=seed)
         meta = {**resolved.meta(), "robot": session.meta()}
         writer = TraceWriter(out, meta, video_size=(config.video_size,) * 2 if config.video_size else None)
-        recorder = RobotRecorder(_Echo(writer, echo) if echo else writer, session.robot, out, session.meta())
+        logged = _logged(_Echo(writer, echo) if echo else writer, config, meta)
+        recorder = RobotRecorder(logged, session.robot, out, session.meta())
         scorer = "sim" if session.truth is not None else "observed"
         try:
             torch.manual_seed(seed)  # learned skills' sampling noise: same seed, same episode
@@ -336,5 +349,7 @@ def _run_remote(
                 raise
         finally:
             writer.close()
+            if isinstance(logged, RerunRecorder):
+                logged.close()
     finally:
         session.close()

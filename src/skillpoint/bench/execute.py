@@ -19,9 +19,11 @@ the bench goes on with the next.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import re
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -35,6 +37,7 @@ from skillpoint.errors import ConfigError, SkillpointError
 from skillpoint.parallel import Job, run_jobs
 from skillpoint.policy.view import checkpoint_image_size
 from skillpoint.remote.link import RobotLink
+from skillpoint.report.rerun_log import RerunRecorder, require_rerun
 from skillpoint.runs import check_disturb, disturbances, sim_agent
 from skillpoint.seeds import Split, check_range, start_of
 from skillpoint.sensor import CAMERA_WHERE_SERVED, CameraSetup
@@ -112,6 +115,8 @@ class ExecuteConfig:
         link: the robot the loop's rows run on: the simulator in this process, or a served one.
         camera: the simulated scene camera's noise profile and calibration error
             (`skillpoint.sensor.CameraSetup`); every loop row carries its label.
+        rerun: a folder to log each loop episode to as a Rerun recording
+            (``<row>-<seed>.rrd``, `skillpoint.report.rerun_log`), or None.
     """
 
     task: str = "gear-3"
@@ -129,8 +134,11 @@ class ExecuteConfig:
     disturb: int = 0
     link: RobotLink = field(default_factory=RobotLink)
     camera: CameraSetup = field(default_factory=CameraSetup)
+    rerun: Path | None = None
 
     def __post_init__(self) -> None:
+        if self.rerun is not None:
+            require_rerun()
         if self.episodes < 1:
             raise ConfigError(f"episodes must be >= 1, got {self.episodes}")
         if self.split == "train":
@@ -205,6 +213,7 @@ class ExecuteConfig:
             data["robot"] = link["robot"]
         data.pop("episodes")
         data.pop("split")  # the seeds say it (`split_of(first_seed)`); a bench from before splits resumes
+        data.pop("rerun")  # where episodes are also logged is not what they measure
         return data
 
 
@@ -331,7 +340,7 @@ class _EpisodeRunner:
             self.session.close()  # the server holds the robot
             self.session = None
 
-    def _remote(self, spec: str, stages: StageOptions, seed: int) -> tuple[Any, Any]:
+    def _remote(self, spec: str, stages: StageOptions, seed: int, label: str) -> tuple[Any, Any]:
         """One loop episode on the served robot: handshake, reset to ``seed``, run; (result, events)."""
         from skillpoint.remote.loop import RemoteSession, needs_of, remote_agent
 
@@ -344,8 +353,23 @@ class _EpisodeRunner:
         session.start(task=cfg.task, scene_size=cfg.scene_size, needs=needs, seed=seed)
         torch.manual_seed(seed)
         events = session.disturbances(seed, cfg.disturb)
-        agent = remote_agent(session, stages, session.skills(spec), cfg.agent, None, events, seed)
-        return agent.run(), events
+        with self._rerun(label, seed) as recorder:
+            agent = remote_agent(session, stages, session.skills(spec), cfg.agent, recorder, events, seed)
+            return agent.run(), events
+
+    @contextlib.contextmanager
+    def _rerun(self, label: str, seed: int) -> Iterator[RerunRecorder | None]:
+        """The episode's Rerun recorder (``<row>-<seed>.rrd`` in ``config.rerun``), or None; closed after."""
+        if self.config.rerun is None:
+            yield None
+            return
+        slug = re.sub(r"[^A-Za-z0-9]+", "-", label).strip("-")[:100]
+        meta = {"task": self.config.task, "seed": seed, "row": label, "split": self.config.split}
+        recorder = RerunRecorder(Path(self.config.rerun) / f"{slug}-{seed}.rrd", meta)
+        try:
+            yield recorder
+        finally:
+            recorder.close()
 
     def run(self, label: str, seed: int) -> dict[str, Any]:
         """One episode of row ``label`` on ``seed``: success, per-part status and what it took.
@@ -371,7 +395,7 @@ class _EpisodeRunner:
             spec = cfg.skills if row.system == "learned" and cfg.skills else "scripted"
             assert row.stages is not None
             if cfg.link.remote:
-                result, events = self._remote(spec, row.stages, seed)
+                result, events = self._remote(spec, row.stages, seed, label)
             else:
                 if spec not in self.skills:
                     self.skills[spec] = load_skills(spec)
@@ -379,7 +403,9 @@ class _EpisodeRunner:
                 env.reset(seed=seed)
                 torch.manual_seed(seed)
                 events = disturbances(env, seed, cfg.disturb)
-                result = sim_agent(env, row.stages, self.skills[spec], cfg.agent, None, events, seed).run()
+                with self._rerun(label, seed) as recorder:
+                    agent = sim_agent(env, row.stages, self.skills[spec], cfg.agent, recorder, events, seed)
+                    result = agent.run()
         except SkillpointError as exc:
             return {
                 "success": False,
