@@ -787,6 +787,59 @@ def bench_execute(
     typer.echo(f"results: {out / 'results.json'}")
 
 
+@bench_app.command("paper")
+@loop_options
+def bench_paper(
+    out: OutDir,
+    loop: AgentConfig,
+    split: SplitOpt = "test",
+    skills: Annotated[
+        str | None,
+        typer.Option(help="learned:DIR, the proposed system's skills (default: scripted, an upper bound)."),
+    ] = None,
+    pointer: Annotated[
+        str | None,
+        typer.Option(help="learned:DIR, the learned pointer beside the oracle (both experiments)."),
+    ] = None,
+    monolithic: Annotated[
+        list[str] | None,
+        typer.Option(help="Whole-task policy checkpoint (a baseline row per task); repeatable."),
+    ] = None,
+    episodes: Annotated[int, typer.Option(help="Experiment-2 episodes per row.")] = 50,
+    packs: Annotated[int, typer.Option(help="Experiment-1 scene packs per task.")] = 20,
+    task: Annotated[
+        list[str] | None, typer.Option(help="Task variant; repeatable (default the paper's four).")
+    ] = None,
+    point_noise: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="Pointing-error condition; repeatable (default perfect, 8, 8+confusion=0.1, "
+            "mask+miss=0.1+confusion=0.1)."
+        ),
+    ] = None,
+    scene_size: SceneSizeOpt = 256,
+    workers: WorkersOpt = 1,
+    ray: RayOpt = None,
+) -> None:
+    """Both experiments, every table and plot of docs/EXPERIMENTS.md, from one command (resumable)."""
+    from skillpoint.bench.paper import PAPER_CONDITIONS, PAPER_TASKS, PaperConfig, run_paper
+
+    config = PaperConfig(
+        skills=skills,
+        pointer=pointer,
+        monolithic=tuple(monolithic or ()),
+        split=split,  # type: ignore[arg-type]  (checked by SplitOpt)
+        episodes=episodes,
+        packs=packs,
+        tasks=tuple(task or PAPER_TASKS),
+        conditions=tuple(point_noise or PAPER_CONDITIONS),
+        scene_size=scene_size,
+        agent=loop,
+    )
+    results = run_paper(config, out, workers=workers, ray=ray, echo=typer.echo)
+    typer.echo(f"took {results['wall_s']:.0f} s; tables: {out / 'table.md'}")
+
+
 # --- a robot behind a server ----------------------------------------------------------------------
 
 

@@ -302,6 +302,7 @@ def test_each_skill_is_judged_by_both_judges_and_the_table_counts_their_agreemen
         "false_success": 0,
         "false_failure": 0,
         "holding_differs": 0,
+        "sim_success": 1,
     }
     assert summary["judges"]["final"] == {"n": 1, "false_assembled": 0, "missed_assembled": 0}
     console = Console(record=True, width=200)

@@ -275,16 +275,26 @@ class Row:
 
         Per skill: ``agree`` (same success), ``false_success`` (observed says it worked, the simulator
         says not), ``false_failure`` (the reverse), ``holding_differs`` (they name another held part),
-        and ``n``; ``final`` counts the episodes whose end state the observed judge calls assembled
-        where the simulator does not (``false_assembled``) and the reverse (``missed_assembled``).
+        ``sim_success`` (the simulator says it worked: the skill's success) and ``n``; ``final``
+        counts the episodes whose end state the observed judge calls assembled where the simulator
+        does not (``false_assembled``) and the reverse (``missed_assembled``).
         """
         per: dict[str, dict[str, int]] = {}
         for e in self.episodes:
             for skill, observed, sim, same_holding in e.get("judges", []):
                 c = per.setdefault(
-                    skill, {"n": 0, "agree": 0, "false_success": 0, "false_failure": 0, "holding_differs": 0}
+                    skill,
+                    {
+                        "n": 0,
+                        "agree": 0,
+                        "false_success": 0,
+                        "false_failure": 0,
+                        "holding_differs": 0,
+                        "sim_success": 0,
+                    },
                 )
                 c["n"] += 1
+                c["sim_success"] += bool(sim)
                 c["agree"] += observed == sim
                 c["false_success"] += observed and not sim
                 c["false_failure"] += sim and not observed
