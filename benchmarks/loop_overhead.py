@@ -3,12 +3,14 @@
     python benchmarks/loop_overhead.py --repeats 30
     python benchmarks/loop_overhead.py --repeats 30 --camera d435   # a RealSense-like camera
 
-Renders the current image and depth (the goal and object images, and the goal's depth map read
-against the cell, are once per episode), projects the ground-truth points (the oracle pointer's
+Observes the current image and depth (the judge's capture after the last skill, which the loop reuses
+since nothing moved in between; the goal and object images, and the goal's depth map read against
+the cell, are once per episode), projects the ground-truth points (the oracle pointer's
 work, ~zero model time), checks every point against the object it lands on (the identity check:
 the depth image's objects are found here, once per image), draws the markers, renders the Stage-2
-prompt a model would receive, locates the chosen marker (the segment locate: the same objects), and
-reads the cell from the depth image as the observed judge does after a skill. The depth locate (the
+prompt a model would receive, locates the chosen marker (the segment locate: the same objects), and,
+after a step of the arm (the skill), captures and reads the cell as the observed judge does: the
+objects it finds are the next iteration's identity check's. The depth locate (the
 seed's) is timed beside it, out of the total. Prints medians (ms) per stage and their sum.
 
 With ``--camera`` the scene camera has that profile's noise (`skillpoint.sim.rgbd`): each capture
@@ -19,7 +21,6 @@ path; the judge's capture after the skill is timed apart from its reading.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import time
 
@@ -39,7 +40,7 @@ from skillpoint.stats import median
 from skillpoint.types import DecisionContext
 
 STAGES = (
-    "capture current + depth",
+    "observe (the judge's capture: nothing moved since)",
     "point (oracle)",
     "identity check",
     "mark",
@@ -72,10 +73,11 @@ def main() -> None:
     context = DecisionContext(env.instruction(), env.object_labels(), env.location_labels())
     times: dict[str, list[float]] = {k: [] for k in STAGES}
     depth_ms: list[float] = []  # the seed's locate, beside the default (not in the total)
+    after = capture(env, frames)  # the first observation; after it, the judge's capture of each skill
+    judge.view(after)
     for i in range(args.repeats):
-        env.step(env.action_space.sample() * 0.1)  # a new state: the current image must be rendered again
         t = [time.perf_counter()]
-        images = capture(env, frames)
+        images = after  # the loop observes the judge's last capture (the arm parked, nothing moved)
         t.append(time.perf_counter())
         points = pointer.point(images, context.objects, context.locations)
         t.append(time.perf_counter())
@@ -90,8 +92,8 @@ def main() -> None:
         marker = scene.in_image("current")[i % 3]
         segment(marker, scene)
         t.append(time.perf_counter())
-        after = capture(env, frames)  # the judge's capture after a skill (here: the same state)
-        after = dataclasses.replace(after, depth=after.depth.copy())  # a new image, as after a skill
+        env.step(env.action_space.sample() * 0.1)  # the skill: a new state, rendered again
+        after = capture(env, frames)  # the judge's capture after the skill
         t.append(time.perf_counter())
         judge.view(after)  # and its reading: its objects found again
         t.append(time.perf_counter())

@@ -356,3 +356,44 @@ def test_a_reading_that_cannot_tell_is_read_again_from_a_new_capture_on_a_noisy_
             assert first.error == "the gripper closed on nothing: no part is held"
     finally:
         env.close()
+
+
+@pytest.mark.parametrize("disturbed", [False, True], ids=["undisturbed", "disturbed"])
+def test_the_next_iteration_observes_the_judges_capture_unless_the_world_changed_since(
+    env, monkeypatch, disturbed
+):
+    """After a skill the judge parks and captures; nothing moves before the next iteration, so it
+    observes that capture instead of taking the same one again. A disturbance between iterations
+    changes the world: then it captures anew."""
+    captures = []
+    real = env.scene_images
+
+    def counted():
+        images = real()
+        captures.append(images)
+        return images
+
+    monkeypatch.setattr(env, "scene_images", counted)
+    pointer, reasoner, locate = sim_stages(env)
+    events = (lambda it: "a gear was nudged" if it else None) if disturbed else None
+    traces = []
+
+    class Keep:
+        def on_iteration(self, trace):
+            traces.append(trace)
+
+        def on_frame(self, robot):
+            pass
+
+        def on_end(self, result):
+            pass
+
+    agent = AssemblyAgent(
+        env, pointer, reasoner, load_skills("scripted"), AgentConfig(), locate, recorder=Keep(), events=events
+    )
+    result = agent.run()
+    assert result.success and [s.decision.skill for s in result.steps] == ["pick", "insert", "done"]
+    # observe, judge (pick), judge (insert), the final look; disturbed: + an observe per later iteration
+    assert len(captures) == (6 if disturbed else 4)
+    after_pick = captures[1]  # the judge's capture after the pick
+    assert (traces[1].images is after_pick) is not disturbed

@@ -345,6 +345,9 @@ class AssemblyAgent:
         frames = self.config.depth_frames
         self._frames = frames or (1 if self.cell.camera_noise.exact else NOISY_DEPTH_FRAMES)
         self._correction: CameraCorrection | None = None  # found at the first capture
+        # the judge's last capture after a skill: the robot parked and nothing moved since, so the
+        # next iteration observes it instead of capturing the same state again (`_observe`)
+        self._seen_after: SceneImages | None = None
 
     # ------------------------------------------------------------------ motions
     def _on_step(self, trace: IterationTrace | None) -> StepCallback | None:
@@ -382,6 +385,7 @@ class AssemblyAgent:
     def run(self) -> EpisodeResult:
         """Run until ``done``, the budget or stuck; returns the result (also given to the recorder)."""
         self._steps = []
+        self._seen_after = None
         ended_by: Literal["done", "budget", "error", "stuck"] = "budget"
         try:
             self._init(None)  # skill = init()
@@ -541,9 +545,18 @@ class AssemblyAgent:
         return dataclasses.replace(images, camera=self._correction.apply(images.camera))
 
     def _observe(self, step: _Iteration) -> SceneImages:
+        """The iteration's images: the judge's last capture if nothing moved since, else a new one.
+
+        After a skill the judge parked the arm and captured; with no disturbance in between, that is
+        the state the iteration sees (a second capture would show the same). Else: park, capture.
+        """
+        seen, self._seen_after = self._seen_after, None
         with step.timed("observe"):
-            self._park(step.trace)
-            images = step.trace.images = self._capture(step.trace)
+            if seen is not None and step.trace.event is None:
+                images = step.trace.images = seen
+            else:
+                self._park(step.trace)
+                images = step.trace.images = self._capture(step.trace)
         return images
 
     def _check_identity(
@@ -600,6 +613,7 @@ class AssemblyAgent:
             step.trace.looks += 1  # the reading could not tell: a new capture, read again
         view = self._observer.view(evidence.after)
         step.trace.seen = view.describe() if view is not None else ""
+        self._seen_after = evidence.after  # parked, nothing moves before the next iteration looks
         self.holding = outcome.holding
         if decision.skill != "pick":
             step.object_label = moved  # the part a place or insert moved is the one that was held
