@@ -269,10 +269,9 @@ def run_episode(
             camera=config.camera,
         )
     )
-    writer = TraceWriter(
-        out, config.meta(), video_size=(config.video_size,) * 2 if config.video_size else None
-    )
-    recorder = _logged(_Echo(writer, echo) if echo is not None else writer, config, config.meta())
+    meta = config.meta()
+    writer = TraceWriter(out, meta, video_size=(config.video_size,) * 2 if config.video_size else None)
+    recorder = _logged(_Echo(writer, echo) if echo is not None else writer, config, meta)
     try:
         env.reset(seed=config.seed)
         torch.manual_seed(config.seed)  # learned skills' sampling noise: same seed, same episode

@@ -107,11 +107,31 @@ class RerunRecorder:
     # ------------------------------------------------------------------ Recorder
     def on_iteration(self, trace: IterationTrace) -> None:
         """Log one iteration's images, decision, target, path and verdicts; then pass it on."""
+        if self.rec is not None:  # closed: pass on only
+            self._log_iteration(trace)
+        if self.inner is not None:
+            self.inner.on_iteration(trace)
+
+    def on_frame(self, robot: Robot) -> None:
+        """Log the tool-centre point and the finger opening (and now and then the policy cameras)."""
+        if self.rec is not None:
+            self._log_frame(robot)
+        if self.inner is not None:
+            self.inner.on_frame(robot)
+
+    def on_end(self, result: EpisodeResult) -> None:
+        """Log how the episode ended and close the file; then pass it on."""
+        if self.rec is not None:
+            verdict = "assembled" if result.success else "not assembled"
+            parts = ", ".join(f"{k} {'seated' if v else 'not seated'}" for k, v in result.part_status.items())
+            self._time()
+            self.rec.log("episode", self._rr.TextLog(f"{verdict} (ended by {result.ended_by}): {parts}"))
+            self.close()
+        if self.inner is not None:
+            self.inner.on_end(result)
+
+    def _log_iteration(self, trace: IterationTrace) -> None:
         rr = self._rr
-        if self.rec is None:  # closed: pass on only
-            if self.inner is not None:
-                self.inner.on_iteration(trace)
-            return
         self._iteration = trace.iteration
         self._time()
         if trace.scene is not None:
@@ -127,11 +147,12 @@ class RerunRecorder:
                     )
         record = trace.record
         d = trace.decision
-        if d is not None:
+        if d is not None and record is not None:
+            text = f"[{trace.iteration}] {d.skill}({record.object_label}, {record.target_label}) "
+            text += f"-> {record.outcome}: {d.rationale}"
+            self.rec.log("decision", rr.TextLog(text, level=rr.TextLogLevel.INFO))
+        elif d is not None:
             text = f"{d.skill}(object {d.object_id}, target {d.target_id}): {d.rationale}"
-            if record is not None:
-                text = f"[{trace.iteration}] {d.skill}({record.object_label}, {record.target_label}) "
-                text += f"-> {record.outcome}: {d.rationale}"
             self.rec.log("decision", rr.TextLog(text, level=rr.TextLogLevel.INFO))
         elif record is not None and record.error:
             self.rec.log(
@@ -152,16 +173,9 @@ class RerunRecorder:
                 f"judges/{name}", rr.TextLog(f"[{trace.iteration}] {verdict}: {outcome.note}", level=level)
             )
         self._iteration = trace.iteration + 1  # control steps from here on belong to the next one
-        if self.inner is not None:
-            self.inner.on_iteration(trace)
 
-    def on_frame(self, robot: Robot) -> None:
-        """Log the tool-centre point and the finger opening (and now and then the policy cameras)."""
+    def _log_frame(self, robot: Robot) -> None:
         rr = self._rr
-        if self.rec is None:
-            if self.inner is not None:
-                self.inner.on_frame(robot)
-            return
         self._step += 1
         self._time()
         self.rec.log("robot/tcp", rr.Points3D([np.asarray(robot.tcp_pose(), float)[:3]]))
@@ -172,19 +186,6 @@ class RerunRecorder:
                 pixels = obs.get(camera)
                 if pixels is not None and np.asarray(pixels).any():  # all zero: not rendered
                     self.rec.log(f"policy/{camera}", rr.Image(np.asarray(pixels)))
-        if self.inner is not None:
-            self.inner.on_frame(robot)
-
-    def on_end(self, result: EpisodeResult) -> None:
-        """Log how the episode ended and close the file; then pass it on."""
-        if self.rec is not None:
-            verdict = "assembled" if result.success else "not assembled"
-            parts = ", ".join(f"{k} {'seated' if v else 'not seated'}" for k, v in result.part_status.items())
-            self._time()
-            self.rec.log("episode", self._rr.TextLog(f"{verdict} (ended by {result.ended_by}): {parts}"))
-            self.close()
-        if self.inner is not None:
-            self.inner.on_end(result)
 
     def close(self) -> None:
         """Flush and close the file (idempotent); what was logged stays readable."""
