@@ -22,7 +22,7 @@ from __future__ import annotations
 import itertools
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -170,7 +170,7 @@ def _experiment_1(config: PaperConfig, out: Path, say: Callable[[str], None]) ->
             pointers=tuple(config.pointers),
             reasoners=("rule",),
             trials=1,  # the rule reasoner is deterministic; a VLM column is `bench select`'s, with trials
-            stages=replace(StageOptions(), point_noise=condition),
+            stages=StageOptions(point_noise=condition),
         )
         results = run_select(select, where)
         for column in results.columns:
