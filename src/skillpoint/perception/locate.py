@@ -256,8 +256,7 @@ def find_objects(
     order = np.argsort(pts[:, 2])  # written lowest first: each cell keeps its highest point
     height[ij[order, 0], ij[order, 1]] = pts[order, 2]  # the top surface per cell
     seen = np.isfinite(height)
-    nearest = ndimage.distance_transform_edt(~seen, return_distances=False, return_indices=True)
-    filled = height[tuple(nearest)]
+    filled = _fill_from_nearest(height, seen)
     k = max(3, round(cfg.floor_m / cfg.cell_m))
     floor = ndimage.grey_opening(filled, size=(k, k))  # the table or plate under the parts
     up = filled - floor > cfg.raise_m  # seen or filled from a seen neighbour
@@ -355,17 +354,21 @@ def clean_depth(depth: np.ndarray, sigma_m: float, config: SegmentConfig) -> np.
         sigma_m: the depth's RMS noise.
         config: the filter's size and how many RMS a flying pixel is off its neighbours' median.
     """
-    from scipy import ndimage
-
     valid = np.isfinite(depth) & (depth > 0)
     if not valid.any():
         return np.zeros_like(depth)
-    # the holes take their nearest seen pixel's depth for the filter only: they stay holes
-    nearest = ndimage.distance_transform_edt(~valid, return_distances=False, return_indices=True)
-    filled = depth[tuple(nearest)]
+    filled = _fill_from_nearest(depth, valid)  # for the filter only: the holes stay holes
     median = _median_filter(filled, config.median_px)
     flying = np.abs(filled - median) > config.noise_sigmas * sigma_m
     return np.where(valid & ~flying, median, 0.0).astype(depth.dtype)
+
+
+def _fill_from_nearest(values: np.ndarray, known: np.ndarray) -> np.ndarray:
+    """``values`` where ``known``, elsewhere the value of the nearest known element."""
+    from scipy import ndimage
+
+    nearest = ndimage.distance_transform_edt(~known, return_distances=False, return_indices=True)
+    return values[tuple(nearest)]
 
 
 def _median_filter(image: np.ndarray, size: int) -> np.ndarray:
