@@ -72,6 +72,8 @@ class ExpertConfig:
 
 
 Action = np.ndarray
+TILTED_RAD = np.radians(3.0)
+"""A part tilted more than this (resting on a shaft's tip) is grasped along its own axis."""
 
 
 class ScriptedExpert:
@@ -149,22 +151,32 @@ class ScriptedExpert:
         top = st.pos[2] + C.PARTS[gear].height
         return np.array([st.pos[0], st.pos[1], top + z_offset_m, self.env.tcp_pose()[3]])
 
-    def pick(self, gear: str, grasp_dz_m: float = 0.0) -> Iterator[Action]:
+    def pick(
+        self, gear: str, grasp_dz_m: float = 0.0, grasp_dxy_m: tuple[float, float] = (0.0, 0.0)
+    ) -> Iterator[Action]:
         """Grasp ``gear`` by its hub from wherever the gripper is above it, and lift it.
 
         Args:
             gear: the gear key.
             grasp_dz_m: close this much higher (or lower) on the hub than the nominal grasp height.
+            grasp_dxy_m: aim the fingers this far off the hub's axis (x, y): an off-centre grasp.
         """
         cfg, part = self.config, C.PARTS[gear]
         st = self.env.gear_states()[gear]
-        grasp_z = st.pos[2] + part.grasp_height + grasp_dz_m
+        tilted = P.tilt_rad(st) > TILTED_RAD
+
+        def hub(state: P.GearState, along: float) -> np.ndarray:
+            # a tilted part (on a shaft's tip) is grasped on its hub's axis, not above its frame
+            return state.pos + state.axis * along if tilted else state.pos + np.array([0, 0, along])
+
+        grasp_z = hub(st, part.grasp_height)[2] + grasp_dz_m
         # Descend at a steady 8 mm/step while correcting xy: the height (and so when to close) never
         # depends on how well the gripper is centred, unless it is so far off (> 6 mm) that a finger
         # would land on the hub; then the fingertips wait 5 mm above the hub top.
-        guard_z = st.pos[2] + part.height + 0.012
+        guard_z = hub(st, part.height)[2] + 0.012
+        aim = np.asarray(grasp_dxy_m, float)
         yield from self._servo(
-            lambda: self.env.gear_states()[gear].pos[:2],
+            lambda: hub(self.env.gear_states()[gear], part.grasp_height)[:2] + aim,
             grasp_z,
             guard_z,
             OPEN,
