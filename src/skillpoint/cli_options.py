@@ -342,3 +342,42 @@ RayOpt = Annotated[
 
 
 AddressArg = Annotated[str, typer.Argument(help="The robot server, tcp://HOST:PORT.")]
+
+
+MoveNoiseOpt = Annotated[
+    str | None,
+    typer.Option(help="Move-target noise as MM,DEG: +- MM in x and y, +- DEG of yaw (e.g. 20,10)."),
+]
+StartOpt = Annotated[
+    list[str] | None,
+    typer.Option(
+        help="Start kind, repeatable (pick: handover, seated, tip, beside; insert: handover, "
+        "offcentre; place: handover, crowded); 'all': every kind of the skill. Default handover."
+    ),
+]
+
+
+def move_noise(noise: str | None, noise_xy: float) -> Any:
+    """The `HandoverNoise` of ``--noise MM,DEG``, else of ``--noise-xy`` (a clear error on bad text)."""
+    from skillpoint.skills.handover import HandoverNoise
+
+    try:
+        return HandoverNoise.parse(noise) if noise is not None else HandoverNoise(xy_m=noise_xy)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--noise") from None
+
+
+def start_kinds(skill: str, start: list[str] | None) -> tuple[str, ...]:
+    """The start kinds of ``--start`` (``all``: every kind of ``skill``), checked against ``skill``."""
+    from skillpoint.errors import ConfigError
+    from skillpoint.skills.handover import START_KINDS, check_start_kind
+
+    kinds = tuple(start or ["handover"])
+    if "all" in kinds:
+        kinds = START_KINDS.get(skill, ("handover",))
+    try:
+        for kind in kinds:
+            check_start_kind(skill, kind)
+    except ConfigError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--start") from None
+    return kinds

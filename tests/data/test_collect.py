@@ -44,11 +44,11 @@ def test_an_episode_that_raises_ends_the_collection_and_keeps_the_episodes_befor
 
     real, calls = module._episode, []
 
-    def episode(env, config, rng):
+    def episode(env, config, rng, kind="handover"):
         calls.append(1)
         if len(calls) == 2:  # seed 1
             raise ValueError("the expert fell over")
-        return real(env, config, rng)
+        return real(env, config, rng, kind)
 
     monkeypatch.setattr(module, "_episode", episode)
     out = tmp_path / "pick.zarr"

@@ -135,6 +135,7 @@ def test_a_trial_that_raises_is_a_failed_trial_and_a_row_of_only_errors_is_an_er
     results = evaluate.evaluate_skill("pick", {"flaky": _Explodes(on={2})}, episodes=3)
     assert vars(results["flaky"]) == {
         "name": "flaky",
+        "start": "handover",
         "seeds": [100_000, 100_001, 100_002],
         "success": [True, False, True],
         "notes": ["ok", "error: RuntimeError: the policy gave NaN", "ok"],

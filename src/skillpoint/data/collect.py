@@ -38,7 +38,7 @@ from skillpoint.sim import constants as C
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.expert import ScriptedExpert
 from skillpoint.sim.oracle import SimTruth
-from skillpoint.skills.handover import HandoverError, HandoverNoise, start_skill
+from skillpoint.skills.handover import HandoverError, HandoverNoise, check_start_kind, start_skill
 from skillpoint.skills.outcome import skill_outcome
 from skillpoint.skills.scripted import expert_actions, padded
 from skillpoint.skills.spec import get_skill_spec
@@ -70,6 +70,10 @@ class CollectConfig:
             blocked on the tip and the expert's force-guided spiral search finds the shaft: the
             demonstrations then show what to do from the state a misaligned learned insert meets.
         search_aim_m: (min, max) of that aim error, metres, in a random direction.
+        starts: the start kinds the episodes begin from (`skillpoint.skills.handover.START_KINDS`),
+            one drawn per candidate seed, uniformly (name a kind twice to weigh it double); the
+            draw has its own stream, so a ``handover`` episode's scene is that of a handover-only
+            collection on the same seed.
     """
 
     skill: CollectSkill = "pick"
@@ -81,10 +85,17 @@ class CollectConfig:
     max_pre_assembled: int = 2
     search_fraction: float = 0.0
     search_aim_m: tuple[float, float] = (0.003, 0.006)
+    starts: tuple[str, ...] = ("handover",)
 
     def __post_init__(self) -> None:
         if self.skill not in ("pick", "place", "insert", "task"):
             raise ConfigError(f"skill must be one of pick, place, insert, task; got {self.skill!r}")
+        if not self.starts:
+            raise ConfigError("starts must name at least one start kind, e.g. ('handover',)")
+        if self.skill == "task" and set(self.starts) != {"handover"}:
+            raise ConfigError("start kinds are a primitive's; a task episode starts from reset")
+        for kind in self.starts:
+            check_start_kind(self.skill, kind)
         if not 1 <= self.episodes <= 100_000:
             raise ConfigError(f"episodes must be in [1, 100000], got {self.episodes}")
         train = SPLITS["train"]
@@ -109,16 +120,26 @@ class CollectConfig:
         data = asdict(self)
         data.pop("episodes")
         data["noise"] = asdict(self.noise)
+        if self.starts == ("handover",):  # a store recorded before start kinds existed resumes
+            data.pop("starts")
+        else:
+            data["starts"] = list(self.starts)
         return data
+
+    def start_kind(self, seed: int) -> str:
+        """The start kind of the candidate episode on ``seed`` (its own random stream)."""
+        if len(self.starts) == 1:
+            return self.starts[0]
+        return self.starts[int(np.random.default_rng([self.seed, seed, 1]).integers(len(self.starts)))]
 
 
 def _episode(
-    env: GearAssemblyEnv, config: CollectConfig, rng: np.random.Generator
+    env: GearAssemblyEnv, config: CollectConfig, rng: np.random.Generator, kind: str = "handover"
 ) -> tuple[Iterator[np.ndarray], str | None]:
-    """Set up one episode; returns its actions and the gear a primitive acts on."""
+    """Set up one episode from start ``kind``; returns its actions and the gear a primitive acts on."""
     if config.skill == "task":
         return ScriptedExpert(env).task(), None
-    start = start_skill(env, config.skill, rng, config.noise, config.max_pre_assembled)
+    start = start_skill(env, config.skill, rng, config.noise, config.max_pre_assembled, kind)
     aim = np.zeros(2)
     if config.skill == "insert" and config.search_fraction > 0:  # drawn after the start: seeds keep theirs
         search, angle, r = rng.random(), rng.uniform(0, 2 * np.pi), rng.uniform(*config.search_aim_m)
@@ -192,7 +213,7 @@ def record_episode_job(run: str, config: CollectConfig, seed: int) -> dict[str, 
         env.reset(seed=seed)
         rng = np.random.default_rng([config.seed, seed])
         try:
-            actions, gear = _episode(env, config, rng)
+            actions, gear = _episode(env, config, rng, config.start_kind(seed))
         except HandoverError as exc:
             return {"outcome": "skipped", "reason": str(exc)}
         steps = _record(env, actions, max_steps=TASK_MAX_STEPS if config.skill == "task" else None)

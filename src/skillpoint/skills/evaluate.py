@@ -17,7 +17,7 @@ from skillpoint.sim import constants as C
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.oracle import SimTruth
 from skillpoint.skills.base import Skill
-from skillpoint.skills.handover import HandoverError, HandoverNoise, start_skill
+from skillpoint.skills.handover import HandoverError, HandoverNoise, check_start_kind, start_skill
 from skillpoint.skills.outcome import skill_outcome
 
 HELD_OUT_SEED = DEV_SEED
@@ -31,6 +31,7 @@ class SkillTrials:
 
     Attributes:
         name: row label.
+        start: the start kind the trials began from (`skillpoint.skills.handover.START_KINDS`).
         seeds: the env seeds tried (set-up failures are left out and listed in ``skipped``).
         success: one bool per seed in ``seeds``.
         notes: the outcome sentence per seed.
@@ -40,6 +41,7 @@ class SkillTrials:
     """
 
     name: str
+    start: str = "handover"
     seeds: list[int] = field(default_factory=list)
     success: list[bool] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
@@ -68,6 +70,7 @@ def evaluate_skill(
     on_trial: Callable[[str, int, bool], None] | None = None,
     workers: int = 1,
     ray: str | None = None,
+    starts: tuple[str, ...] = ("handover",),
 ) -> dict[str, SkillTrials]:
     """Run each skill in ``skills`` (row label -> skill) from the same start states.
 
@@ -94,6 +97,9 @@ def evaluate_skill(
         workers: trials run at once in local worker processes (1: in this process, in order).
         ray: a Ray cluster address (``local`` starts one here, ``auto`` finds a running one; also
             ``$RAY_ADDRESS``) to run the trials on instead.
+        starts: the start kinds (`skillpoint.skills.handover.START_KINDS`); every row runs from each
+            kind on the same seeds. With one kind the result is keyed by the row label, with several
+            by `row_key` (``"label / kind"``).
 
     Raises:
         SkillpointError: every trial of a row failed with an error (e.g. an unreadable checkpoint);
@@ -101,6 +107,8 @@ def evaluate_skill(
         ConfigError: ``workers`` < 1, or the Ray cluster cannot be reached.
     """
     noise = noise or HandoverNoise()
+    for kind in starts:
+        check_start_kind(skill_name, kind)
     if workers < 1:  # before anything is created (run_jobs checks only once it is iterated)
         raise ConfigError(f"workers must be >= 1, got {workers}")
     run = uuid.uuid4().hex
@@ -118,26 +126,32 @@ def evaluate_skill(
                 "task": task,
                 "noise": noise,
                 "image_size": image_size,
+                "start": kind,
             },
-            (label, first_seed + i),
+            (row_key(label, kind, starts), first_seed + i),
         )
         for i in range(episodes)
+        for kind in starts
         for label, skill in skills.items()
     ]
     finished: dict[tuple[str, int], dict[str, Any]] = {}
     try:
         for job, result in run_jobs(jobs, workers=workers, ray=ray):
-            label, seed = job.key
-            finished[label, seed] = result
+            key, seed = job.key
+            finished[key, seed] = result
             if on_trial is not None and not result.get("skipped"):
-                on_trial(label, seed, bool(result.get("success")))
+                on_trial(key, seed, bool(result.get("success")))
     finally:
         _release(run)
-    results = {label: SkillTrials(label) for label in skills}
+    results = {
+        row_key(label, kind, starts): SkillTrials(row_key(label, kind, starts), kind)
+        for kind in starts
+        for label in skills
+    }
     for i in range(episodes):  # seed order, as a serial run fills them
         seed = first_seed + i
-        for label in skills:
-            result, trials = finished[label, seed], results[label]
+        for key, trials in results.items():
+            result = finished[key, seed]
             if result.get("skipped"):
                 trials.skipped.append(seed)
                 continue
@@ -157,6 +171,11 @@ def evaluate_skill(
                 f"the first (seed {trials.seeds[0]}): {first}"
             )
     return results
+
+
+def row_key(label: str, kind: str, starts: tuple[str, ...]) -> str:
+    """The key of a row's trials from one start kind: the label alone when there is one kind."""
+    return label if len(starts) == 1 else f"{label} / {kind}"
 
 
 @dataclass
@@ -191,8 +210,11 @@ def run_trial_job(
     task: str,
     noise: HandoverNoise,
     image_size: int,
+    start: str = "handover",
 ) -> dict[str, Any]:
-    """One trial of row ``label`` on ``seed``, in whichever process runs it (a `Job` target).
+    """One trial of row ``label`` from start kind ``start`` on ``seed`` (a `Job` target).
+
+    It runs in whichever process the job lands on.
 
     Returns:
         ``{"skipped": True}`` when the expert could not set the start state up, else
@@ -207,7 +229,7 @@ def run_trial_job(
     env = worker.env
     env.reset(seed=seed)
     try:
-        start = start_skill(env, skill_name, np.random.default_rng([7, seed]), noise)
+        start = start_skill(env, skill_name, np.random.default_rng([7, seed]), noise, kind=start)
     except HandoverError:
         return {"skipped": True}
     torch.manual_seed(seed)
@@ -225,7 +247,10 @@ def trials_table(trials: dict[str, SkillTrials], title: str, first_column: str =
 
     table = Table(title=title)
     table.add_column(first_column, overflow="fold")  # a checkpoint path is folded, never cut
+    table.add_column("start")
     table.add_column("success k/n (%) [Wilson 95%]")
-    for label, t in trials.items():
-        table.add_row(label, format_rate(t.k, t.n, interval=True))
+    table.add_column("skipped set-ups")
+    for t in trials.values():
+        label = t.name.removesuffix(f" / {t.start}")
+        table.add_row(label, t.start, format_rate(t.k, t.n, interval=True), str(len(t.skipped)))
     return table
