@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 
+from mocks.loop import FailingSkill, ScriptedReasoner
 from skillpoint.agent import AgentConfig, AssemblyAgent
 from skillpoint.errors import BackendUnavailableError, DecisionError
 from skillpoint.sensor import CameraSetup
@@ -8,10 +9,10 @@ from skillpoint.sim import constants as C
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.oracle import SimTruth
 from skillpoint.skills import load_skills
-from skillpoint.skills.base import SkillOutcome, SkillRun
+from skillpoint.skills.base import SkillOutcome
 from skillpoint.skills.observed import ObservedJudge
 from skillpoint.stages import StageOptions, build_stages
-from skillpoint.types import Decision, DecisionContext
+from skillpoint.types import DecisionContext
 
 
 def sim_stages(env, options=None):
@@ -25,38 +26,6 @@ def env():
     e.reset(seed=3)
     yield e
     e.close()
-
-
-class ScriptedReasoner:
-    """Answers from a list of (skill, object label, target label); records every context it saw."""
-
-    def __init__(self, answers):
-        self.answers = list(answers)
-        self.contexts = []
-
-    def decide(self, scene, context):
-        self.contexts.append(context)
-        answer = self.answers.pop(0) if self.answers else ("done", None, None)
-        if isinstance(answer, Exception):
-            raise answer
-        skill, obj, tgt = answer
-        current = scene.in_image("current")
-        oid = next(m.id for m in current if m.label == obj) if obj else None
-        tid = next(m.id for m in current if m.label == tgt) if tgt else None
-        return Decision(skill, oid, tid, rationale="scripted test answer")
-
-
-class FailingSkill:
-    """A pick that does nothing: the simulator's check finds the gripper empty."""
-
-    name = "pick"
-
-    def __init__(self):
-        self.calls = 0
-
-    def run(self, env, on_step=None):
-        self.calls += 1
-        return SkillRun(0)
 
 
 class FakeClock:

@@ -33,12 +33,14 @@ from skillpoint.control import CLOSE, OPEN, StepCallback, drive, hold, move_to
 from skillpoint.errors import BackendUnavailableError, DecisionError, SkillpointError, WorkspaceError
 from skillpoint.perception import mark
 from skillpoint.perception.calibration import CameraCorrection, register_camera
+from skillpoint.perception.closer import CloserConfig, CloserLook, hover_pose, relocate
 from skillpoint.perception.fusion import capture
 from skillpoint.perception.identity import IdentityCheck, check_identity
 from skillpoint.perception.locate import LocateFn, depth_locate, segment_locate
 from skillpoint.perception.pointing import Pointer
 from skillpoint.reasoning import Reasoner, render_prompt
 from skillpoint.reasoning.rule import match
+from skillpoint.retry import Approach, approach_for
 from skillpoint.robot import Robot
 from skillpoint.skills.base import Evidence, Skill, SkillOutcome
 from skillpoint.skills.move import approach_pose, move
@@ -83,6 +85,12 @@ class AgentConfig:
             (`SkillOutcome.certain` False: the part not seen, a level that fits no part) is read
             again from a new capture, up to this many times, before the loop acts on it (an exact
             camera would show the same image again).
+        vary_retries: after a failed skill on a part, attempt it differently the next time
+            (`skillpoint.retry`: look closer, back to init first, another approach yaw), and refuse
+            it once every approach has failed in a row.
+        closer_look: when a pick re-locates its part from the wrist camera's close-up
+            (`skillpoint.perception.closer`): ``retry`` (the attempts `skillpoint.retry` says),
+            ``always`` (every pick), ``never``.
     """
 
     max_iterations: int = 12
@@ -94,6 +102,8 @@ class AgentConfig:
     depth_frames: int = 0
     register_camera: bool = True
     look_again: int = 1
+    vary_retries: bool = True
+    closer_look: Literal["retry", "always", "never"] = "retry"
 
     def __post_init__(self) -> None:
         if not 1 <= self.max_iterations <= 200:
@@ -106,6 +116,8 @@ class AgentConfig:
             raise ValueError(f"depth_frames must be in [0, 30], got {self.depth_frames}")
         if not 0 <= self.look_again <= 5:
             raise ValueError(f"look_again must be in [0, 5], got {self.look_again}")
+        if self.closer_look not in ("retry", "always", "never"):
+            raise ValueError(f"closer_look must be retry, always or never, got {self.closer_look!r}")
 
 
 NOISY_DEPTH_FRAMES = 5
@@ -159,6 +171,9 @@ class IterationTrace:
         looks: how many more captures the judge took because a reading could not tell
             (`AgentConfig.look_again`).
         camera: the camera registration of the episode's first capture (`CameraCorrection`), if any.
+        approach: how this attempt differed from the failed ones before it on the same part, and
+            why (`skillpoint.retry`); empty for a first attempt.
+        closer: what the wrist camera's closer look found, if the loop looked.
         record: the step record (outcome, target, timings, tokens).
         trajectory: (T, 4) tool-centre-point poses during Move and the skill.
     """
@@ -177,6 +192,8 @@ class IterationTrace:
     seen: str = ""
     looks: int = 0
     camera: CameraCorrection | None = None
+    approach: str = ""
+    closer: CloserLook | None = None
     record: StepRecord | None = None
     trajectory: list[np.ndarray] = field(default_factory=list)
 
@@ -348,6 +365,8 @@ class AssemblyAgent:
         # the judge's last capture after a skill: the robot parked and nothing moved since, so the
         # next iteration observes it instead of capturing the same state again (`_observe`)
         self._seen_after: SceneImages | None = None
+        self._failed: dict[tuple[str, str], int] = {}  # (skill, part) -> failed attempts in a row
+        self._closer = CloserConfig()
 
     # ------------------------------------------------------------------ motions
     def _on_step(self, trace: IterationTrace | None) -> StepCallback | None:
@@ -386,6 +405,7 @@ class AssemblyAgent:
         """Run until ``done``, the budget or stuck; returns the result (also given to the recorder)."""
         self._steps = []
         self._seen_after = None
+        self._failed = {}
         ended_by: Literal["done", "budget", "error", "stuck"] = "budget"
         try:
             self._init(None)  # skill = init()
@@ -509,9 +529,30 @@ class AssemblyAgent:
             return self._invalid(
                 step, f"no executor for skill {decision.skill!r}; available: {', '.join(self.skills)}"
             )
+        part = (step.object_label if decision.skill == "pick" else self.holding) or ""
+        failed = self._failed.get((decision.skill, part), 0) if self.config.vary_retries else 0
+        approach = approach_for(decision.skill, failed)
+        if approach is None:
+            return self._invalid(
+                step,
+                f"{decision.skill} with the {part} failed {failed} times in a row, each attempt approached "
+                "differently: choose another step",
+            )
+        if failed:
+            why = approach.describe()
+            trace.approach = f"attempt {failed + 1} after {failed} failed: {why}"
+        if approach.init_first:
+            with step.timed("skill"):
+                self._init(trace)
         try:
             with step.timed("locate"):  # marker -> 3-D point (+ the skill's z-offset)
-                point, pose = self._target(decision, scene)
+                point, pose = self._target(decision, scene, approach)
+            closer = self.config.closer_look == "always" or (
+                approach.closer and self.config.closer_look == "retry"
+            )
+            if closer and decision.skill == "pick":
+                with step.timed("closer"):
+                    point, pose = self._look_closer(step, decision, point, pose, approach)
         except WorkspaceError as exc:
             self._finish(step, "refused", str(exc))
             return None
@@ -523,8 +564,39 @@ class AssemblyAgent:
             skill.run(self.robot, on_step=self._on_step(trace))
         with step.timed("judge"):
             outcome = self._judge(step, decision, images, point)
+        if outcome.success:  # the part moved or was taken: every approach of it starts over
+            self._failed = {k: n for k, n in self._failed.items() if k[1] != part}
+        else:
+            self._failed[decision.skill, part] = failed + 1
         self._finish(step, "success" if outcome.success else "failed", outcome.note, point, outcome.location)
         return None
+
+    def _look_closer(
+        self, step: _Iteration, decision: Decision, point: np.ndarray, pose: np.ndarray, approach: Approach
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Hover above ``point``, re-locate the part from the wrist camera; the new point and pose.
+
+        A robot without that camera (or a view that shows no part there) keeps the located point.
+        """
+        cfg = self._closer
+        move(
+            self.robot,
+            hover_pose(point, pose[3], cfg),
+            self._grip(),
+            self._on_step(step.trace),
+            self._workspace(),
+            self.cell.travel_z_m,
+        )
+        try:
+            view = self.robot.camera_view(cfg.camera, (cfg.size, cfg.size))
+        except (SkillpointError, KeyError, ValueError) as exc:
+            look = CloserLook(None, np.asarray(point, float), f"no {cfg.camera} camera view ({exc}): kept")
+        else:
+            look = relocate(view, point, self.cell, cfg)
+        step.trace.closer = look
+        if look.point is None:
+            return point, pose
+        return look.point, self._pose(decision.skill, look.point, pose[3], approach)
 
     # ------------------------------------------------------------------ the stages around the models
     def _capture(self, trace: IterationTrace | None = None) -> SceneImages:
@@ -575,15 +647,22 @@ class AssemblyAgent:
     def _workspace(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         return tuple(self.cell.workspace_low), tuple(self.cell.workspace_high)
 
-    def _target(self, decision: Decision, scene: MarkedScene) -> tuple[np.ndarray, np.ndarray]:
+    def _target(
+        self, decision: Decision, scene: MarkedScene, approach: Approach
+    ) -> tuple[np.ndarray, np.ndarray]:
         """The located 3-D point of the marker the skill acts on, and the pose Move goes to."""
         marker_id = decision.object_id if decision.skill == "pick" else decision.target_id
         assert marker_id is not None  # validated: pick needs object_id, place/insert target_id
         # pick and insert act on an object (a part, a shaft); place on a free surface point
         locate = self.locate if decision.skill != "place" else self._surface
         point = locate(scene.marker(marker_id), scene)
-        pose = approach_pose(decision.skill, point, self.robot.tcp_pose()[3], self._workspace())
-        return point, pose
+        yaw = self.robot.tcp_pose()[3] + np.radians(approach.yaw_deg)
+        return point, self._pose(decision.skill, point, yaw, approach)
+
+    def _pose(self, skill: str, point: np.ndarray, yaw: float, approach: Approach) -> np.ndarray:
+        """The pose Move goes to for ``skill`` at ``point``: its z-offset, raised by the approach's."""
+        lifted = np.asarray(point, float) + np.array([0.0, 0.0, approach.dz_m])
+        return approach_pose(skill, lifted, float(yaw), self._workspace())
 
     def _judge(
         self, step: _Iteration, decision: Decision, before: SceneImages, point: np.ndarray

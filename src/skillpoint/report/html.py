@@ -105,6 +105,10 @@ def _step_html(step_dir: Path) -> str:
         ("rationale", rationale),
         ("outcome", f'<span class="{_outcome_class(outcome)}">{esc(str(outcome))}</span>'),
     ]
+    if summary.get("approach"):
+        rows.append(("approach", esc(str(summary["approach"]))))
+    if summary.get("closer_look"):
+        rows.append(("closer look", esc(str(summary["closer_look"]["note"]))))
     if summary.get("judge_looked_again"):
         n = int(summary["judge_looked_again"])
         rows.append(("judge", f"the first reading could not tell: looked again {n}x"))

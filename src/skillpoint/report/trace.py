@@ -141,6 +141,16 @@ class TraceWriter:
             summary["seen_after"] = trace.seen  # what the decision judge saw after the skill
         if trace.looks:  # captures the judge added because a reading could not tell
             summary["judge_looked_again"] = trace.looks
+        if trace.approach:  # how this attempt differed from the failed ones before it
+            summary["approach"] = trace.approach
+        if trace.closer is not None:  # the wrist camera's closer look
+            look = trace.closer
+            summary["closer_look"] = {
+                "note": look.note,
+                "before": np.round(look.before, 5).tolist(),
+                "point": None if look.point is None else np.round(look.point, 5).tolist(),
+                "shift_mm": round(look.shift_mm, 2),
+            }
         if trace.camera is not None:  # the camera's registration against the cell (first capture)
             summary["camera_registration"] = {"summary": trace.camera.describe(), **trace.camera.to_dict()}
         if trace.pointing is not None and trace.pointing.perturbed:  # what the pointing-error model did
