@@ -60,9 +60,14 @@ def test_demo_fast_runs_every_stage_and_reuses_its_artefacts(tmp_path):
     said = []
     demo_skills(DemoConfig.fast(out), said.append)  # the demo's first half again (its loop ran above)
     skills = ("pick", "insert", "place")
-    assert said[:3] == [f"collect {s}: 2 demonstrations in {out / 'data' / f'{s}.zarr'}" for s in skills]
-    # the trainings run at once and are reported as they finish: in any order
-    assert sorted(said[3:]) == sorted(f"train {s}: checkpoint {out / 'ckpt' / s}" for s in skills)
+    assert said[0].startswith("skills: recipe smoke: 2 demonstrations x 20 steps per primitive")
+    collected = [line.split(" (")[0] for line in said if line.startswith("collect ")]
+    assert collected == [f"collect {s}: 2 demonstrations in {out / 'data' / f'{s}.zarr'}" for s in skills]
+    # the trainings run at once and are reported as they finish (with their time): in any order
+    trained = [line.split(" (")[0] for line in said if line.startswith("train ")]
+    assert sorted(trained) == sorted(f"train {s}: checkpoint {out / 'ckpt' / s}" for s in skills)
+    assert said[-1].startswith("recipe smoke: ") and f"learned:{out / 'ckpt'}" in said[-1]
+    assert json.loads((out / "recipe.json").read_text())["recipe"]["name"] == "smoke"
     after = _stat_tree(*kept)
     assert after == before, sorted(set(after.items()) ^ set(before.items()))
     assert {s: (out / "ckpt" / s / "metrics.jsonl").read_text() for s in metrics} == metrics

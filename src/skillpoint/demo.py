@@ -3,7 +3,8 @@
 1. Record 10 scripted demonstrations per primitive (pick, place, insert) in the simulator, each
    starting where the loop hands over after Move (gripper near the target with noise); a share of
    the insert demonstrations aim off and show the force-guided search for the shaft.
-2. Train one Diffusion Policy per primitive for the paper's 500 steps, on a frozen pretrained image
+2. Train one Diffusion Policy per primitive for the paper's 500 steps (the ``paper`` skill recipe,
+   `skillpoint.skills.recipes`), on a frozen pretrained image
    trunk whose features of every stored frame are computed once (`skillpoint.policy.features`).
 3. Run the loop on two tasks with the ``oracle`` pointer, the ``rule`` reasoner (both offline
    baselines, not VLMs), the observed judge and the learned skills: ``gear-3`` (three gears onto
@@ -28,20 +29,16 @@ from pathlib import Path
 from typing import Any
 
 from skillpoint.agent import AgentConfig
-from skillpoint.data.collect import CollectConfig, collect
-from skillpoint.errors import PolicyError
 from skillpoint.parallel import Job, run_jobs
-from skillpoint.policy.config import DiffusionPolicyConfig, TrainConfig
+from skillpoint.policy.config import DiffusionPolicyConfig
 from skillpoint.runs import RunConfig, run_episode
 from skillpoint.sensor import CameraSetup
+from skillpoint.skills.recipes import PAPER_POLICY, SkillRecipe, train_recipe
 from skillpoint.stages import StageOptions
 
-SKILL_POLICY = DiffusionPolicyConfig(d_model=128, feature_input_size=128)
-"""The primitives' policy: the default config (three cameras, the default frozen pretrained trunk;
-absolute and skill-relative pose, finger opening and wrench) with a narrower denoiser (128 wide, not
-256) and the trunk's input at 128 px (an 8x8 feature map, not 12x12 at 192): the sizes that keep
-`make demo` within 10 minutes on a 2-core CPU without AVX-512 (docs/PERFORMANCE.md). The skill success
-rates in docs/SKILLS.md name the sizes they were measured with."""
+SKILL_POLICY = PAPER_POLICY
+"""The primitives' policy of the demo: the paper recipe's (`skillpoint.skills.recipes.PAPER_POLICY`).
+The skill success rates in docs/SKILLS.md name the sizes they were measured with."""
 
 
 @dataclass(frozen=True)
@@ -74,6 +71,7 @@ class DemoConfig:
         train_workers: primitives trained at once, one process and one torch thread each. On two cores
             three one-thread trainings make 5.1 steps/s between them, one two-thread training 3.9
             (the denoiser's small matmuls do not split well over threads).
+        recipe_name: the name the demo's skills go by (`recipe`): ``paper`` for the defaults.
     """
 
     out: Path = Path("artifacts/demo")
@@ -93,6 +91,22 @@ class DemoConfig:
     workers: int = 2
     train_workers: int = 3
     camera: CameraSetup = field(default_factory=CameraSetup)
+    recipe_name: str = "paper"
+
+    @property
+    def recipe(self) -> SkillRecipe:
+        """The skill recipe these settings make (the paper's: `skillpoint.skills.recipes.RECIPES`)."""
+        return SkillRecipe(
+            self.recipe_name,
+            f"the demo's: {self.episodes} demonstrations x {self.train_steps} steps per primitive",
+            episodes=dict.fromkeys(self.skills, self.episodes),
+            train_steps=self.train_steps,
+            batch_size=self.batch_size,
+            policy=self.policy,
+            image_size=self.image_size,
+            search_fraction=self.search_fraction,
+            skills=self.skills,
+        )
 
     @property
     def tasks(self) -> tuple[str, ...]:
@@ -140,18 +154,8 @@ class DemoConfig:
             scene_size=256,
             max_iterations=4,
             policy=small,
+            recipe_name="smoke",
         )
-
-
-def train_skill_job(config: DemoConfig, skill: str) -> dict[str, Any]:
-    """Train one primitive on one torch thread, in whichever process runs it (a `skillpoint.parallel.Job`)."""
-    from skillpoint.policy.train import train_policy
-
-    out = Path(config.out)
-    train = TrainConfig(
-        policy=config.policy, steps=config.train_steps, batch_size=config.batch_size, num_threads=1
-    )
-    return {"checkpoint": str(train_policy(out / "data" / f"{skill}.zarr", out / "ckpt" / skill, train))}
 
 
 def run_demo_episode_job(config: DemoConfig, task: str, point_noise: str) -> dict[str, Any]:
@@ -177,28 +181,14 @@ def run_demo(config: DemoConfig, echo: Callable[[str], None] = print) -> list[di
 
 
 def demo_skills(config: DemoConfig, echo: Callable[[str], None] = print) -> None:
-    """Record the demonstrations and train one policy per primitive; what ``config.out`` holds is reused."""
-    out = Path(config.out)
-    for skill in config.skills:
-        store = collect(
-            out / "data" / f"{skill}.zarr",
-            CollectConfig(
-                skill=skill,  # type: ignore[arg-type]
-                episodes=config.episodes,
-                image_size=config.image_size,
-                search_fraction=config.search_fraction if skill == "insert" else 0.0,
-            ),
-            on_episode=lambda n, total, skill=skill: echo(f"collect {skill}: {n}/{total} demonstrations"),
-            workers=config.workers,
-        )
-        echo(f"collect {skill}: {store.n_episodes} demonstrations in {store.path}")
-    trainings = [
-        Job("skillpoint.demo:train_skill_job", {"config": config, "skill": s}, (s,)) for s in config.skills
-    ]
-    for job, result in run_jobs(trainings, workers=config.train_workers):
-        if "error" in result:
-            raise PolicyError(f"training the {job.key[0]} policy failed: {result['error']}")
-        echo(f"train {job.key[0]}: checkpoint {result['checkpoint']}")
+    """Record the demonstrations and train one policy per primitive; what ``config.out`` holds is reused.
+
+    The skills are `DemoConfig.recipe`, made by `skillpoint.skills.recipes.train_recipe`.
+    """
+    echo(f"skills: recipe {config.recipe.describe()}")
+    train_recipe(
+        config.recipe, config.out, workers=config.workers, train_workers=config.train_workers, echo=echo
+    )
 
 
 def demo_episodes(config: DemoConfig, echo: Callable[[str], None] = print) -> list[dict[str, Any]]:
@@ -208,7 +198,7 @@ def demo_episodes(config: DemoConfig, echo: Callable[[str], None] = print) -> li
         stages = config.run_config(task, noise).stages
         echo(
             f"run: {task} seed {config.seed}, {stages.label()} (baselines), camera {config.camera.label()}, "
-            "learned skills"
+            f"learned skills (recipe {config.recipe_name})"
         )
     jobs = [
         Job("skillpoint.demo:run_demo_episode_job", {"config": config, "task": t, "point_noise": n}, (t, n))
