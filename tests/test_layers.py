@@ -17,6 +17,7 @@ LAYERS: list[tuple[str, ...]] = [
         "errors",
         "geometry",
         "primitives",
+        "retry",
         "stats",
         "seeds",
         "types",
