@@ -99,3 +99,27 @@ def test_a_closer_look_that_sees_no_part_near_the_point_keeps_it(env):
     cfg = CloserConfig()
     look = relocate(env.camera_view(cfg.camera, (cfg.size, cfg.size)), empty, env.cell(), cfg)
     assert look.point is None and look.shift_mm == 0.0 and "kept" in look.note
+
+
+def test_with_a_real_scene_camera_the_wrist_camera_is_a_noisy_close_range_one_and_still_finds_the_part():
+    from skillpoint.sensor import CameraSetup
+
+    noisy = GearAssemblyEnv(
+        EnvConfig(
+            task="gear-1", scene_size=(96, 96), render_policy_cameras=False, camera=CameraSetup.parse("d435")
+        )
+    )
+    try:
+        noisy.reset(seed=3)
+        top = noisy.gear_states()["medium"].pos + np.array([0, 0, C.PARTS["medium"].height])
+        off = top + np.array([-0.01, 0.01, 0.0])
+        move(noisy, hover_pose(off, noisy.tcp_pose()[3]), grip=1.0)
+        cfg = CloserConfig()
+        view = noisy.camera_view(cfg.camera, (cfg.size, cfg.size))
+        exact = noisy.render_camera(cfg.camera, (cfg.size, cfg.size), depth=True)
+        assert not np.array_equal(view.depth, exact)  # the D405's noise, quantisation and holes
+        look = relocate(view, off, noisy.cell(), cfg)
+        assert look.point is not None, look.note
+        assert np.linalg.norm(look.point[:2] - top[:2]) < 0.003
+    finally:
+        noisy.close()

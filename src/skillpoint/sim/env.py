@@ -23,7 +23,7 @@ import numpy as np
 from skillpoint.cell import Cell, PartGeometry, Shaft
 from skillpoint.errors import SimulationError, SkillpointError
 from skillpoint.geometry import CameraModel
-from skillpoint.sensor import CameraSetup
+from skillpoint.sensor import D405, CameraSetup
 from skillpoint.sim import constants as C
 from skillpoint.sim import predicates as P
 from skillpoint.sim import views
@@ -85,6 +85,8 @@ SETTLE_SEATED_S = 0.2
 """Extra simulated time at reset when gears start seated on shafts, s: they sink onto the plate by the
 contact penetration (~0.05 mm) and come to rest well within it."""
 SETTLE_TELEPORT_S = 0.3
+WRIST_STREAM = 0x3D405
+"""Added to the episode seed for the wrist camera's noise stream (the scene camera's stays as it was)."""
 """Simulated time after `GearAssemblyEnv.set_gear_pose`, s: a gear put on the table comes to rest."""
 
 log = logging.getLogger(__name__)
@@ -190,6 +192,7 @@ class GearAssemblyEnv(gym.Env):
         self._object_data = mujoco.MjData(self.model)
         self._vlm_cache: dict[str, np.ndarray] = {}
         self.rgbd = RGBDCamera(self.config.camera, None)
+        self._wrist_rgbd = RGBDCamera(CameraSetup(D405), None)
         """The scene camera as the robot's driver returns it (noise, calibration error); per episode."""
         self._base_light = self.model.light_diffuse[self._ids.key_light].copy()
         self._target = np.zeros(4)
@@ -308,6 +311,7 @@ class GearAssemblyEnv(gym.Env):
         self._tare = self._raw_wrench()
         self._vlm_cache.clear()
         self.rgbd = RGBDCamera(self.config.camera, seed)
+        self._wrist_rgbd = RGBDCamera(CameraSetup(D405), None if seed is None else seed + WRIST_STREAM)
         self._steps = 0
         return self._observation(), self.task_info()
 
@@ -629,6 +633,13 @@ class GearAssemblyEnv(gym.Env):
 
         The scene camera's is a new frame of the camera model (`rgbd`): new noise, its reported model.
         """
+        if camera == "wrist" and not self.rgbd.ideal:
+            # a cell with a real scene camera has a real wrist camera too: a close-range one (D405),
+            # with its own noise stream; its hand-eye calibration is not modelled
+            image, depth = self.render_camera(camera, size), self.render_camera(camera, size, depth=True)
+            true = self.camera_model(camera, size)
+            wrist = self._wrist_rgbd
+            return CameraView(image=wrist.rgb(image), depth=wrist.depth(depth, image, true), camera=true)
         if camera == C.SCENE_CAMERA and not self.rgbd.ideal:
             cache = self._vlm_cache
             if tuple(size) == tuple(self.config.scene_size) and "current_exact" in cache:
