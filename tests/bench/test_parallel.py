@@ -168,6 +168,7 @@ def test_evaluate_skill_on_two_workers_gives_the_serial_trials():
     )
     assert vars(serial["scripted"]) == {
         "name": "scripted",
+        "start": "handover",
         "seeds": [100_001, 100_002],
         "success": [False, True],
         "notes": ["the gripper closed on nothing: no part is held", "holding the small gear"],
