@@ -477,6 +477,25 @@ def train(
     typer.echo(train_policy(data, out, config, progress=progress, key_map=parse_key_map(key_map) or None))
 
 
+@data_app.command("merge")
+def data_merge(
+    out: OutDir,
+    stores: Annotated[
+        list[Path], typer.Argument(help="The stores to merge, in order (same skill and cameras).")
+    ],
+) -> None:
+    """Merge demonstration stores into a new one (e.g. demonstrations and corrective data)."""
+    from skillpoint.data.store import merge_stores
+
+    try:
+        merged = merge_stores(out, stores)
+    except SkillpointError as exc:
+        raise typer.BadParameter(str(exc)) from None
+    typer.echo(
+        f"{merged.path}: {merged.n_episodes} episodes, {merged.n_steps} steps from {len(stores)} stores"
+    )
+
+
 @data_app.command("export")
 def data_export(
     data: Annotated[Path, typer.Option("--data", help="Demonstration store (zarr) from skillpoint collect.")],
@@ -532,6 +551,14 @@ def collect(
             "its tip and finds it with a force-guided spiral search."
         ),
     ] = 0.0,
+    corrective: Annotated[
+        Path | None,
+        typer.Option(
+            help="pick/insert: a checkpoint of this skill's policy; record corrective data (one DAgger "
+            "round): the policy acts 4-12 steps, the expert finishes from there, only the expert's "
+            "steps are recorded. Merge with the demonstrations: skillpoint data merge."
+        ),
+    ] = None,
     workers: WorkersOpt = 1,
     ray: RayOpt = None,
 ) -> None:
@@ -550,6 +577,7 @@ def collect(
         noise=move_noise(noise, noise_xy),
         search_fraction=search_fraction,
         starts=start_kinds(skill, start),
+        corrective=str(corrective) if corrective is not None else "",
     )
     columns = (TextColumn(f"collect {skill}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     passed_over: dict[str, list[int]] = {"skipped": [], "failed": [], "unstable": []}

@@ -39,7 +39,7 @@ from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.expert import ScriptedExpert
 from skillpoint.sim.oracle import SimTruth
 from skillpoint.skills.handover import HandoverError, HandoverNoise, check_start_kind, start_skill
-from skillpoint.skills.outcome import skill_outcome
+from skillpoint.skills.outcome import nearest_shaft, skill_outcome
 from skillpoint.skills.scripted import expert_actions, padded
 from skillpoint.skills.spec import get_skill_spec
 
@@ -74,6 +74,13 @@ class CollectConfig:
             one drawn per candidate seed, uniformly (name a kind twice to weigh it double); the
             draw has its own stream, so a ``handover`` episode's scene is that of a handover-only
             collection on the same seed.
+        corrective: a checkpoint of this skill's policy (pick or insert): corrective data, one
+            DAgger round relabelled by the expert (sim only). From each start the policy acts first,
+            for a number of steps drawn from `corrective_steps`; from the state it reached the
+            expert finishes the skill, and only the expert's steps are recorded (their
+            ``ee_pose_rel`` relative to the skill's start, as the policy saw it). A start from which
+            the policy already holds the part is skipped.
+        corrective_steps: (min, max) steps the policy acts before the expert takes over.
     """
 
     skill: CollectSkill = "pick"
@@ -86,6 +93,8 @@ class CollectConfig:
     search_fraction: float = 0.0
     search_aim_m: tuple[float, float] = (0.003, 0.006)
     starts: tuple[str, ...] = ("handover",)
+    corrective: str = ""
+    corrective_steps: tuple[int, int] = (4, 12)
 
     def __post_init__(self) -> None:
         if self.skill not in ("pick", "place", "insert", "task"):
@@ -96,6 +105,13 @@ class CollectConfig:
             raise ConfigError("start kinds are a primitive's; a task episode starts from reset")
         for kind in self.starts:
             check_start_kind(self.skill, kind)
+        if self.corrective and self.skill not in ("pick", "insert"):
+            raise ConfigError(f"corrective data is for pick and insert, not {self.skill!r}")
+        lo, hi = self.corrective_steps
+        if not 1 <= lo <= hi < get_skill_spec("pick").steps:
+            raise ConfigError(
+                f"corrective_steps must be 1 <= min <= max < a pick's steps, got {self.corrective_steps}"
+            )
         if not 1 <= self.episodes <= 100_000:
             raise ConfigError(f"episodes must be in [1, 100000], got {self.episodes}")
         train = SPLITS["train"]
@@ -124,6 +140,9 @@ class CollectConfig:
             data.pop("starts")
         else:
             data["starts"] = list(self.starts)
+        if not self.corrective:  # likewise for one recorded before corrective data
+            data.pop("corrective")
+            data.pop("corrective_steps")
         return data
 
     def start_kind(self, seed: int) -> str:
@@ -140,6 +159,8 @@ def _episode(
     if config.skill == "task":
         return ScriptedExpert(env).task(), None
     start = start_skill(env, config.skill, rng, config.noise, config.max_pre_assembled, kind)
+    if config.corrective:
+        return _corrected(env, config, start, rng), start.gear
     aim = np.zeros(2)
     if config.skill == "insert" and config.search_fraction > 0:  # drawn after the start: seeds keep theirs
         search, angle, r = rng.random(), rng.uniform(0, 2 * np.pi), rng.uniform(*config.search_aim_m)
@@ -147,6 +168,60 @@ def _episode(
             aim = r * np.array([np.cos(angle), np.sin(angle)])
     actions = expert_actions(env, config.skill, aim_offset_m=aim)
     return padded(actions, get_skill_spec(config.skill).steps, env), start.gear
+
+
+_POLICIES: dict[str, Any] = {}
+"""Checkpoint -> its loaded policy, in this process (corrective data)."""
+
+
+class _Corrected(Iterator[np.ndarray]):
+    """The expert's actions from where the policy left the skill; ``start_pose`` is the skill's start."""
+
+    def __init__(self, actions: Iterator[np.ndarray], start_pose: np.ndarray) -> None:
+        self.actions, self.start_pose = actions, start_pose
+
+    def __next__(self) -> np.ndarray:
+        return next(self.actions)
+
+
+def _corrected(
+    env: GearAssemblyEnv, config: CollectConfig, start: Any, rng: np.random.Generator
+) -> _Corrected:
+    """Let ``config.corrective``'s policy act, then the expert take over (`CollectConfig.corrective`)."""
+    import torch
+
+    from skillpoint.policy import load_policy
+
+    if config.corrective not in _POLICIES:
+        _POLICIES[config.corrective] = load_policy(config.corrective)
+    policy = _POLICIES[config.corrective]
+    steps = int(rng.integers(config.corrective_steps[0], config.corrective_steps[1] + 1))
+    policy.reset()
+    torch.manual_seed(int(rng.integers(2**31)))
+    latest = env.policy_observation()
+    start_pose = latest["ee_pose"].astype(np.float64)
+
+    def acted() -> Iterator[np.ndarray]:
+        for _ in range(steps):
+            yield np.clip(
+                np.asarray(policy.select_action(policy_frame(latest, start_pose)), np.float32), -1, 1
+            )
+
+    def seen(step: dict) -> None:
+        nonlocal latest
+        latest = step["obs"]
+
+    drive(env, acted(), seen)
+    expert, held = ScriptedExpert(env), env.held_gear()
+    if config.skill == "pick":
+        if held == start.gear:
+            raise HandoverError("the policy already holds the part: nothing to correct")
+        actions = expert.pick(start.gear)
+    else:
+        if held != start.gear:
+            raise HandoverError("the policy let go of the part: nothing to correct")
+        actions = expert.insert(start.gear, nearest_shaft(start.target[:2]))
+    return _Corrected(padded(actions, get_skill_spec(config.skill).steps - steps, env), start_pose)
 
 
 def _succeeded(env: GearAssemblyEnv, config: CollectConfig, gear: str | None) -> bool:
@@ -161,9 +236,15 @@ Step = tuple[dict[str, np.ndarray], np.ndarray]
 
 
 def _record(env: GearAssemblyEnv, actions: Iterator[np.ndarray], max_steps: int | None) -> list[Step]:
-    """Drive ``env`` through ``actions``; returns each action with the observation it was chosen on."""
+    """Drive ``env`` through ``actions``; returns each action with the observation it was chosen on.
+
+    ``ee_pose_rel`` is relative to the first recorded pose, or to the skill's start when the actions
+    take over mid-skill (corrective data).
+    """
     before = env.policy_observation()
-    start_pose = before["ee_pose"].astype(np.float64)
+    start_pose = getattr(actions, "start_pose", None)
+    if start_pose is None:
+        start_pose = before["ee_pose"].astype(np.float64)
     steps: list[Step] = []
 
     def record(step: dict) -> None:

@@ -28,7 +28,7 @@ from __future__ import annotations
 import json
 import math
 import shutil
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -538,3 +538,41 @@ class EpisodeWriter:
         """Drop the buffered steps."""
         self._steps.clear()
         self._n = 0
+
+
+def merge_stores(out: str | Path, sources: Sequence[str | Path]) -> DemoStore:
+    """A new store at ``out`` holding every episode of ``sources``, in order.
+
+    E.g. the demonstrations and a round of corrective data
+    (`skillpoint.data.collect.CollectConfig.corrective`). The sources must be of one skill, task,
+    camera set-up and control rate; the new store's config
+    lists each source's path and config under ``merged``.
+
+    Raises:
+        DatasetError: no sources, ``out`` exists, or the sources differ in what they recorded.
+    """
+    if not sources:
+        raise DatasetError("merge needs at least one store")
+    stores = [DemoStore.open(s) for s in sources]
+    first = stores[0].attrs
+    for store in stores[1:]:
+        differs = [
+            k for k in ("task", "skill", "cameras", "control_hz") if store.attrs.get(k) != first.get(k)
+        ]
+        if differs:
+            raise DatasetError(
+                f"{store.path} differs from {stores[0].path} in {', '.join(differs)}: not merged"
+            )
+    merged = DemoStore.create(
+        out,
+        task=first["task"],
+        skill=first["skill"],
+        cameras=first["cameras"],
+        control_hz=first["control_hz"],
+        config={"merged": [{"path": str(s.path), "config": s.attrs.get("config", {})} for s in stores]},
+    )
+    for store in stores:
+        seeds = store.episode_seeds
+        for i in range(store.n_episodes):
+            merged.add_episode(store.episode(i), seed=None if seeds[i] < 0 else int(seeds[i]))
+    return merged
