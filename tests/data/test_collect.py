@@ -3,8 +3,8 @@ import pytest
 
 from skillpoint.data.collect import CollectConfig, collect
 from skillpoint.data.store import DemoStore
-from skillpoint.errors import ConfigError
-from skillpoint.skills.spec import SKILL_SPECS
+from skillpoint.errors import ConfigError, DatasetError
+from skillpoint.skills.spec import SKILL_SPECS, get_skill_spec
 
 
 def test_collect_records_fixed_length_primitive_episodes_and_resumes(tmp_path):
@@ -133,3 +133,36 @@ def test_the_cli_counts_the_candidates_passed_over(tmp_path, monkeypatch):
     result = CliRunner().invoke(app, ["collect", "--skill", "pick", "--out", str(tmp_path / "a.zarr")])
     assert result.exit_code == 0, result.output
     assert "passed over: 1 set-up skipped, 1 failed, 2 unstable (seeds 0, 3)" in result.output
+
+
+def test_corrective_data_records_the_experts_steps_from_where_a_policy_left_the_skill(tmp_path, train_tiny):
+    from skillpoint.data.store import DemoStore, merge_stores
+
+    demos = collect(tmp_path / "pick.zarr", CollectConfig(skill="pick", episodes=2, image_size=24))
+    ckpt = train_tiny(demos.path, tmp_path / "ckpt")
+    config = CollectConfig(skill="pick", episodes=2, image_size=24, seed=50, corrective=str(ckpt))
+    passed_over = []
+    rounds = collect(tmp_path / "r1.zarr", config, on_skip=lambda *s: passed_over.append(s))
+    assert rounds.n_episodes == 2
+    assert rounds.attrs["config"]["corrective"] == str(ckpt)
+    spec_steps = get_skill_spec("pick").steps
+    for i in range(2):
+        episode = rounds.episode(i)
+        n = len(episode["action"])
+        # the policy acted 4-12 of the skill's steps; the expert's rest is what was recorded
+        assert spec_steps - 12 <= n <= spec_steps - 4
+        # its relative pose is the skill's: not zero at the first recorded step (the policy moved)
+        assert np.abs(episode["ee_pose_rel"][0]).max() > 0
+    assert "starts" not in demos.attrs["config"] and "corrective" not in demos.attrs["config"]
+    merged = merge_stores(tmp_path / "all.zarr", [demos.path, rounds.path])
+    assert merged.n_episodes == 4 and merged.n_steps == demos.n_steps + rounds.n_steps
+    assert [c["path"] for c in merged.attrs["config"]["merged"]] == [str(demos.path), str(rounds.path)]
+    with pytest.raises(DatasetError, match="differs"):
+        place = collect(tmp_path / "place.zarr", CollectConfig(skill="place", episodes=1, image_size=24))
+        merge_stores(tmp_path / "bad.zarr", [demos.path, place.path])
+    assert DemoStore.open(tmp_path / "all.zarr").n_episodes == 4
+
+
+def test_corrective_data_is_for_pick_and_insert_only():
+    with pytest.raises(ConfigError, match="pick and insert"):
+        CollectConfig(skill="place", corrective="ckpt/place")
