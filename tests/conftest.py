@@ -12,6 +12,15 @@ def small_env():
 
 
 @pytest.fixture
+def gear1_env():
+    """The loop tests' one-gear env: reset on seed 3, no policy images, closed after the test."""
+    env = GearAssemblyEnv(EnvConfig(task="gear-1", scene_size=(160, 160), render_policy_cameras=False))
+    env.reset(seed=3)
+    yield env
+    env.close()
+
+
+@pytest.fixture
 def blind_env():
     """A 3-gear env that renders no policy images (fast scripted rollouts)."""
     env = GearAssemblyEnv(EnvConfig(task="gear-3", render_policy_cameras=False, scene_size=(64, 64)))

@@ -21,11 +21,8 @@ def sim_stages(env, options=None):
 
 
 @pytest.fixture
-def env():
-    e = GearAssemblyEnv(EnvConfig(task="gear-1", scene_size=(160, 160), render_policy_cameras=False))
-    e.reset(seed=3)
-    yield e
-    e.close()
+def env(gear1_env):
+    return gear1_env
 
 
 class FakeClock:

@@ -116,17 +116,10 @@ def test_a_crowded_place_aims_a_few_millimetres_from_another_part_or_the_plate(e
     ("skill", "kind"), [(s, k) for s, kinds in START_KINDS.items() for k in kinds if k != "handover"]
 )
 def test_the_scripted_expert_demonstrates_every_start_kind(env, skill, kind):
-    for seed in SEEDS:
-        env.reset(seed=seed)
-        try:
-            start = start_skill(env, skill, np.random.default_rng([7, seed]), HandoverNoise(), kind=kind)
-        except HandoverError:
-            continue
-        drive(env, padded(expert_actions(env, skill), get_skill_spec(skill).steps, env))
-        part = C.PARTS[start.gear].label
-        assert skill_outcome(SimTruth(env), skill, intended=part, held_before=part).success, (seed, kind)
-        return
-    pytest.fail(f"{skill} {kind}: no set-up worked")
+    start, _, _ = next(_starts(env, skill, kind))  # the first seed whose set-up works
+    drive(env, padded(expert_actions(env, skill), get_skill_spec(skill).steps, env))
+    part = C.PARTS[start.gear].label
+    assert skill_outcome(SimTruth(env), skill, intended=part, held_before=part).success, kind
 
 
 def test_a_handover_start_draws_the_scene_it_drew_before_start_kinds_existed(env):
