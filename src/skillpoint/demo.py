@@ -33,7 +33,7 @@ from skillpoint.parallel import Job, run_jobs
 from skillpoint.policy.config import DiffusionPolicyConfig
 from skillpoint.runs import RunConfig, run_episode
 from skillpoint.sensor import CameraSetup
-from skillpoint.skills.recipes import PAPER_POLICY, SkillRecipe, train_recipe
+from skillpoint.skills.recipes import PAPER_POLICY, SkillPlan, SkillRecipe, train_recipe
 from skillpoint.stages import StageOptions
 
 SKILL_POLICY = PAPER_POLICY
@@ -99,10 +99,10 @@ class DemoConfig:
         return SkillRecipe(
             self.recipe_name,
             f"the demo's: {self.episodes} demonstrations x {self.train_steps} steps per primitive",
-            episodes=dict.fromkeys(self.skills, self.episodes),
-            train_steps=self.train_steps,
+            plans=dict.fromkeys(
+                self.skills, SkillPlan(self.episodes, steps=self.train_steps, policy=self.policy)
+            ),
             batch_size=self.batch_size,
-            policy=self.policy,
             image_size=self.image_size,
             search_fraction=self.search_fraction,
             skills=self.skills,

@@ -8,10 +8,11 @@ timing each stage; everything it made is reused on a rerun, so an interrupted ru
 
 - ``paper``: the paper's budget, 10 demonstrations x 500 steps per primitive from the ``handover``
   start (what `make demo` trains).
-- ``broad``: starts that cover what the loop meets (the gear seated on a wrong shaft, on a shaft's
-  tip, beside a part; an off-centre grasp; a crowded spot), +-10 deg of approach yaw, more
+- ``broad``: pick and place from starts that cover what the loop meets (the gear seated on a wrong
+  shaft, on a shaft's tip, beside a part; a crowded spot), +-10 deg of approach yaw, more
   demonstrations and steps, and a policy that reads the wrist camera alone, its features at 12x12
-  and unshifted (docs/SKILLS.md has the measurements behind each choice).
+  and unshifted; the paper's insert, which is the better one from the loop's near-exact hand-over
+  (docs/SKILLS.md has the measurements behind each choice).
 
 The time of every stage goes to ``<out>/recipe.json`` with the recipe itself.
 """
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -43,35 +45,49 @@ the sizes that keep `make demo` within 10 minutes on a 2-core CPU without AVX-51
 
 
 @dataclass(frozen=True)
+class SkillPlan:
+    """How one primitive is made.
+
+    Attributes:
+        episodes: demonstrations.
+        starts: the start kinds they are drawn from (uniformly; a kind named twice weighs double).
+        steps: optimisation steps.
+        policy: the policy architecture.
+        noise: the Move-target noise the demonstrations start from.
+    """
+
+    episodes: int
+    starts: tuple[str, ...] = ("handover",)
+    steps: int = 500
+    policy: DiffusionPolicyConfig = PAPER_POLICY
+    noise: HandoverNoise = field(default_factory=HandoverNoise)
+
+    def describe(self) -> str:
+        """``100 x 2000 from handover, seated``."""
+        return f"{self.episodes} x {self.steps} from {', '.join(dict.fromkeys(self.starts))}"
+
+
+@dataclass(frozen=True)
 class SkillRecipe:
-    """How one set of primitives is made.
+    """How one set of primitives is made: a `SkillPlan` per primitive and what they share.
 
     Attributes:
         name: the recipe's name (``skillpoint skills train --recipe NAME``).
         summary: one line on what it is.
-        episodes: demonstrations per primitive.
-        starts: primitive -> the start kinds its demonstrations are drawn from (uniformly; a kind
-            named twice weighs double); a primitive not named starts from ``handover``.
-        train_steps: optimisation steps per primitive.
-        batch_size: samples per step.
-        policy: the policy architecture (the same for every primitive).
+        plans: primitive -> its plan.
+        batch_size: samples per optimisation step.
         image_size: policy camera size (square), pixels.
         search_fraction: the share of insert demonstrations that show the expert's spiral search.
-        noise: the Move-target noise the demonstrations start from.
         skills: the primitives made.
         seed: the first env seed of the demonstrations (train split).
     """
 
     name: str
     summary: str
-    episodes: Mapping[str, int]
-    starts: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
-    train_steps: int = 500
+    plans: Mapping[str, SkillPlan]
     batch_size: int = 48
-    policy: DiffusionPolicyConfig = PAPER_POLICY
     image_size: int = 96
     search_fraction: float = 0.3
-    noise: HandoverNoise = field(default_factory=HandoverNoise)
     skills: tuple[str, ...] = SKILLS
     seed: int = 0
 
@@ -79,26 +95,28 @@ class SkillRecipe:
         unknown = sorted(set(self.skills) - set(SKILLS))
         if unknown:
             raise ConfigError(f"unknown primitives {unknown}; a recipe makes {', '.join(SKILLS)}")
-        missing = [s for s in self.skills if s not in self.episodes]
+        missing = [s for s in self.skills if s not in self.plans]
         if missing:
-            raise ConfigError(f"recipe {self.name!r} gives no demonstration count for {missing}")
+            raise ConfigError(f"recipe {self.name!r} gives no plan for {missing}")
 
     def collect_config(self, skill: str) -> CollectConfig:
         """What `collect` records for ``skill`` (validated: start kinds, seeds, sizes)."""
+        plan = self.plans[skill]
         return CollectConfig(
             skill=skill,  # type: ignore[arg-type]
-            episodes=self.episodes[skill],
+            episodes=plan.episodes,
             seed=self.seed,
             image_size=self.image_size,
-            noise=self.noise,
+            noise=plan.noise,
             search_fraction=self.search_fraction if skill == "insert" else 0.0,
-            starts=tuple(self.starts.get(skill, ("handover",))),
+            starts=tuple(plan.starts),
         )
 
-    def train_config(self, num_threads: int = 1) -> TrainConfig:
-        """How each primitive's policy is trained."""
+    def train_config(self, skill: str, num_threads: int = 1) -> TrainConfig:
+        """How ``skill``'s policy is trained."""
+        plan = self.plans[skill]
         return TrainConfig(
-            policy=self.policy, steps=self.train_steps, batch_size=self.batch_size, num_threads=num_threads
+            policy=plan.policy, steps=plan.steps, batch_size=self.batch_size, num_threads=num_threads
         )
 
     def with_skills(self, skills: tuple[str, ...]) -> SkillRecipe:
@@ -108,40 +126,52 @@ class SkillRecipe:
     def to_json(self) -> dict[str, Any]:
         """JSON-ready form (written beside the checkpoints)."""
         data = dataclasses.asdict(self)
-        data["policy"] = self.policy.to_dict()
-        data["starts"] = {k: list(v) for k, v in self.starts.items()}
+        data["plans"] = {
+            k: {**dataclasses.asdict(p), "policy": p.policy.to_dict(), "starts": list(p.starts)}
+            for k, p in self.plans.items()
+        }
         return data
 
     def describe(self) -> str:
-        """``paper: 10 demonstrations x 500 steps per primitive (handover starts)``."""
-        counts = sorted({self.episodes[s] for s in self.skills})
-        kinds = sorted({k for s in self.skills for k in self.starts.get(s, ("handover",))})
-        n, kinds_text = "/".join(map(str, counts)), ", ".join(kinds)
-        return (
-            f"{self.name}: {n} demonstrations x {self.train_steps} steps per primitive ({kinds_text} starts)"
-        )
+        """``paper: 10 demonstrations x 500 steps per primitive (handover starts)``, or per primitive."""
+        plans = [self.plans[s] for s in self.skills]
+        first = plans[0]
+        if all((p.episodes, p.steps, p.starts) == (first.episodes, first.steps, first.starts) for p in plans):
+            kinds = ", ".join(dict.fromkeys(first.starts))
+            return (
+                f"{self.name}: {first.episodes} demonstrations x {first.steps} steps per primitive "
+                f"({kinds} starts)"
+            )
+        each = "; ".join(f"{s} {self.plans[s].describe()}" for s in self.skills)
+        return f"{self.name}: demonstrations x steps: {each}"
 
+
+BROAD_POLICY = dataclasses.replace(
+    PAPER_POLICY, image_keys=("wrist",), feature_shift=0, feature_input_size=192
+)
+"""The broad recipe's pick and place policy: the wrist camera alone, its features at 12x12 (192 px)
+and never shifted (docs/SKILLS.md, "What limits the learned pick")."""
+BROAD_NOISE = HandoverNoise(yaw_rad=math.radians(10.0))
 
 RECIPES: dict[str, SkillRecipe] = {
     "paper": SkillRecipe(
         "paper",
         "the paper's budget: 10 demonstrations x 500 steps per primitive, handover starts",
-        episodes={"pick": 10, "insert": 10, "place": 10},
+        plans=dict.fromkeys(SKILLS, SkillPlan(10)),
     ),
     "broad": SkillRecipe(
         "broad",
-        "starts that cover what the loop meets, more demonstrations and steps, the wrist camera alone",
-        episodes={"pick": 100, "insert": 60, "place": 30},
-        starts={
-            "pick": ("handover", "handover", "seated", "tip", "beside"),
-            "insert": ("handover", "offcentre"),
-            "place": ("handover", "crowded"),
+        "pick and place from every start kind, more demonstrations and steps, the wrist camera alone; "
+        "the paper's insert",
+        plans={
+            "pick": SkillPlan(
+                100, ("handover", "handover", "seated", "tip", "beside"), 2000, BROAD_POLICY, BROAD_NOISE
+            ),
+            # the paper's insert: from the loop's near-exact hand-over it inserts 20/20 where the
+            # wrist-only one trained on 60 broad starts inserts 13/20 (docs/SKILLS.md)
+            "insert": SkillPlan(10),
+            "place": SkillPlan(30, ("handover", "crowded"), 2000, BROAD_POLICY, BROAD_NOISE),
         },
-        train_steps=2000,
-        policy=dataclasses.replace(
-            PAPER_POLICY, image_keys=("wrist",), feature_shift=0, feature_input_size=192
-        ),
-        noise=HandoverNoise(yaw_rad=0.1745),
     ),
 }
 """The named recipes (the module docstring)."""
@@ -168,7 +198,7 @@ def train_skill_job(recipe: SkillRecipe, out: str, skill: str) -> dict[str, Any]
     began = time.perf_counter()
     root = Path(out)
     ckpt = train_policy(
-        root / "data" / f"{skill}.zarr", root / "ckpt" / skill, recipe.train_config(), progress=False
+        root / "data" / f"{skill}.zarr", root / "ckpt" / skill, recipe.train_config(skill), progress=False
     )
     return {"checkpoint": str(ckpt), "seconds": time.perf_counter() - began}
 
@@ -216,14 +246,7 @@ def train_recipe(
             f"({seconds[f'collect {skill}']:.0f} s)"
         )
     t0 = time.perf_counter()
-    jobs = [
-        Job(
-            "skillpoint.skills.recipes:train_skill_job",
-            {"recipe": recipe, "out": str(root), "skill": s},
-            (s,),
-        )
-        for s in recipe.skills
-    ]
+    jobs = [Job(TRAIN_JOB, {"recipe": recipe, "out": str(root), "skill": s}, (s,)) for s in recipe.skills]
     checkpoints: dict[str, str] = {}
     for job, result in run_jobs(jobs, workers=min(train_workers, len(jobs))):
         skill = job.key[0]
