@@ -7,8 +7,11 @@ when the reasoner says ``done`` and the observations agree, the iteration budget
 stuck. A failed skill, an invalid decision, a refused ``done`` or a refused target is recorded and
 shown to the reasoner in the history, so it can re-plan. The same invalid decision twice in a row is
 not retried as it is: the robot goes back to ``init`` (which opens the gripper) and looks again; a
-third time ends the episode as ``stuck`` with the reason. Everything an iteration produced goes to
-the `Recorder` as soon as it exists, so a run that fails half-way still leaves its trace.
+third time ends the episode as ``stuck`` with the reason. A skill that failed on a part is attempted
+differently the next time (`skillpoint.retry`: a pick looks closer with the wrist camera, goes back
+to ``init`` first, turns its approach), and refused once every approach has failed in a row.
+Everything an iteration produced goes to the `Recorder` as soon as it exists, so a run that fails
+half-way still leaves its trace.
 
 The agent touches the world only through `skillpoint.robot.Robot`, and its geometry only through
 the robot's `skillpoint.cell.Cell`. Whether a skill worked, what the gripper holds afterwards and
