@@ -154,40 +154,40 @@ class CollectConfig:
 
 def _episode(
     env: GearAssemblyEnv, config: CollectConfig, rng: np.random.Generator, kind: str = "handover"
-) -> tuple[Iterator[np.ndarray], str | None]:
-    """Set up one episode from start ``kind``; returns its actions and the gear a primitive acts on."""
+) -> tuple[Iterator[np.ndarray], str | None, np.ndarray | None]:
+    """Set up one episode from start ``kind``.
+
+    Returns:
+        Its actions, the gear a primitive acts on, and the pose ``ee_pose_rel`` is relative to when
+        the actions take over mid-skill (corrective data; else None: the first recorded pose).
+    """
     if config.skill == "task":
-        return ScriptedExpert(env).task(), None
+        return ScriptedExpert(env).task(), None, None
     start = start_skill(env, config.skill, rng, config.noise, config.max_pre_assembled, kind)
     if config.corrective:
-        return _corrected(env, config, start, rng), start.gear
+        actions, start_pose = _corrected(env, config, start, rng)
+        return actions, start.gear, start_pose
     aim = np.zeros(2)
     if config.skill == "insert" and config.search_fraction > 0:  # drawn after the start: seeds keep theirs
         search, angle, r = rng.random(), rng.uniform(0, 2 * np.pi), rng.uniform(*config.search_aim_m)
         if search < config.search_fraction:
             aim = r * np.array([np.cos(angle), np.sin(angle)])
     actions = expert_actions(env, config.skill, aim_offset_m=aim)
-    return padded(actions, get_skill_spec(config.skill).steps, env), start.gear
+    return padded(actions, get_skill_spec(config.skill).steps, env), start.gear, None
 
 
 _POLICIES: dict[str, Any] = {}
 """Checkpoint -> its loaded policy, in this process (corrective data)."""
 
 
-class _Corrected(Iterator[np.ndarray]):
-    """The expert's actions from where the policy left the skill; ``start_pose`` is the skill's start."""
-
-    def __init__(self, actions: Iterator[np.ndarray], start_pose: np.ndarray) -> None:
-        self.actions, self.start_pose = actions, start_pose
-
-    def __next__(self) -> np.ndarray:
-        return next(self.actions)
-
-
 def _corrected(
     env: GearAssemblyEnv, config: CollectConfig, start: Any, rng: np.random.Generator
-) -> _Corrected:
-    """Let ``config.corrective``'s policy act, then the expert take over (`CollectConfig.corrective`)."""
+) -> tuple[Iterator[np.ndarray], np.ndarray]:
+    """Let ``config.corrective``'s policy act, then the expert take over (`CollectConfig.corrective`).
+
+    Returns:
+        The expert's actions from where the policy left the skill, and the skill's start pose.
+    """
     import torch
 
     from skillpoint.policy import load_policy
@@ -221,7 +221,7 @@ def _corrected(
         if held != start.gear:
             raise HandoverError("the policy let go of the part: nothing to correct")
         actions = expert.insert(start.gear, nearest_shaft(start.target[:2]))
-    return _Corrected(padded(actions, get_skill_spec(config.skill).steps - steps, env), start_pose)
+    return padded(actions, get_skill_spec(config.skill).steps - steps, env), start_pose
 
 
 def _succeeded(env: GearAssemblyEnv, config: CollectConfig, gear: str | None) -> bool:
@@ -235,14 +235,18 @@ Step = tuple[dict[str, np.ndarray], np.ndarray]
 """One recorded control step: the policy frame the action was chosen on, and the action."""
 
 
-def _record(env: GearAssemblyEnv, actions: Iterator[np.ndarray], max_steps: int | None) -> list[Step]:
+def _record(
+    env: GearAssemblyEnv,
+    actions: Iterator[np.ndarray],
+    max_steps: int | None,
+    start_pose: np.ndarray | None = None,
+) -> list[Step]:
     """Drive ``env`` through ``actions``; returns each action with the observation it was chosen on.
 
-    ``ee_pose_rel`` is relative to the first recorded pose, or to the skill's start when the actions
-    take over mid-skill (corrective data).
+    ``ee_pose_rel`` is relative to ``start_pose`` (the skill's start, when the actions take over
+    mid-skill: corrective data), else to the first recorded pose.
     """
     before = env.policy_observation()
-    start_pose = getattr(actions, "start_pose", None)
     if start_pose is None:
         start_pose = before["ee_pose"].astype(np.float64)
     steps: list[Step] = []
@@ -294,10 +298,11 @@ def record_episode_job(run: str, config: CollectConfig, seed: int) -> dict[str, 
         env.reset(seed=seed)
         rng = np.random.default_rng([config.seed, seed])
         try:
-            actions, gear = _episode(env, config, rng, config.start_kind(seed))
+            actions, gear, start_pose = _episode(env, config, rng, config.start_kind(seed))
         except HandoverError as exc:
             return {"outcome": "skipped", "reason": str(exc)}
-        steps = _record(env, actions, max_steps=TASK_MAX_STEPS if config.skill == "task" else None)
+        max_steps = TASK_MAX_STEPS if config.skill == "task" else None
+        steps = _record(env, actions, max_steps, start_pose)
     except SimulationError as exc:  # the env must be reset: the next candidate's reset does it
         return {"outcome": "unstable", "reason": f"{type(exc).__name__}: {exc}"}
     if not _succeeded(env, config, gear):

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from skillpoint.cell import Cell
-from skillpoint.perception.locate import SegmentConfig, find_objects
+from skillpoint.perception.locate import SegmentConfig, find_objects, snap_to_fixture
 from skillpoint.types import CameraView
 
 
@@ -108,10 +108,6 @@ def relocate(
         return CloserLook(
             None, before, f"the {cfg.camera} camera saw no part within {cfg.max_shift_m * 1000:.0f} mm: kept"
         )
-    if cell is not None and segment.snap_to_fixtures:
-        shaft, off = cell.nearest_shaft((best[0], best[1]))
-        if off <= segment.fixture_radius_m:
-            best = best.copy()
-            best[:2] = shaft.xy_m
-    look = CloserLook(best, before, "")
-    return CloserLook(best, before, f"re-located from the {cfg.camera} camera, {look.shift_mm:.1f} mm away")
+    best = snap_to_fixture(best, cell, segment)
+    shift_mm = float(np.linalg.norm(best[:2] - before[:2]) * 1000)
+    return CloserLook(best, before, f"re-located from the {cfg.camera} camera, {shift_mm:.1f} mm away")

@@ -533,6 +533,20 @@ def match_markers(markers: list[Marker], objects: SceneObjects, max_px: float) -
     }
 
 
+def snap_to_fixture(point: np.ndarray, cell: Cell | None, config: SegmentConfig) -> np.ndarray:
+    """``point`` (a copy), put on the axis of the cell's fixture it stands at, if any.
+
+    What stands at a shaft is on its axis (`SegmentConfig.snap_to_fixtures`, within
+    `SegmentConfig.fixture_radius_m`).
+    """
+    point = np.array(point, float)
+    if cell is not None and config.snap_to_fixtures:
+        shaft, off = cell.nearest_shaft((point[0], point[1]))
+        if off <= config.fixture_radius_m:
+            point[:2] = shaft.xy_m
+    return point
+
+
 def segment_locate(
     config: SegmentConfig | None = None, window_px: int = 6, cell: Cell | None = None
 ) -> LocateFn:
@@ -595,12 +609,7 @@ def segment_locate(
         index = matches[marker.kind].get(marker.id)
         if index is None:
             return fallback(marker, scene)
-        point = objects.points[index].copy()
-        if cell is not None and cfg.snap_to_fixtures:  # what stands at a shaft is on its axis
-            shaft, off = cell.nearest_shaft((point[0], point[1]))
-            if off <= cfg.fixture_radius_m:
-                point[:2] = shaft.xy_m
-        return point
+        return snap_to_fixture(objects.points[index], cell, cfg)
 
     return locate
 

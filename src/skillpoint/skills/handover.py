@@ -26,6 +26,7 @@ the expert's actions.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Literal, get_args
 
@@ -165,7 +166,7 @@ def _on_table(st: P.GearState) -> bool:
     return bool(st.pos[2] < 0.005)
 
 
-def _clear_of_parts(env: GearAssemblyEnv, gear: str, point: np.ndarray, gap_m: float) -> bool:
+def _clear_of_parts(states: Mapping[str, P.GearState], gear: str, point: np.ndarray, gap_m: float) -> bool:
     """Whether ``gear`` put down with its bottom face at ``point`` is clear of the cell.
 
     Clear: ``gap_m`` rim to rim from every other part and from every shaft, and wholly on the surface
@@ -189,7 +190,7 @@ def _clear_of_parts(env: GearAssemblyEnv, gear: str, point: np.ndarray, gap_m: f
         return False
     return all(
         np.linalg.norm(st.pos[:2] - xy) >= r + C.PARTS[k].tip_radius + gap_m
-        for k, st in env.gear_states().items()
+        for k, st in states.items()
         if k != gear
     )
 
@@ -220,7 +221,7 @@ def _near_point(
         else:
             x = rng.uniform(-C.PLATE_HALF[0], C.PLATE_HALF[0])
             point = np.array([x, C.PLATE_CENTER_XY[1] - C.PLATE_HALF[1] - max(r, FINGER_CLEAR_M) - gap, 0.0])
-        if _clear_of_parts(env, gear, point, NEAR_GAP_M[0] + slack_m - 1e-4):
+        if _clear_of_parts(states, gear, point, NEAR_GAP_M[0] + slack_m - 1e-4):
             return point
     raise HandoverError(f"no room for the {gear} gear beside another part")
 
