@@ -631,31 +631,27 @@ class GearAssemblyEnv(gym.Env):
     def camera_view(self, camera: str, size: tuple[int, int]) -> CameraView:
         """One camera's RGB image, metric depth and model at ``size`` (e.g. a close-up wrist view).
 
-        The scene camera's is a new frame of the camera model (`rgbd`): new noise, its reported model.
+        Under a camera profile (`rgbd`) the scene camera's is a new frame of it: new noise, its
+        reported model; the wrist camera's a new frame of a D405.
         """
-        if camera == "wrist" and not self.rgbd.ideal:
-            # a cell with a real scene camera has a real wrist camera too: a close-range one (D405),
-            # with its own noise stream; its hand-eye calibration is not modelled
+        # a cell with a real scene camera has a real wrist camera too: a close-range one (D405) with
+        # its own noise stream (its hand-eye calibration is not modelled: it reports its true model)
+        real = None if self.rgbd.ideal else {C.SCENE_CAMERA: self.rgbd, "wrist": self._wrist_rgbd}.get(camera)
+        cache = self._vlm_cache
+        if (
+            real is not None
+            and camera == C.SCENE_CAMERA
+            and tuple(size) == tuple(self.config.scene_size)
+            and "current_exact" in cache
+        ):
+            image, depth = cache["current_exact"], cache["depth_exact"]  # this state's exact render
+        else:
             image, depth = self.render_camera(camera, size), self.render_camera(camera, size, depth=True)
-            true = self.camera_model(camera, size)
-            wrist = self._wrist_rgbd
-            return CameraView(image=wrist.rgb(image), depth=wrist.depth(depth, image, true), camera=true)
-        if camera == C.SCENE_CAMERA and not self.rgbd.ideal:
-            cache = self._vlm_cache
-            if tuple(size) == tuple(self.config.scene_size) and "current_exact" in cache:
-                image, depth = cache["current_exact"], cache["depth_exact"]  # this state's exact render
-            else:
-                image, depth = self.render_camera(camera, size), self.render_camera(camera, size, depth=True)
-            true = self.camera_model(camera, size)
-            return CameraView(
-                image=self.rgbd.rgb(image),
-                depth=self.rgbd.depth(depth, image, true),
-                camera=self.rgbd.camera(true),
-            )
+        true = self.camera_model(camera, size)
+        if real is None:
+            return CameraView(image=image, depth=depth, camera=true)
         return CameraView(
-            image=self.render_camera(camera, size),
-            depth=self.render_camera(camera, size, depth=True),
-            camera=self.camera_model(camera, size),
+            image=real.rgb(image), depth=real.depth(depth, image, true), camera=real.camera(true)
         )
 
     def snapshot(self, size: tuple[int, int]) -> np.ndarray:
