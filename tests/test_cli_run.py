@@ -75,7 +75,9 @@ def test_a_learned_run_repeats_exactly_for_its_seed(tmp_path, train_tiny, policy
     assert len(json.loads(trajectories[0])) > 10  # the skill ran: the policy drove the arm
     assert trajectories[0] == trajectories[1]
     steps = len(json.loads(trajectories[0]))
-    assert all(policy_renders[c] - collected[c] > steps for c in policy_renders)  # the policy's cameras
+    # the policy's cameras are rendered, but only for the frames its predictions read: none for Move
+    rendered = {c: (policy_renders[c] - collected[c]) / 2 for c in policy_renders}  # per run
+    assert all(0 < n < steps / 2 for n in rendered.values()), (rendered, steps)
 
 
 def _old_run(out):

@@ -405,7 +405,18 @@ class AssemblyAgent:
 
     # ------------------------------------------------------------------ loop
     def run(self) -> EpisodeResult:
-        """Run until ``done``, the budget or stuck; returns the result (also given to the recorder)."""
+        """Run until ``done``, the budget or stuck; returns the result (also given to the recorder).
+
+        The loop reads no policy camera, so the robot renders (or reads) none while the loop moves
+        it; a learned skill selects its policy's own (`skillpoint.robot.Robot.select_cameras`).
+        """
+        previous = self.robot.select_cameras(())
+        try:
+            return self._run()
+        finally:
+            self.robot.select_cameras(previous)
+
+    def _run(self) -> EpisodeResult:
         self._steps = []
         self._seen_after = None
         self._failed = {}

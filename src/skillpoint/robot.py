@@ -8,6 +8,7 @@ server. Everything the loop decides with comes through it; what only a simulator
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -43,9 +44,20 @@ class Robot(Protocol):
         ...
 
     def policy_observation(self) -> dict[str, np.ndarray]:
-        """The policy's observation now (the dict `step` returns).
+        """The policy's observation now (the dict `step` returns), with every policy camera.
 
         ``wrist``/``front``/``side`` images, ``ee_pose``, ``gripper``, ``wrench``.
+        """
+        ...
+
+    def select_cameras(self, cameras: Collection[str] | None) -> tuple[str, ...] | None:
+        """Which policy cameras the observations of the next `step` calls carry; returns the previous choice.
+
+        None: every camera (the default); ``()``: none. The loop selects none while it moves, and a
+        learned skill selects its policy's cameras only for the steps whose images feed a prediction
+        (`skillpoint.policy.view.cameras_for_next_step`), so a simulator renders, and a real cell
+        reads, only the frames a policy uses. A robot may carry more cameras than selected (a driver
+        that always returns every frame is correct); `policy_observation` carries every camera.
         """
         ...
 

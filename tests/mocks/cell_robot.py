@@ -191,6 +191,9 @@ class ToyRobot:
         self.world.step(action)
         return self.policy_observation(), 0.0, False, False, {}
 
+    def select_cameras(self, cameras):
+        return None  # a robot may carry every camera whatever is selected
+
     def policy_observation(self):
         blank = np.zeros((32, 32, 3), np.uint8)
         return {

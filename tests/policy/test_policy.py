@@ -75,6 +75,41 @@ def test_select_action_replans_every_n_action_steps(policy_config, reaching_stor
     assert len(calls) == 4  # reset empties the action queue
 
 
+def test_images_are_needed_only_where_they_feed_a_prediction_and_leaving_the_rest_out_changes_nothing(
+    policy_config, reaching_store, store_stats
+):
+    cfg = policy_config()  # n_obs_steps 2, n_action_steps 4: predictions at calls 0, 4, 8
+    policy = make_policy(cfg, reaching_store, store_stats).eval()
+    cameras = ("wrist", "front", "side")
+
+    def run(skip_unneeded):
+        policy.reset()
+        torch.manual_seed(3)
+        needed, actions = [], []
+        for t in range(10):
+            needed.append(policy.images_needed_next())
+            step = raw_step(reaching_store, t)
+            if skip_unneeded and not needed[-1]:
+                step = {k: v for k, v in step.items() if k not in cameras}
+            actions.append(policy.select_action(step))
+        return needed, np.stack(actions)
+
+    needed, full = run(skip_unneeded=False)
+    # the images of calls 0, 3-4 and 7-8 feed the predictions at 0, 4 and 8
+    assert needed == [True, False, False, True, True, False, False, True, True, False]
+    needed_again, lean = run(skip_unneeded=True)
+    assert needed_again == needed
+    np.testing.assert_array_equal(lean, full)  # the same actions from 5 of the 10 frames' images
+    policy.reset()
+    policy.select_action(raw_step(reaching_store, 0))
+    policy.select_action(raw_step(reaching_store, 1))
+    policy.select_action(raw_step(reaching_store, 2))
+    lacking = {k: v for k, v in raw_step(reaching_store, 3).items() if k != "front"}
+    with pytest.raises(KeyError, match=r"lacks the \['front'\] camera images this prediction reads"):
+        policy.select_action(lacking)  # call 3 is fine, the prediction at call 4 reads it
+        policy.select_action(raw_step(reaching_store, 4))
+
+
 def test_select_action_takes_an_observation_and_checks_inputs(policy_config, reaching_store, store_stats):
     cfg = policy_config()
     policy = make_policy(cfg, reaching_store, store_stats).eval()

@@ -120,15 +120,16 @@ def test_the_robot_channel_serves_the_protocol_and_refuses_everything_else():
 
 
 def test_a_client_of_another_protocol_version_is_refused_naming_both(monkeypatch):
+    from skillpoint.remote.link import PROTOCOL_VERSION
+
     with thread_server(ToyRobot(toy())) as server:
-        monkeypatch.setattr("skillpoint.remote.wire.PROTOCOL_VERSION", 2)
+        monkeypatch.setattr("skillpoint.remote.wire.PROTOCOL_VERSION", PROTOCOL_VERSION + 1)
         with pytest.raises(RobotError) as err:
             RemoteRobot(server.config.address).connect()
     message = str(err.value)
-    assert message.startswith(
-        f"robot {server.config.address} refused 'hello': this server speaks robot protocol 1 "
-    )
-    assert "the client sent protocol 2: install the same skillpoint release" in message
+    speaks = f"this server speaks robot protocol {PROTOCOL_VERSION} "
+    assert message.startswith(f"robot {server.config.address} refused 'hello': {speaks}")
+    assert f"the client sent protocol {PROTOCOL_VERSION + 1}: install the same skillpoint release" in message
 
 
 def test_nothing_listening_is_a_timeout_naming_the_robot():
@@ -465,3 +466,38 @@ def test_the_loop_assembles_a_served_robot_through_the_protocol_only(no_simulato
     assert steps == world.steps > 20  # every motion went through the server
     assert robot.refused == []
     assert math.isclose(remote.max_delta_m, 0.02) and remote.control_hz == 10.0
+
+
+class CameraRecordingRobot(ToyRobot):
+    """A toy robot that records the camera selection each step was served with."""
+
+    def __init__(self, world):
+        super().__init__(world)
+        self.selected, self.stepped_with, self.selections = None, [], 0
+
+    def select_cameras(self, cameras):
+        self.selections += 1
+        previous, self.selected = self.selected, cameras
+        return previous
+
+    def step(self, action):
+        self.stepped_with.append(self.selected)
+        return super().step(action)
+
+
+def test_a_clients_camera_selection_travels_with_each_step_and_needs_no_request_of_its_own():
+    served = CameraRecordingRobot(toy())
+    with thread_server(served) as server:
+        robot = RemoteRobot(server.config.address)
+        robot.connect()
+        still = np.zeros(5, np.float32)
+        robot.step(still)
+        assert robot.select_cameras(["wrist"]) is None
+        robot.step(still)
+        assert robot.select_cameras(()) == ("wrist",)
+        robot.step(still)
+        assert robot.select_cameras(None) == ()
+        robot.step(still)
+        robot.close()
+    assert served.stepped_with == [None, ("wrist",), (), None]
+    assert served.selections == 4  # once per step, by the server: no request of the client's own

@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from skillpoint.geometry import surface_depth
 from skillpoint.sim import constants as C
@@ -55,3 +56,23 @@ def test_three_vlm_images_have_the_configured_size_and_differ(small_env):
     cur, goal, obj = (scene.images[n].astype(int) for n in ("current", "goal", "object"))
     assert np.abs(cur - goal).mean() > 1.0
     assert np.abs(cur - obj).mean() > 5.0
+
+
+def test_a_step_renders_only_the_selected_policy_cameras_and_the_selection_is_restorable(small_env):
+    env = small_env
+    env.reset(seed=100000)
+    still = np.zeros(5, np.float32)
+    assert set(C.POLICY_CAMERAS) <= set(env.step(still)[0])  # by default every camera
+    assert env.select_cameras(["side", "wrist"]) is None  # the previous selection: all
+    obs = env.step(still)[0]
+    assert [k for k in C.POLICY_CAMERAS if k in obs] == ["wrist", "side"]
+    assert obs["wrist"].any() and obs["side"].any()  # rendered, not blank
+    assert env.select_cameras(()) == ("wrist", "side")
+    obs = env.step(still)[0]
+    assert not set(C.POLICY_CAMERAS) & set(obs) and {"ee_pose", "gripper", "wrench"} <= set(obs)
+    full = env.policy_observation()  # asked for explicitly: every camera, whatever is selected
+    assert all(full[k].any() for k in C.POLICY_CAMERAS)
+    with pytest.raises(ValueError, match=r"no policy camera \['scene'\]"):
+        env.select_cameras(["scene"])
+    assert env.select_cameras(None) == ()
+    assert set(C.POLICY_CAMERAS) <= set(env.step(still)[0])

@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 import torch
 
+from mocks.policies import FakePolicyConfig
 from skillpoint.data.collect import CollectConfig, collect
 from skillpoint.errors import CheckpointError
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
@@ -67,3 +68,38 @@ def test_a_trained_checkpoint_drives_the_gripper_for_its_fixed_steps(tmp_path, t
     # They moved it (two training steps give a policy that still acts): > 5 mm from the handover.
     assert np.linalg.norm(after[:3] - before[:3]) > 0.005
     np.testing.assert_array_equal(again.trajectory, result.trajectory)  # same seeds, same run
+
+
+class ChunkedPolicy:
+    """Reads the wrist camera only where a 4-step chunk is planned from 2 frames (calls 1, 4-5, 8-9, ...)."""
+
+    config = FakePolicyConfig(image_shape=(32, 32), image_keys=("wrist",))
+
+    def __init__(self):
+        self.calls, self.carried = 0, []
+
+    def reset(self):
+        self.calls, self.carried = 0, []
+
+    def images_needed_next(self):
+        return self.calls % 4 in (0, 3)
+
+    def select_action(self, obs):
+        carried = tuple(k for k in ("wrist", "front", "side") if k in obs)
+        self.carried.append((self.images_needed_next(), carried))
+        self.calls += 1
+        return np.array([0.0, 0.0, 0.0, 0.0, -1.0], np.float32)
+
+
+def test_a_learned_skill_has_the_robot_render_its_cameras_only_for_the_steps_its_policy_reads(small_env):
+    env = small_env
+    env.reset(seed=100000)
+    policy = ChunkedPolicy()
+    env.select_cameras(("front",))  # what the caller had selected
+    LearnedSkill("pick", "unused", _policy=policy).run(env)
+    assert len(policy.carried) == SKILL_SPECS["pick"].steps
+    assert policy.carried[0] == (True, ("wrist", "front", "side"))  # the first frame: policy_observation
+    for needed, carried in policy.carried[1:]:
+        assert carried == (("wrist",) if needed else ())  # never the cameras it does not read
+    assert sum(needed for needed, _ in policy.carried) == 16  # half the frames: 2 of every 4
+    assert env.select_cameras(None) == ("front",)  # the caller's selection is back

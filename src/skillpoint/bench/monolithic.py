@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from skillpoint.control import drive
-from skillpoint.policy.view import policy_frame
+from skillpoint.policy.view import cameras_for_next_step, policy_frame
 from skillpoint.sim.env import GearAssemblyEnv
 
 MONOLITHIC_MAX_STEPS = 450
@@ -53,13 +53,19 @@ class MonolithicPolicy:
 
         def actions() -> Iterator[np.ndarray]:
             while not done:
-                yield np.clip(policy.select_action(policy_frame(latest, start)), -1.0, 1.0)
+                action = np.clip(policy.select_action(policy_frame(latest, start)), -1.0, 1.0)
+                env.select_cameras(cameras_for_next_step(policy))  # render what the next call reads
+                yield action
 
         def observed(step: dict[str, Any]) -> None:
             nonlocal latest, done
             latest, done = step["obs"], bool(step["info"]["is_success"])
 
-        steps = drive(env, actions(), observed, max_steps=self.max_steps)
+        previous = env.select_cameras(cameras_for_next_step(policy))
+        try:
+            steps = drive(env, actions(), observed, max_steps=self.max_steps)
+        finally:
+            env.select_cameras(previous)
         info = env.task_info()
         parts = {g["label"]: bool(g["seated"]) for g in info["gears"].values()}
         return bool(info["is_success"]), parts, steps

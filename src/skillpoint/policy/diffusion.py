@@ -214,23 +214,42 @@ class DiffusionPolicy(nn.Module):
         while len(self._obs_queue) < self.config.n_obs_steps:
             self._obs_queue.appendleft(self._obs_queue[0])
         if not self._action_queue:
+            lacking = sorted({k for o in self._obs_queue for k in self.config.image_keys if k not in o})
+            if lacking:
+                raise KeyError(
+                    f"observation lacks the {lacking} camera images this prediction reads; a robot "
+                    "must carry the policy's cameras whenever images_needed_next() says so"
+                )
             batch = {k: torch.stack([o[k] for o in self._obs_queue])[None] for k in self._obs_queue[0]}
             chunk = self.predict_action_chunk(batch)[0]  # (n_action_steps, A)
             self._action_queue.extend(chunk.float().cpu().numpy())
         return self._action_queue.popleft()
 
+    def images_needed_next(self) -> bool:
+        """Whether the images of the next `select_action` call feed a prediction.
+
+        A chunk is predicted from the last ``n_obs_steps`` observations when the action queue runs
+        dry, so the next observation's images are read only when fewer than ``n_obs_steps`` actions
+        are queued; at the other steps a robot need not render or read them
+        (`skillpoint.robot.Robot.select_cameras`), and the observation may lack them.
+        """
+        return len(getattr(self, "_action_queue", ())) < self.config.n_obs_steps
+
     def _one_step(self, obs: Mapping[str, Any] | Observation) -> dict[str, torch.Tensor]:
-        """One raw observation -> image keys (3, H, W) uint8 and low-dim keys (D,) float32 on the device."""
+        """One raw observation -> image keys (3, H, W) uint8 and low-dim keys (D,) float32 on the device.
+
+        An image key the observation lacks is left out (`images_needed_next` says when one may be).
+        """
         if isinstance(obs, Observation):
             obs = {**obs.images, "ee_pose": obs.ee_pose, "gripper": obs.gripper, "wrench": obs.wrench}
         cfg, device = self.config, self.device
-        missing = [k for k in (*cfg.image_keys, *cfg.lowdim_keys) if k not in obs]
+        missing = [k for k in cfg.lowdim_keys if k not in obs]
         if missing:
             raise KeyError(
                 f"observation lacks {missing}; the policy needs {[*cfg.image_keys, *cfg.lowdim_keys]}"
             )
         step = {}
-        for key in cfg.image_keys:
+        for key in (k for k in cfg.image_keys if k in obs):
             image = torch.as_tensor(np.asarray(obs[key]))
             if image.dtype != torch.uint8 or image.shape != (*cfg.image_shape, 3):
                 raise ValueError(

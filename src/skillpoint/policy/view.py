@@ -14,6 +14,7 @@ import json
 import math
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -29,6 +30,7 @@ __all__ = [
     "ACTION_KEY",
     "CAMERA_KEYS",
     "STATE_KEYS",
+    "cameras_for_next_step",
     "checkpoint_image_size",
     "policy_frame",
     "relative_pose",
@@ -47,15 +49,30 @@ def policy_frame(obs: Mapping[str, np.ndarray], start_pose: np.ndarray) -> dict[
 
     Args:
         obs: the env's observation (`skillpoint.robot.Robot.policy_observation`): the cameras,
-            ``ee_pose``, ``gripper``, ``wrench``.
+            ``ee_pose``, ``gripper``, ``wrench``. A camera it lacks (not selected for this step,
+            `cameras_for_next_step`) is left out of the frame too.
         start_pose: (4,) the pose at the skill's first step.
 
     Returns:
         The cameras, ``ee_pose``, ``ee_pose_rel``, ``gripper`` and ``wrench``.
     """
-    frame = {k: obs[k] for k in (*CAMERA_KEYS, "ee_pose", "gripper", "wrench")}
+    frame = {k: obs[k] for k in (*(c for c in CAMERA_KEYS if c in obs), "ee_pose", "gripper", "wrench")}
     frame["ee_pose_rel"] = relative_pose(obs["ee_pose"], start_pose)
     return frame
+
+
+def cameras_for_next_step(policy: Any) -> tuple[str, ...] | None:
+    """The cameras ``policy`` reads from the next step's observation, for `Robot.select_cameras`.
+
+    Its image keys when the next ``select_action`` call feeds a prediction, none when it does not
+    (a Diffusion Policy re-plans every ``n_action_steps`` steps from its last ``n_obs_steps``
+    observations); None (every camera) for a policy that does not say
+    (no ``images_needed_next``).
+    """
+    needed = getattr(policy, "images_needed_next", None)
+    if needed is None:
+        return None
+    return tuple(getattr(policy.config, "image_keys", CAMERA_KEYS)) if needed() else ()
 
 
 def checkpoint_image_size(directory: str | Path) -> int:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import logging
 import math
 import platform
+from collections.abc import Collection
 from dataclasses import dataclass
 from typing import Any
 
@@ -87,6 +88,7 @@ class RemoteRobot:
         """What the server's safety layer did to this client's steps: ``{"step", "notes"}`` each."""
         self._still: dict[str, Any] = {}  # the goal and object images of the served episode
         self._still_episode: int | None = None
+        self._cameras: tuple[str, ...] | None = None  # sent with every step (`select_cameras`)
 
     # ------------------------------------------------------------------ connection
     def connect(self) -> None:
@@ -178,21 +180,33 @@ class RemoteRobot:
         The reward is 0 and the episode never terminates: a served robot reports no task truth.
         """
         try:
-            reply = self._call("step", action=np.asarray(action))
+            reply = self._call("step", **self._step_args(action))
         except HeldError as exc:
             if exc.by != WATCHDOG:  # a hold someone asked for is final for this session
                 raise
             # the watchdog held the robot while this client was thinking: this client goes on, explicitly
             log.info("robot %s: resuming this session after the watchdog's hold", self.address)
             self._call("resume_session")
-            reply = self._call("step", action=np.asarray(action))
+            reply = self._call("step", **self._step_args(action))
         notes = list(reply["safety"])
         if notes:
             self.safety_events.append({"step": int(reply["step"]), "notes": notes})
         return dict(reply["obs"]), 0.0, False, False, {"safety": notes, "step": int(reply["step"])}
 
+    def _step_args(self, action: np.ndarray) -> dict[str, Any]:
+        args: dict[str, Any] = {"action": np.asarray(action)}
+        if self._cameras is not None:
+            args["cameras"] = list(self._cameras)
+        return args
+
+    def select_cameras(self, cameras: Collection[str] | None) -> tuple[str, ...] | None:
+        """The cameras the next steps' observations carry; sent with each step (no request of its own)."""
+        previous = self._cameras
+        self._cameras = None if cameras is None else tuple(cameras)
+        return previous
+
     def policy_observation(self) -> dict[str, np.ndarray]:
-        """The policy's observation now."""
+        """The policy's observation now, every camera."""
         return dict(self._call("policy_observation"))
 
     def tcp_pose(self) -> np.ndarray:

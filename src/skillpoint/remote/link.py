@@ -7,8 +7,10 @@ from dataclasses import dataclass
 
 from skillpoint.errors import ConfigError
 
-PROTOCOL_VERSION = 1
-"""The wire protocol's version; the handshake refuses a client and a server that differ."""
+PROTOCOL_VERSION = 2
+"""The wire protocol's version; the handshake refuses a client and a server that differ.
+
+2: ``step`` carries the policy cameras its observation must hold (`Robot.select_cameras`)."""
 
 WATCHDOG = "watchdog"
 """Who held a session whose hold its client resumes by itself (`RobotServer`'s ``resume_session``): the

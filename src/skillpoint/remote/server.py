@@ -397,7 +397,7 @@ class RobotServer:
         return ops[op](**args)
 
     # ------------------------------------------------------------------ the Robot protocol's calls
-    def _op_step(self, action: np.ndarray) -> dict[str, Any]:
+    def _op_step(self, action: np.ndarray, cameras: list[str] | None = None) -> dict[str, Any]:
         if self.estop is not None:
             raise _RefusedError(self._estop_message("motion is refused"))
         self._check_session()
@@ -423,6 +423,7 @@ class RobotServer:
         self.counts["limited"] += bool(notes)
         # The robot's reward, termination and info are not sent: a simulator's are its truth (success,
         # part poses); the robot channel carries only what a real robot reports.
+        robot.select_cameras(None if cameras is None else tuple(cameras))  # the client's selection
         obs, _, _, _, _ = robot.step(command)
         self._last_motion = time.monotonic()
         self._moving = bool(np.any(np.asarray(command, float)[:4] != 0.0))

@@ -13,6 +13,7 @@ import atexit
 import logging
 import math
 import weakref
+from collections.abc import Collection
 from dataclasses import dataclass, field, replace
 from typing import Any, ClassVar
 
@@ -202,6 +203,8 @@ class GearAssemblyEnv(gym.Env):
         self.layout: EpisodeLayout | None = None
         self.render_policy_cameras = self.config.render_policy_cameras
         """Render the policy cameras into observations (can be switched off for unrecorded set-up)."""
+        self._cameras: tuple[str, ...] | None = None
+        """The policy cameras `step` renders (`select_cameras`); None: all of them."""
 
         w, h = self.config.policy_size
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(5,), dtype=np.float32)
@@ -538,22 +541,46 @@ class GearAssemblyEnv(gym.Env):
 
     # ------------------------------------------------------------------ observations
     def policy_observation(self) -> dict[str, np.ndarray]:
-        """The observation dict of the current state (what `step` returns), rendered now."""
-        return self._observation()
+        """The observation dict of the current state (what `step` returns), every camera rendered now."""
+        return self._observation(C.POLICY_CAMERAS)
 
-    def _observation(self) -> dict[str, np.ndarray]:
+    def select_cameras(self, cameras: Collection[str] | None) -> tuple[str, ...] | None:
+        """The policy cameras the next steps render (None: all; see `skillpoint.robot.Robot`).
+
+        An unselected camera is left out of the step's observation (it is not a black image). With
+        ``render_policy_cameras`` off every camera is a black image, whatever is selected.
+
+        Returns:
+            The previous selection, to restore it.
+
+        Raises:
+            ValueError: a name that is not a policy camera.
+        """
+        previous = self._cameras
+        if cameras is None:
+            self._cameras = None
+            return previous
+        unknown = sorted(set(cameras) - set(C.POLICY_CAMERAS))
+        if unknown:
+            raise ValueError(f"no policy camera {unknown}; the policy cameras are {list(C.POLICY_CAMERAS)}")
+        self._cameras = tuple(cam for cam in C.POLICY_CAMERAS if cam in cameras)
+        return previous
+
+    def _observation(self, cameras: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
+        """The observation now, with ``cameras`` (default: the selected ones) rendered."""
         obs: dict[str, np.ndarray] = {
             "ee_pose": self.tcp_pose().astype(np.float32),
             "gripper": np.array([self.gripper_opening()], dtype=np.float32),
             "wrench": np.clip(self.wrench(), -WRENCH_LIMIT, WRENCH_LIMIT).astype(np.float32),
         }
         w, h = self.config.policy_size
-        for cam in C.POLICY_CAMERAS:
-            obs[cam] = (
-                self.render_camera(cam, self.config.policy_size)
-                if self.render_policy_cameras
-                else np.zeros((h, w, 3), np.uint8)
-            )
+        if not self.render_policy_cameras:
+            obs.update({cam: np.zeros((h, w, 3), np.uint8) for cam in C.POLICY_CAMERAS})
+            return obs
+        if cameras is None:
+            cameras = C.POLICY_CAMERAS if self._cameras is None else self._cameras
+        for cam in cameras:
+            obs[cam] = self.render_camera(cam, self.config.policy_size)
         return obs
 
     def render_camera(

@@ -11,7 +11,7 @@ import numpy as np
 
 from skillpoint.control import StepCallback
 from skillpoint.errors import CheckpointError, PolicyError
-from skillpoint.policy.view import CAMERA_KEYS, policy_frame
+from skillpoint.policy.view import CAMERA_KEYS, cameras_for_next_step, policy_frame
 from skillpoint.robot import Robot
 from skillpoint.skills.base import SkillRun, execute
 from skillpoint.skills.spec import get_skill_spec
@@ -45,7 +45,9 @@ class LearnedSkill:
     def run(self, robot: Robot, on_step: StepCallback | None = None) -> SkillRun:
         """Run the policy from the current state for the skill's step count.
 
-        Each action is chosen from the observation the previous step returned (rendered once).
+        Each action is chosen from the observation the previous step returned (rendered once). The
+        robot renders the policy's cameras only for the steps whose images feed a prediction
+        (`skillpoint.robot.Robot.select_cameras`); the selection it had is restored after.
 
         Raises:
             CheckpointError: the checkpoint was trained at another policy-camera size than the robot's
@@ -62,6 +64,8 @@ class LearnedSkill:
         def actions() -> Iterator[np.ndarray]:
             for i in range(spec.steps):
                 action = np.asarray(policy.select_action(policy_frame(latest, start)), dtype=np.float32)
+                # the next step renders (or reads) only the cameras the policy's next call uses
+                robot.select_cameras(cameras_for_next_step(policy) if i + 1 < spec.steps else ())
                 if not np.isfinite(action).all():
                     raise PolicyError(
                         f"the {self.name} policy ({self.checkpoint}) output the non-finite action "
@@ -77,7 +81,11 @@ class LearnedSkill:
             if on_step is not None:
                 on_step(step)
 
-        return execute(robot, actions(), observed)
+        previous = robot.select_cameras(cameras_for_next_step(policy))
+        try:
+            return execute(robot, actions(), observed)
+        finally:
+            robot.select_cameras(previous)
 
     def _check_cameras(self, policy: Any, obs: dict[str, Any]) -> None:
         """Refuse a checkpoint trained at another image size than the robot's policy cameras give.
