@@ -34,8 +34,8 @@ LAYERS: list[tuple[str, ...]] = [
     ("sim", "perception", "reasoning", "policy", "data.store", "data.dataset", "data.lerobot", "data"),
     # skills (Move, learned and scripted), demonstrations, scene packs, training the learned pointer
     ("skills", "data.collect", "scenepack", "pointer"),
-    # building the stages, the loop
-    ("stages", "agent"),
+    # building the stages, what happens at a decision point, the loop
+    ("stages", "decision_point", "agent"),
     # a robot behind a server: the client (the loop on a served robot) and the server
     ("remote",),
     # what runs the loop: one run, the experiments, the report, the demo

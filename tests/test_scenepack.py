@@ -220,3 +220,21 @@ def test_cli_decide_with_a_model_server(tmp_path, monkeypatch):
     for f in [*out.iterdir(), *(tmp_path / "cache").rglob("*.json")]:
         if f.suffix in (".json", ".txt"):
             assert "sk-leak-check-cli-key-0042" not in f.read_text()
+
+
+def test_a_pack_keeps_the_goal_depth_and_its_cell_file_and_a_bad_cell_file_is_named(tmp_path):
+    from skillpoint.scenepack import load_pack_cell
+
+    images = _images()
+    depth = np.full((120, 160), 0.5, np.float32)
+    with_goal = SceneImages(images.images, depth=depth, camera=_camera(), goal_depth=depth + 0.1)
+    write_scene_pack(tmp_path / "p", _spec(), with_goal)
+    spec, loaded = load_scene_pack(tmp_path / "p")
+    np.testing.assert_array_equal(loaded.goal_depth, depth + 0.1)
+    assert spec.cell is None and load_pack_cell(tmp_path / "p", spec) is None  # no cell: unchecked
+    (tmp_path / "p" / "cell.toml").write_text("parts = [not toml")
+    bad = spec.model_copy(update={"cell": "cell.toml"})
+    with pytest.raises(ScenePackError, match=r"cell\.toml is not a readable TOML cell file"):
+        load_pack_cell(tmp_path / "p", bad)
+    with pytest.raises(ValueError, match="inside the pack"):
+        _spec(cell="../elsewhere/cell.toml")

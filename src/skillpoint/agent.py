@@ -33,12 +33,12 @@ from typing import Any, Literal, Protocol
 import numpy as np
 
 from skillpoint.control import CLOSE, OPEN, StepCallback, drive, hold, move_to
+from skillpoint.decision_point import IdentityChecker, decide, perceive
 from skillpoint.errors import BackendUnavailableError, DecisionError, SkillpointError, WorkspaceError
-from skillpoint.perception import mark
 from skillpoint.perception.calibration import CameraCorrection, register_camera
 from skillpoint.perception.closer import CloserConfig, CloserLook, hover_pose, relocate
 from skillpoint.perception.fusion import capture
-from skillpoint.perception.identity import IdentityCheck, check_identity
+from skillpoint.perception.identity import IdentityCheck
 from skillpoint.perception.locate import LocateFn, depth_locate, segment_locate
 from skillpoint.perception.pointing import Pointer
 from skillpoint.reasoning import Reasoner, render_prompt
@@ -356,6 +356,7 @@ class AssemblyAgent:
         self.witnesses = tuple(witnesses)
         self.scorer = scorer or self.judge
         self._observer = self.judge if isinstance(self.judge, ObservedJudge) else ObservedJudge(self.cell)
+        self._identity = IdentityChecker(self.cell, self._observer)  # shares the judge's views
         self.events = events
         self.history: list[HistoryEntry] = []
         self.holding: str | None = None
@@ -515,16 +516,13 @@ class AssemblyAgent:
         """One iteration of Algorithm 1; returns how the episode ended, or None to go on."""
         trace, context = step.trace, self._context()
         images = self._observe(step)  # I_object, I_current, I_goal (+ depth)
-        with step.timed("pointing"):  # Stage 1
-            points = trace.pointing = self.pointer.point(images, context.objects, context.locations)
-        if self.config.check_identity:  # the names checked against what the depth shows
-            with step.timed("identity"):
-                points = trace.pointing = self._check_identity(step, images, points)
-        with step.timed("marking"):
-            scene = trace.scene = self._last_scene = mark(images, points, context.objects, context.locations)
+        # Stage 1, the names checked against what the depth shows, the markers (`decision_point`)
+        checker = self._identity if self.config.check_identity else None
+        seen = perceive(images, context, self.pointer, checker, step.timed)
+        trace.pointing, trace.identity = seen.points, seen.identity
+        scene = trace.scene = self._last_scene = seen.scene
         try:
-            with step.timed("reasoning"):  # Stage 2
-                decision = self.reasoner.decide(scene, context)
+            decision = decide(scene, context, self.reasoner, step.timed)  # Stage 2
         except DecisionError as exc:
             step.failed_decision(exc, scene, context)
             return self._invalid(step, str(exc))
@@ -644,19 +642,6 @@ class AssemblyAgent:
                 self._park(step.trace)
                 images = step.trace.images = self._capture(step.trace)
         return images
-
-    def _check_identity(
-        self, step: _Iteration, images: SceneImages, points: PointingResult
-    ) -> PointingResult:
-        views = {}
-        for which in ("current", "goal"):
-            view = self._observer.view(images, which)
-            if view is not None:
-                views[which] = view
-        if not views or images.camera is None:
-            return points
-        checked, step.trace.identity = check_identity(points, views, images.camera, self.cell)
-        return checked
 
     def _workspace(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         return tuple(self.cell.workspace_low), tuple(self.cell.workspace_high)

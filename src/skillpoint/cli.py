@@ -178,6 +178,12 @@ link_options = options_from("link", RobotLink, names={"robot_timeout_s": "--robo
 # --- Stage 1 and Stage 2 on one scene pack ------------------------------------------------------
 
 
+CHECK_IDENTITY_HELP = (
+    "Check Stage 1's points against the pack's depth as the loop does (skillpoint.decision_point), "
+    "on a pack with depth and a cell file (scenes export writes both)."
+)
+
+
 @app.command()
 @stage_options
 def decide(
@@ -186,18 +192,20 @@ def decide(
     out: Annotated[
         Path | None, typer.Option("--out", help="Output directory (default: SCENE/decision).")
     ] = None,
+    check_identity: Annotated[bool, typer.Option(help=CHECK_IDENTITY_HELP)] = True,
 ) -> None:
-    """Run Stage 1, marking and Stage 2 on one scene pack; write marked images, prompt, replies, decision."""
+    """Run the loop's Stage 1, identity check, marking and Stage 2 on one scene pack; write the record."""
     from rich.console import Console
     from rich.markup import escape
     from rich.table import Table
 
     from skillpoint.decide import PackStages, decide_pack, write_pack_decision
-    from skillpoint.scenepack import load_scene_pack
+    from skillpoint.scenepack import load_pack_cell, load_scene_pack
 
     spec, images = load_scene_pack(scene)
     built = PackStages(stages).build(spec, directory=scene)
-    result = decide_pack(spec, images, built.pointer, built.reasoner)
+    cell = load_pack_cell(scene, spec) if check_identity else None
+    result = decide_pack(spec, images, built.pointer, built.reasoner, cell)
     record = write_pack_decision(out or scene / "decision", result, scene=str(scene), **stages.settings())
     marked, points, decision = result.scene, result.points, result.decision
     error, correct = result.error, result.correct
@@ -207,6 +215,9 @@ def decide(
     for m in marked.markers:
         table.add_row(str(m.id), m.image, m.label, m.kind, f"{m.u:.0f}", f"{m.v:.0f}")
     console.print(table)
+    for check in result.identity:  # what the identity check changed, as the loop's trace says
+        what = f"{check.label} on {check.image} {check.action}"
+        console.print(f"identity check: {what} ({escape(check.reason)})")
     if points.missing:
         console.print(f"not found: {', '.join(f'{i}/{n}' for i, n in points.missing)}")
     if decision is None:
@@ -244,6 +255,7 @@ def bench_select(
     ] = None,
     trials: Annotated[int, typer.Option(help="Trials per pack and column.")] = 10,
     workers: Annotated[int, typer.Option(help="Trials run at once (for slow model servers).")] = 1,
+    check_identity: Annotated[bool, typer.Option(help=CHECK_IDENTITY_HELP)] = True,
 ) -> None:
     """Experiment 1: score pointer + reasoner choices on scene packs (the paper's Table 1); resumes."""
     from rich.console import Console
@@ -259,6 +271,7 @@ def bench_select(
         trials=trials,
         workers=workers,
         stages=stages,
+        check_identity=check_identity,
     )
     console = Console()
     columns = (TextColumn("bench select"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())

@@ -5,8 +5,9 @@ This is what ``skillpoint decide`` runs once and ``skillpoint bench select`` run
 - `PackStages`: builds a pack's stages from one `skillpoint.stages.StageOptions` (the ``oracle``
   pointer and reasoner read the pack's ground truth); model clients and a loaded Molmo are shared
   across packs and trials.
-- `decide_pack`: points, marks, decides and scores; a reasoner that gives no valid decision is a
-  wrong answer with its error and raw attempts recorded, not an exception.
+- `decide_pack`: points, checks the points' identity (with the pack's cell and depth), marks, decides
+  and scores, through the loop's own steps (`skillpoint.decision_point`); a reasoner that gives no
+  valid decision is a wrong answer with its error and raw attempts recorded, not an exception.
 - `write_pack_decision`: the record on disk, in the `skillpoint.scenepack.write_decision_record` layout.
 
 Repeated trials of one request are distinct entries of the response cache (``sample``): trial ``t``
@@ -16,14 +17,17 @@ trial's own answer instead of serving trial 0's answer ten times.
 
 from __future__ import annotations
 
+import contextlib
 import time
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from skillpoint.cell import Cell
+from skillpoint.decision_point import IdentityChecker, decide, perceive
 from skillpoint.errors import DecisionError
-from skillpoint.perception import mark
+from skillpoint.perception.identity import IdentityCheck
 from skillpoint.perception.pointing import Pointer
 from skillpoint.reasoning import Reasoner, render_prompt
 from skillpoint.scenepack import PackTruth, ScenePackSpec, score_decision, write_decision_record
@@ -77,7 +81,7 @@ class PackDecision:
     Attributes:
         spec: the pack.
         scene: the marked scene.
-        points: what Stage 1 returned.
+        points: Stage 1's points after the identity check (what was marked).
         decision: the decision, or None when the reasoner gave none.
         error: the reasoner's `DecisionError` message, or None.
         attempts: the raw model texts of a failed decision, oldest first.
@@ -85,8 +89,10 @@ class PackDecision:
         prompt: the Stage-2 prompt (the one sent, for a model reasoner; else the one a model would get).
         prompt_sent: whether a model was asked.
         correct: whether the pack's ``accept`` takes the decision (a failed decision is wrong).
-        timings_s: ``pointing`` and ``reasoning`` wall time, seconds.
+        timings_s: ``pointing``, ``identity`` (when checked), ``marking`` and ``reasoning`` wall
+            time, seconds.
         tokens: token counts summed over every model call of both stages.
+        identity: what the identity check moved or dropped (`skillpoint.perception.identity`).
     """
 
     spec: ScenePackSpec
@@ -101,6 +107,7 @@ class PackDecision:
     timings_s: Mapping[str, float] = field(default_factory=dict)
     tokens: Mapping[str, int] = field(default_factory=dict)
     failed_calls: tuple[ModelCall, ...] = ()
+    identity: tuple[IdentityCheck, ...] = ()
 
     @property
     def calls(self) -> dict[str, tuple[ModelCall, ...]]:
@@ -134,21 +141,31 @@ class PackDecision:
             "accept": self.spec.accept.model_dump(),
             "correct": self.correct,
             "missing": [list(m) for m in self.points.missing],
+            "identity": [c.to_dict() for c in self.identity],
             "timings_s": dict(self.timings_s),
             "tokens": dict(self.tokens),
         }
 
 
 def decide_pack(
-    spec: ScenePackSpec, images: SceneImages, pointer: Pointer, reasoner: Reasoner
+    spec: ScenePackSpec,
+    images: SceneImages,
+    pointer: Pointer,
+    reasoner: Reasoner,
+    cell: Cell | None = None,
 ) -> PackDecision:
-    """Run Stage 1, marking and Stage 2 on a pack and score the decision.
+    """Run the loop's Stage 1, identity check, marking and Stage 2 on a pack; score the decision.
+
+    The steps are the loop's own (`skillpoint.decision_point`), so a pack's decision is the one the
+    loop would make on the same images.
 
     Args:
         spec: the pack's ``scene.json``.
-        images: its images.
+        images: its images (with the depth of the current and the goal image, when it has them).
         pointer: Stage 1.
         reasoner: Stage 2.
+        cell: the pack's cell (`skillpoint.scenepack.load_pack_cell`); with it and the depth the
+            points are checked as the loop checks them. None: unchecked (a photo without depth).
 
     Returns:
         The decision and everything it took. A `DecisionError` of the reasoner is caught and recorded
@@ -158,22 +175,30 @@ def decide_pack(
         BackendUnavailableError: a model server could not be reached or kept failing.
     """
     context = spec.context()
-    t0 = time.monotonic()
-    points = pointer.point(images, spec.objects, spec.locations)
-    t1 = time.monotonic()
-    marked = mark(images, points, spec.objects, spec.locations)
+    timings: dict[str, float] = {}
+
+    @contextlib.contextmanager
+    def timed(stage: str) -> Iterator[None]:
+        t = time.monotonic()
+        try:
+            yield
+        finally:
+            timings[stage] = round(timings.get(stage, 0.0) + time.monotonic() - t, 4)
+
+    seen = perceive(images, context, pointer, None if cell is None else IdentityChecker(cell), timed)
+    marked = seen.scene
     decision, error, attempts, failed_calls = None, None, (), ()
     try:
-        decision = reasoner.decide(marked, context)
+        decision = decide(marked, context, reasoner, timed)
     except DecisionError as exc:
         error, attempts, failed_calls = str(exc), tuple(exc.attempts), tuple(exc.calls)
-    t2 = time.monotonic()
     calls = decision.calls if decision is not None else failed_calls
     prompt = calls[0].prompt if calls else render_prompt(marked, context)
     return PackDecision(
         spec=spec,
         scene=marked,
-        points=points,
+        points=seen.points,
+        identity=seen.identity,
         decision=decision,
         error=error,
         attempts=attempts,
@@ -181,8 +206,8 @@ def decide_pack(
         prompt=prompt,
         prompt_sent=bool(calls),
         correct=score_decision(decision, marked, spec) if decision is not None else False,
-        timings_s={"pointing": round(t1 - t0, 4), "reasoning": round(t2 - t1, 4)},
-        tokens={k: sum(int(c.usage.get(k, 0)) for c in (*points.calls, *calls)) for k in TOKEN_KEYS},
+        timings_s=timings,
+        tokens={k: sum(int(c.usage.get(k, 0)) for c in (*seen.pointed.calls, *calls)) for k in TOKEN_KEYS},
     )
 
 

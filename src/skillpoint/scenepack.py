@@ -10,6 +10,9 @@ Layout of a pack directory::
     current.png     the cell now
     goal.png        the cell as it should end up (same camera as current.png)
     depth.npy       optional: (H, W) float32 metric planar depth of current.png
+    goal_depth.npy  optional: the same of goal.png
+    cell.toml       optional: the cell file (`skillpoint.cell`); with the depth it lets a decision
+                    run the loop's identity check on the points (`skillpoint.decision_point`)
     masks.npz       optional: one uint8 label image per image (0: none, k: the k-th name of
                     objects + locations), the parts' visible masks (for the ``mask`` point noise)
     decision/       written by ``skillpoint decide`` (marked images, prompt, replies, decision.json)
@@ -31,6 +34,8 @@ Layout of a pack directory::
       "points": {"current": {"large gear": [312.0, 240.0]}, "goal": {}, "object": {}},
       "camera": null,                        # optional CameraModel.to_dict() of the current image
       "depth": null,                         # optional file name of the depth image ("depth.npy")
+      "goal_depth": null,                    # optional file name of the goal's depth ("goal_depth.npy")
+      "cell": null,                          # optional file name of the cell file ("cell.toml")
       "masks": null,                         # optional file name of the part masks ("masks.npz")
       "metadata": {}                         # free-form (seed, episode, step, ...)
     }
@@ -52,6 +57,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from skillpoint.cell import Cell, load_cell, save_cell
 from skillpoint.errors import ConfigError, ScenePackError
 from skillpoint.geometry import CameraModel
 from skillpoint.primitives import PRIMITIVES
@@ -70,6 +76,8 @@ from skillpoint.vlm.secrets import scrub_env
 
 SCENE_FILE = "scene.json"
 DEPTH_FILE = "depth.npy"
+GOAL_DEPTH_FILE = "goal_depth.npy"
+CELL_FILE = "cell.toml"
 MASKS_FILE = "masks.npz"
 DEFAULT_INSTRUCTION = "Assemble the parts as shown in the goal image."
 
@@ -132,6 +140,8 @@ class ScenePackSpec(_Strict):
     points: dict[ImageName, dict[str, tuple[float, float]]] = Field(default_factory=dict)
     camera: dict[str, Any] | None = None
     depth: str | None = None
+    goal_depth: str | None = None
+    cell: str | None = None
     masks: str | None = None
     metadata: dict[str, Any] = Field(default_factory=dict)
 
@@ -164,7 +174,7 @@ class ScenePackSpec(_Strict):
                 CameraModel.from_dict(self.camera)
             except (KeyError, TypeError, ValueError) as exc:
                 raise ValueError(f"camera is not a CameraModel.to_dict(): {exc}") from None
-        for name in (self.depth, self.masks):
+        for name in (self.depth, self.goal_depth, self.cell, self.masks):
             if name is not None:
                 _inside_pack(name)
         return self
@@ -308,21 +318,40 @@ def load_scene_pack(directory: str | Path) -> tuple[ScenePackSpec, SceneImages]:
             f"{root}: goal image is {arrays['goal'].shape[1]}x{arrays['goal'].shape[0]} but current is "
             f"{size[1]}x{size[0]}; both must come from the same camera"
         )
-    depth = None
-    if spec.depth is not None:
-        path = root / spec.depth
-        try:
-            depth = np.load(path, allow_pickle=False).astype(np.float32)
-        except (OSError, ValueError) as exc:
-            raise ScenePackError(f"{path}: depth is missing or unreadable ({exc})") from None
-        if depth.shape != size:
-            raise ScenePackError(f"{path}: depth is {depth.shape}, the current image is {size}")
+    depth, goal_depth = (_read_depth(root, name, size) for name in (spec.depth, spec.goal_depth))
     camera = spec.camera_model()
     if camera is not None and (camera.height, camera.width) != size:
         raise ScenePackError(
             f"{root}: camera is {camera.width}x{camera.height}, current image {size[1]}x{size[0]}"
         )
-    return spec, SceneImages(images=arrays, depth=depth, camera=camera)
+    return spec, SceneImages(images=arrays, depth=depth, camera=camera, goal_depth=goal_depth)
+
+
+def _read_depth(root: Path, name: str | None, size: tuple[int, ...]) -> np.ndarray | None:
+    if name is None:
+        return None
+    path = root / name
+    try:
+        depth = np.load(path, allow_pickle=False).astype(np.float32)
+    except (OSError, ValueError) as exc:
+        raise ScenePackError(f"{path}: depth is missing or unreadable ({exc})") from None
+    if depth.shape != size:
+        raise ScenePackError(f"{path}: depth is {depth.shape}, the images are {size}")
+    return depth
+
+
+def load_pack_cell(directory: str | Path, spec: ScenePackSpec) -> Cell | None:
+    """The pack's cell file (``spec.cell``), or None when it has none.
+
+    Raises:
+        ScenePackError: the file is missing or not a valid cell file.
+    """
+    if spec.cell is None:
+        return None
+    try:
+        return load_cell(Path(directory) / spec.cell)
+    except ConfigError as exc:
+        raise ScenePackError(str(exc)) from None
 
 
 def write_scene_pack(
@@ -332,6 +361,7 @@ def write_scene_pack(
     depth: np.ndarray | None = None,
     camera: CameraModel | None = None,
     masks: Mapping[str, Mapping[str, np.ndarray]] | None = None,
+    cell: Cell | None = None,
 ) -> Path:
     """Write a scene pack (the simulator's ``scenes export`` calls this).
 
@@ -343,6 +373,8 @@ def write_scene_pack(
         depth: (H, W) metric depth of the current image, saved as ``depth.npy``.
         camera: the current image's camera.
         masks: image name -> label -> (H, W) bool visible mask, saved as ``masks.npz``.
+        cell: the cell, saved as ``cell.toml`` (the goal's depth, when ``images`` has it, is saved as
+            ``goal_depth.npy``): with them a decision checks the points as the loop does.
 
     Returns:
         The path of the written ``scene.json``.
@@ -359,6 +391,12 @@ def write_scene_pack(
         update["depth"] = DEPTH_FILE
     if camera is not None:
         update["camera"] = camera.to_dict()
+    if images.goal_depth is not None:
+        np.save(root / GOAL_DEPTH_FILE, np.asarray(images.goal_depth, dtype=np.float32), allow_pickle=False)
+        update["goal_depth"] = GOAL_DEPTH_FILE
+    if cell is not None:
+        save_cell(cell, root / CELL_FILE)
+        update["cell"] = CELL_FILE
     if masks is not None:
         names = [*spec.objects, *spec.locations]
         label_images = {}

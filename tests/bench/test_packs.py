@@ -86,3 +86,40 @@ def test_stacked_packs_carry_the_order_and_the_baselines_answer_them_all(tmp_pat
         decision = RuleReasoner().decide(scene, spec.context())
         assert score_decision(decision, scene, spec), (pack.name, decision)
     assert saw_spacer_pick
+
+
+def test_a_decision_on_a_pack_checks_its_points_as_the_loop_does(tmp_path):
+    """A point put on another part (an identity error) is moved back by the loop's identity check,
+    which a pack runs from its depth and cell file; without the cell it is marked where it fell."""
+    import json
+
+    import numpy as np
+
+    from skillpoint.decide import decide_pack
+    from skillpoint.scenepack import load_pack_cell
+
+    (pack,) = export_scene_packs("gear-3-shuffled", 1, tmp_path, first_seed=2, image_size=256)
+    scene_file = pack / "scene.json"
+    raw = json.loads(scene_file.read_text())
+    assert raw["cell"] == "cell.toml" and raw["goal_depth"] == "goal_depth.npy"
+    current = raw["points"]["current"]
+    true_small = np.array(current["small gear"])
+    current["small gear"] = current["medium gear"]  # the small gear's name on the medium gear
+    scene_file.write_text(json.dumps(raw))
+    spec, images = load_scene_pack(pack)
+    assert images.goal_depth is not None
+    cell = load_pack_cell(pack, spec)
+    assert cell is not None and "small gear" in cell.parts
+
+    def small_marker(result):
+        (m,) = [m for m in result.scene.in_image("current") if m.label == "small gear"]
+        return np.array([m.u, m.v])
+
+    unchecked = decide_pack(spec, images, OraclePointer(spec.points), RuleReasoner())
+    checked = decide_pack(spec, images, OraclePointer(spec.points), RuleReasoner(), cell)
+    assert unchecked.identity == () and "identity" not in unchecked.timings_s
+    np.testing.assert_allclose(small_marker(unchecked), current["medium gear"])
+    (check,) = [c for c in checked.identity if c.label == "small gear" and c.image == "current"]
+    assert check.action == "moved" and "identity" in checked.timings_s
+    assert np.linalg.norm(small_marker(checked) - true_small) < 6  # back on the small gear (px)
+    assert checked.summary()["identity"] == [c.to_dict() for c in checked.identity]

@@ -153,7 +153,7 @@ def export_scene_packs(
                 directory = out / f"{task}-s{seed:04d}-{step:02d}-{question}"
                 truth = SimTruth(env)
                 masks = {image: truth.part_masks(image) for image in ("object", "current", "goal")}
-                write_scene_pack(directory, spec, env.scene_images(), masks=masks)
+                write_scene_pack(directory, spec, env.scene_images(), masks=masks, cell=env.cell())
                 packs.append(directory)
                 if len(packs) == count:
                     break

@@ -47,7 +47,7 @@ from skillpoint.bench.trials import TrialLog, output_lock, settings_diff, stored
 from skillpoint.decide import PackDecision, PackStages, decide_pack, write_pack_decision
 from skillpoint.errors import BackendUnavailableError, ConfigError, MissingExtraError
 from skillpoint.perception.learned_pointer import LABEL as LEARNED_LABEL
-from skillpoint.scenepack import ScenePackSpec, find_scene_packs, load_scene_pack, read_spec
+from skillpoint.scenepack import ScenePackSpec, find_scene_packs, load_pack_cell, load_scene_pack, read_spec
 from skillpoint.stages import POINTERS, REASONERS, StageOptions, split_pointer
 from skillpoint.types import IMAGE_NAMES
 from skillpoint.vlm.profiles import is_reasoning_model
@@ -109,10 +109,13 @@ class Column:
     Attributes:
         id: the name in the table, JSON and trace paths, e.g. ``oracle+openai:gpt-4.1``.
         options: the resolved stage options of every trial in this column.
+        check_identity: check the points against the depth, as the loop does
+            (`skillpoint.decision_point`), on every pack with depth and a cell file.
     """
 
     id: str
     options: StageOptions
+    check_identity: bool = True
 
     @property
     def baseline(self) -> bool:
@@ -156,7 +159,7 @@ class Column:
             "id": self.id,
             "baseline": self.baseline,
             "description": self.description,
-            "settings": self.options.settings(),
+            "settings": {**self.options.settings(), "check_identity": self.check_identity},
         }
 
 
@@ -172,6 +175,8 @@ class SelectConfig:
         stages: the model, server, sampling and cache options shared by every column; its
             ``pointer``, ``reasoner`` and ``model`` are set per column.
         workers: trials run at once (model requests are slow; baselines gain nothing).
+        check_identity: check Stage 1's points against the depth as the loop does, on every pack
+            with depth and a cell file (``--no-check-identity``: score the pointer's raw points).
     """
 
     packs: tuple[Path, ...]
@@ -180,6 +185,7 @@ class SelectConfig:
     trials: int = 10
     stages: StageOptions = field(default_factory=StageOptions)
     workers: int = 1
+    check_identity: bool = True
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "packs", tuple(Path(p) for p in self.packs))
@@ -232,7 +238,7 @@ class SelectConfig:
                 if pointer in ("openai", "molmo") and options.settings()["pointer_model"]:
                     stage1 = f"{pointer}:{options.settings()['pointer_model']}"
                 stage2 = f"openai:{model}" if is_vlm else spec.name
-                columns.append(Column(f"{stage1}+{stage2}", options))
+                columns.append(Column(f"{stage1}+{stage2}", options, self.check_identity))
         return tuple(columns)
 
 
@@ -484,10 +490,11 @@ def _run_trial(
     if column.id in unavailable:
         return None
     spec, images = load_scene_pack(pack.path)
+    cell = load_pack_cell(pack.path, spec) if column.check_identity else None
     stage = stages[column.id]
     try:
         built = stage.build(spec, t, seed=zlib.crc32(f"{pack.id}/{t}".encode()), directory=pack.path)
-        result = decide_pack(spec, images, built.pointer, built.reasoner)
+        result = decide_pack(spec, images, built.pointer, built.reasoner, cell)
     except _UNAVAILABLE as exc:
         if column.id not in unavailable:
             unavailable[column.id] = str(exc)
