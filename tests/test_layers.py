@@ -41,7 +41,7 @@ LAYERS: list[tuple[str, ...]] = [
     # what runs the loop: one run, the experiments, the report, the demo
     ("decide", "runs", "cellcheck", "report", "bench", "demo"),
     # the command line
-    ("cli", "cli_options", "__main__"),
+    ("cli", "__main__"),
 ]
 PEERS_MAY_NOT_IMPORT = {
     # Stage 1 and Stage 2 know nothing of the simulator or of torch policies.

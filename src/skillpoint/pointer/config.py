@@ -1,7 +1,7 @@
 """What ``skillpoint pointer train`` and ``pointer eval`` do: their configs, light to import.
 
 Neither torch nor MuJoCo is imported here, so the command line declares its options from these
-dataclasses (`skillpoint.cli_options`) and starts fast; `skillpoint.pointer.train` and
+dataclasses (`skillpoint.cli.options`) and starts fast; `skillpoint.pointer.train` and
 `skillpoint.pointer.evaluate` do the work.
 """
 
