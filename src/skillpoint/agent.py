@@ -41,6 +41,7 @@ from skillpoint.perception.fusion import capture
 from skillpoint.perception.identity import IdentityCheck
 from skillpoint.perception.locate import LocateFn, depth_locate, segment_locate
 from skillpoint.perception.pointing import Pointer
+from skillpoint.primitives import PRIMITIVES
 from skillpoint.reasoning import Reasoner, render_prompt
 from skillpoint.reasoning.rule import match
 from skillpoint.retry import Approach, approach_for
@@ -529,9 +530,14 @@ class AssemblyAgent:
         step.decided(decision, scene)
         trace.prompt = decision.calls[0].prompt if decision.calls else render_prompt(scene, context)
 
-        if decision.skill == "done":
+        primitive = PRIMITIVES.get(decision.skill)
+        if primitive is None:  # a reasoner that skipped validation
+            return self._invalid(
+                step, f"unknown primitive {decision.skill!r}; valid: {', '.join(PRIMITIVES)}"
+            )
+        if primitive.loop == "done":
             return self._done(step, images)
-        if decision.skill == "init":
+        if primitive.loop == "init":
             with step.timed("skill"):
                 self._init(trace)
             self._finish(step, "success", "back at the start pose")
@@ -541,7 +547,7 @@ class AssemblyAgent:
             return self._invalid(
                 step, f"no executor for skill {decision.skill!r}; available: {', '.join(self.skills)}"
             )
-        part = (step.object_label if decision.skill == "pick" else self.holding) or ""
+        part = (step.object_label if primitive.part == "marked" else self.holding) or ""
         failed = self._failed.get((decision.skill, part), 0) if self.config.vary_retries else 0
         approach = approach_for(decision.skill, failed)
         if approach is None:
@@ -562,7 +568,7 @@ class AssemblyAgent:
             closer = self.config.closer_look == "always" or (
                 approach.closer and self.config.closer_look == "retry"
             )
-            if closer and decision.skill == "pick":
+            if closer and primitive.closer_look:
                 with step.timed("closer"):
                     point, pose = self._look_closer(step, decision, point, pose, approach)
         except WorkspaceError as exc:
@@ -650,10 +656,11 @@ class AssemblyAgent:
         self, decision: Decision, scene: MarkedScene, approach: Approach
     ) -> tuple[np.ndarray, np.ndarray]:
         """The located 3-D point of the marker the skill acts on, and the pose Move goes to."""
-        marker_id = decision.object_id if decision.skill == "pick" else decision.target_id
-        assert marker_id is not None  # validated: pick needs object_id, place/insert target_id
-        # pick and insert act on an object (a part, a shaft); place on a free surface point
-        locate = self.locate if decision.skill != "place" else self._surface
+        primitive = PRIMITIVES[decision.skill]
+        marker_id = decision.object_id if primitive.moves_to == "object" else decision.target_id
+        assert marker_id is not None  # validated: the primitive's marker ID is required
+        # an object under the marker (a part's hub, a shaft's tip), or the free surface point it marks
+        locate = self.locate if primitive.locate == "object" else self._surface
         point = locate(scene.marker(marker_id), scene)
         yaw = self.robot.tcp_pose()[3] + np.radians(approach.yaw_deg)
         return point, self._pose(decision.skill, point, yaw, approach)
@@ -669,8 +676,9 @@ class AssemblyAgent:
         """Park, look again, and ask every judge what the skill did; the decision judge's answer counts."""
         # keep the fingers as the skill left them: closed on whatever they stopped on, else open
         self._park(step.trace, CLOSE if self._observer.closed(self.robot.gripper_opening()) else OPEN)
-        intended = step.object_label if decision.skill == "pick" else self.holding
-        target = step.target_label if decision.skill == "place" else None
+        primitive = PRIMITIVES[decision.skill]
+        intended = step.object_label if primitive.part == "marked" else self.holding
+        target = step.target_label if primitive.judged_target else None
         moved = self.holding
         again = 0 if self.cell.camera_noise.exact else self.config.look_again
         while True:
@@ -693,7 +701,7 @@ class AssemblyAgent:
         step.trace.seen = view.describe() if view is not None else ""
         self._seen_after = evidence.after  # parked, nothing moves before the next iteration looks
         self.holding = outcome.holding
-        if decision.skill != "pick":
+        if primitive.part == "held":
             step.object_label = moved  # the part a place or insert moved is the one that was held
         return outcome
 

@@ -1,8 +1,11 @@
 """The primitive skill vocabulary shared by the reasoners (prompt, schema, validation) and the executors.
 
-This module is the single source of truth for which primitives exist and which marker IDs each one
-takes. The Stage-2 prompt and JSON schema are generated from `PRIMITIVES`, so a primitive added here
-appears in the prompt by itself; `skillpoint.skills` maps each name to something that executes it.
+This module is the single source of truth for which primitives exist, which marker IDs each one
+takes, and how the loop carries each out: which marker it moves to, how that marker is located, its
+z-offset and step budget, which part it acts on (`Primitive`). The Stage-2 prompt and JSON schema are
+generated from `PRIMITIVES`, so a primitive added here appears in the prompt by itself; the loop
+(`skillpoint.agent`) reads the entry and never branches on a skill's name; `skillpoint.skills` maps
+each name to something that executes it.
 """
 
 from __future__ import annotations
@@ -16,6 +19,8 @@ MarkerKind = Literal["object", "location"]
 ArgUse = Literal["required", "optional", "unused"]
 PlaceClass = Literal["any", "spot", "fixture"]
 """Which location markers a target may be: any, a free table spot only, or a fixture (a shaft) only."""
+LoopAction = Literal["skill", "done", "init"]
+"""What the loop does with a decision: move near a marker and run the skill, finish, or go home."""
 
 
 @dataclass(frozen=True)
@@ -34,6 +39,23 @@ class Primitive:
         needs_held_object: the skill only makes sense while holding something (place, insert).
         target_place: which location markers ``target_id`` may name when the task has table spots:
             ``spot`` (place: a free table spot), ``fixture`` (insert: a shaft), or ``any``.
+        loop: what the loop does with it (`LoopAction`).
+        moves_to: the marker the robot moves to before the skill runs: ``object`` (``object_id``)
+            or ``target`` (``target_id``); None for ``done`` and ``init``.
+        locate: how that marker becomes a 3-D point: ``object``, the object under it (a part's hub
+            top, a shaft's tip: `skillpoint.perception.locate.segment_locate`), or ``surface``, the
+            surface point it marks (a free table spot: ``depth_locate``).
+        part: the part the skill acts on, whose failed attempts the loop counts and varies
+            (`skillpoint.retry`): ``marked`` (the object ``object_id`` names) or ``held``.
+        judged_target: the judges are told the target's label (place: which spot the part went to).
+        closer_look: the loop may re-locate its part from the wrist camera's close-up first
+            (`skillpoint.perception.closer`).
+        z_offset_m: the tool centre point is moved this far above the located point before the skill
+            starts (pick: above the gear's hub top; insert: above the shaft tip, which leaves the held
+            gear's bore ~3.5 cm above it; place: above the surface point).
+        steps: control steps the skill runs for after the Move (demonstrations are padded to it by
+            holding still). The expert needs about half of it (pick ~17, insert ~18 steps at 10 Hz);
+            the rest is slack for a learned policy that is slower to converge.
     """
 
     name: str
@@ -46,8 +68,22 @@ class Primitive:
     needs_empty_gripper: bool = False
     needs_held_object: bool = False
     target_place: PlaceClass = "any"
+    loop: LoopAction = "skill"
+    moves_to: Literal["object", "target"] | None = None
+    locate: Literal["object", "surface"] | None = None
+    part: Literal["marked", "held"] | None = None
+    judged_target: bool = False
+    closer_look: bool = False
+    z_offset_m: float | None = None
+    steps: int | None = None
 
     def __post_init__(self) -> None:
+        given = [self.moves_to, self.locate, self.part, self.z_offset_m, self.steps]
+        if (None in given) if self.loop == "skill" else any(v is not None for v in given):
+            raise ValueError(
+                f"{self.name}: a skill names moves_to, locate, part, z_offset_m and steps; "
+                "done and init name none of them"
+            )
         for arg, kind in (("object_id", self.object_kind), ("target_id", self.target_kind)):
             use = getattr(self, arg)
             if use not in ("required", "optional", "unused"):
@@ -65,6 +101,12 @@ PRIMITIVES: dict[str, Primitive] = {
         target_id="unused",
         object_kind="object",
         needs_empty_gripper=True,
+        moves_to="object",
+        locate="object",
+        part="marked",
+        closer_look=True,
+        z_offset_m=0.05,
+        steps=32,
     ),
     "place": Primitive(
         name="place",
@@ -79,6 +121,12 @@ PRIMITIVES: dict[str, Primitive] = {
         target_kind="location",
         needs_held_object=True,
         target_place="spot",
+        moves_to="target",
+        locate="surface",
+        part="held",
+        judged_target=True,
+        z_offset_m=0.06,
+        steps=32,
     ),
     "insert": Primitive(
         name="insert",
@@ -93,6 +141,11 @@ PRIMITIVES: dict[str, Primitive] = {
         target_kind="location",
         needs_held_object=True,
         target_place="fixture",
+        moves_to="target",
+        locate="object",
+        part="held",
+        z_offset_m=0.05,
+        steps=40,
     ),
     "done": Primitive(
         name="done",
@@ -100,6 +153,7 @@ PRIMITIVES: dict[str, Primitive] = {
         description="Declare the assembly finished: every part is where the goal image shows it.",
         object_id="unused",
         target_id="unused",
+        loop="done",
     ),
     "init": Primitive(
         name="init",
@@ -107,5 +161,6 @@ PRIMITIVES: dict[str, Primitive] = {
         description="Move the robot back to its start pose (use it to recover from a bad state).",
         object_id="unused",
         target_id="unused",
+        loop="init",
     ),
 }

@@ -75,7 +75,19 @@ def test_prompt_has_the_five_parts_history_and_every_primitive():
     assert "Gripper: empty." in text
     extra = {
         **PRIMITIVES,
-        "screw": type(PRIMITIVES["done"])("screw", "screw()", "Turn it.", "unused", "unused"),
+        "screw": type(PRIMITIVES["done"])(
+            "screw",
+            "screw()",
+            "Turn it.",
+            "unused",
+            "unused",
+            loop="skill",
+            moves_to="object",
+            locate="object",
+            part="held",
+            z_offset_m=0.02,
+            steps=20,
+        ),
     }
     assert "screw(): Turn it." in describe_primitives(extra)
 

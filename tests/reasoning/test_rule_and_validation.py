@@ -324,3 +324,28 @@ def test_an_unfinished_part_without_a_marker_is_not_picked_by_a_key_error():
     context = DecisionContext("", ("small gear",), ("left shaft", "middle shaft"), history=history)
     with pytest.raises(DecisionError, match="no marker on the current image to pick it by"):
         RuleReasoner().decide(scene, context)
+
+
+def test_each_primitive_declares_how_the_loop_carries_it_out_and_an_incomplete_one_is_refused():
+    from skillpoint.primitives import Primitive
+    from skillpoint.skills.spec import SKILL_SPECS
+
+    loop = {
+        n: (p.loop, p.moves_to, p.locate, p.part, p.judged_target, p.closer_look)
+        for n, p in PRIMITIVES.items()
+    }
+    assert loop == {
+        "pick": ("skill", "object", "object", "marked", False, True),
+        "place": ("skill", "target", "surface", "held", True, False),
+        "insert": ("skill", "target", "object", "held", False, False),
+        "done": ("done", None, None, None, False, False),
+        "init": ("init", None, None, None, False, False),
+    }
+    # the executors' constants are the same entries, not a second registry
+    assert {n: (s.z_offset_m, s.steps) for n, s in SKILL_SPECS.items()} == {
+        n: (p.z_offset_m, p.steps) for n, p in PRIMITIVES.items() if p.loop == "skill"
+    }
+    with pytest.raises(ValueError, match="a skill names moves_to, locate, part, z_offset_m and steps"):
+        Primitive("screw", "screw()", "Turn it.", "unused", "unused", moves_to="object")
+    with pytest.raises(ValueError, match="done and init name none of them"):
+        Primitive("stop", "stop()", "Stop.", "unused", "unused", loop="done", steps=3)

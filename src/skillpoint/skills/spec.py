@@ -1,8 +1,14 @@
-"""Per-primitive execution constants shared by collection, learned skills and the loop."""
+"""Per-primitive execution constants shared by collection, learned skills and the loop.
+
+A view of the executable primitives' entries in `skillpoint.primitives.PRIMITIVES`, where they are
+declared.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+from skillpoint.primitives import PRIMITIVES
 
 
 @dataclass(frozen=True)
@@ -11,12 +17,8 @@ class SkillSpec:
 
     Attributes:
         name: the primitive.
-        z_offset_m: the tool centre point is moved this far above the located marker point before the
-            skill starts (pick: above the gear's hub top; insert: above the shaft tip, which leaves the
-            held gear's bore ~3.5 cm above it; place: above the surface point).
-        steps: control steps the skill runs for after the Move (demonstrations are padded to it by
-            holding still). The expert needs about half of it (pick ~17, insert ~18 steps at 10 Hz);
-            the rest is slack for a learned policy that is slower to converge.
+        z_offset_m: ``Primitive.z_offset_m``.
+        steps: ``Primitive.steps``.
     """
 
     name: str
@@ -31,11 +33,12 @@ class SkillSpec:
 
 
 SKILL_SPECS: dict[str, SkillSpec] = {
-    "pick": SkillSpec("pick", z_offset_m=0.05, steps=32),
-    "place": SkillSpec("place", z_offset_m=0.06, steps=32),
-    "insert": SkillSpec("insert", z_offset_m=0.05, steps=40),
+    name: SkillSpec(name, z_offset_m=p.z_offset_m, steps=p.steps)  # type: ignore[arg-type]
+    for name, p in PRIMITIVES.items()
+    if p.loop == "skill"
 }
-"""The primitives that move to a marker and run a (learned or scripted) policy."""
+"""The primitives that move to a marker and run a (learned or scripted) policy, from their
+`skillpoint.primitives.PRIMITIVES` entries (the one registry)."""
 
 
 def get_skill_spec(name: str) -> SkillSpec:
