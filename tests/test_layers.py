@@ -36,8 +36,9 @@ LAYERS: list[tuple[str, ...]] = [
     ("skills", "data.collect", "scenepack", "pointer"),
     # building the stages, what happens at a decision point, the loop
     ("stages", "decision_point", "agent"),
-    # a robot behind a server: the client (the loop on a served robot) and the server
-    ("remote",),
+    # a robot behind a server: the client (the loop on a served robot) and the server; the session
+    # an episode gets its robot from, in process or served
+    ("remote", "session"),
     # what runs the loop: one run, the experiments, the report, the demo
     ("decide", "runs", "cellcheck", "report", "bench", "demo"),
     # the command line

@@ -15,24 +15,22 @@ from typing import TYPE_CHECKING, Any
 import torch
 
 from skillpoint import __version__
-from skillpoint.agent import AgentConfig, AssemblyAgent, IterationTrace, Recorder
+from skillpoint.agent import AgentConfig, IterationTrace, Recorder
 from skillpoint.cell import load_cell
 from skillpoint.errors import ConfigError
-from skillpoint.photos import load_photos
+from skillpoint.photos import Photos, load_photos
 from skillpoint.remote.link import RobotLink
 from skillpoint.report.rerun_log import RerunRecorder, require_rerun
 from skillpoint.report.trace import RUN_FILES, TraceWriter, held_run
 from skillpoint.robot import Robot, WithCell
 from skillpoint.seeds import DEV_SEED, split_of
 from skillpoint.sensor import CAMERA_WHERE_SERVED, CameraSetup
-from skillpoint.skills import load_skills, skills_image_size, skills_read_cameras
-from skillpoint.stages import StageOptions, build_agent
+from skillpoint.session import Session, SimSession, check_disturb, session_agent
+from skillpoint.stages import StageOptions
 from skillpoint.types import EpisodeResult
 
 if TYPE_CHECKING:
     from skillpoint.photos import Photos
-    from skillpoint.sim.disturb import DisturbSchedule
-    from skillpoint.sim.env import GearAssemblyEnv
 
 
 @dataclass(frozen=True)
@@ -137,89 +135,6 @@ class _Echo:
         self.writer.on_end(result)
 
 
-def check_disturb(events: int) -> None:
-    """Refuse a number of disturbances per episode that `DisturbSchedule` cannot give.
-
-    Raises:
-        ConfigError: ``events`` is negative or above `skillpoint.sim.disturb.MAX_EVENTS` (5).
-    """
-    if events == 0:  # always allowed
-        return
-    from skillpoint.sim.constants import DISTURB_MAX_EVENTS as MAX_EVENTS  # no MuJoCo to say so
-
-    if not 0 <= events <= MAX_EVENTS:
-        raise ConfigError(
-            f"disturb must be in [0, {MAX_EVENTS}] (disturbances per episode, at most one before each "
-            f"of iterations 2..6), got {events}"
-        )
-
-
-def disturbances(env: GearAssemblyEnv, seed: int, events: int) -> DisturbHook | None:
-    """The agent's ``events`` hook: ``events`` seeded disturbances of ``env`` (None for none).
-
-    The hook's ``schedule.events`` are the disturbances that happened.
-
-    Raises:
-        ConfigError: ``events`` is out of range (`check_disturb`).
-    """
-    check_disturb(events)
-    if events == 0:
-        return None
-    from skillpoint.sim.disturb import DisturbSchedule
-
-    return DisturbHook(env, DisturbSchedule(seed, max_events=events))
-
-
-@dataclass(frozen=True)
-class DisturbHook:
-    """``schedule.maybe(env, iteration)`` as the agent's ``events`` hook."""
-
-    env: GearAssemblyEnv
-    schedule: DisturbSchedule
-
-    def __call__(self, iteration: int) -> str | None:
-        """Disturb before ``iteration`` if an event is due; its note, or None."""
-        return self.schedule.maybe(self.env, iteration)
-
-    def notes(self) -> list[str]:
-        """What the disturbances did, in order."""
-        return [e.note for e in self.schedule.events]
-
-
-def sim_agent(
-    env: GearAssemblyEnv,
-    options: StageOptions,
-    skills: dict,
-    config: AgentConfig,
-    recorder: Recorder | None = None,
-    events: DisturbHook | None = None,
-    seed: int = 0,
-    robot: Robot | None = None,
-) -> AssemblyAgent:
-    """The loop on the simulated cell: its stages, its judge, the simulator as witness and scorer.
-
-    The decision judge is the `ObservedJudge` of the env's cell (``options.judge == "observed"``) or,
-    as a labelled baseline, the simulator's `SimJudge`; the simulator witnesses every skill (both
-    answers are recorded) and scores the episode. ``robot``: what the loop sees of the env (e.g. the
-    env with a cell file and photos, `skillpoint.robot.WithCell`); default the env itself.
-    """
-    from skillpoint.sim.oracle import SimTruth
-    from skillpoint.skills.outcome import SimJudge
-
-    truth = SimTruth(env)
-    return build_agent(
-        robot or env,
-        options,
-        skills,
-        config,
-        truth=truth,
-        sim_judge=SimJudge(truth),
-        recorder=recorder,
-        events=events,
-        seed=seed,
-    )
-
-
 def run_episode(
     config: RunConfig,
     out: str | Path,
@@ -254,46 +169,25 @@ def run_episode(
     cell = load_cell(config.cell_file) if config.cell_file is not None else None
     size = (config.scene_size, config.scene_size)
     photos = load_photos(config.object_image, config.goal_image, config.goal_depth, size)
-    if config.link.remote:
-        return _run_remote(config, Path(out), echo, cell, photos)
-    from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
-
-    skills = load_skills(config.skills)  # a missing checkpoint is named with the commands that make it
-    image_size = skills_image_size(config.skills)
-    env = GearAssemblyEnv(
-        EnvConfig(
-            task=config.task,
-            scene_size=(config.scene_size, config.scene_size),
-            policy_size=(image_size, image_size),
-            render_policy_cameras=skills_read_cameras(config.skills),  # scripted skills read none
-            camera=config.camera,
-        )
-    )
-    meta = config.meta()
-    writer = TraceWriter(out, meta, video_size=(config.video_size,) * 2 if config.video_size else None)
-    recorder = _logged(_Echo(writer, echo) if echo is not None else writer, config, meta)
+    session = open_session(config)
     try:
-        env.reset(seed=config.seed)
-        torch.manual_seed(config.seed)  # learned skills' sampling noise: same seed, same episode
-        given = cell is not None or any(
-            x is not None for x in (photos.goal, photos.object, photos.goal_depth)
-        )
-        agent = sim_agent(
-            env,
-            config.stages,
-            skills,
-            config.agent,
-            recorder,
-            disturbances(env, config.seed, config.disturb),
-            config.seed,
-            WithCell(env, cell, photos) if given else env,
-        )
-        return agent.run()
+        return _run(session, config, Path(out), echo, cell, photos)
     finally:
-        writer.close()
-        if isinstance(recorder, RerunRecorder):
-            recorder.close()
-        env.close()
+        session.close()
+
+
+def open_session(config: RunConfig) -> Session:
+    """The run's robot: the simulator in this process (`SimSession`), or the served one.
+
+    Raises:
+        CheckpointError: in process, a learned skill's checkpoint is missing (named with its command).
+    """
+    if config.link.remote:
+        from skillpoint.remote.loop import RemoteSession
+
+        return RemoteSession(config.link)
+    assert config.task is not None  # set in process (`RunConfig.__post_init__`)
+    return SimSession(config.task, config.scene_size, config.skills, config.camera)
 
 
 def _logged(recorder: Recorder, config: RunConfig, meta: dict[str, Any]) -> Recorder:
@@ -301,54 +195,62 @@ def _logged(recorder: Recorder, config: RunConfig, meta: dict[str, Any]) -> Reco
     return recorder if config.rerun is None else RerunRecorder(config.rerun, meta, inner=recorder)
 
 
-def _run_remote(
-    config: RunConfig, out: Path, echo: Callable[[str], None] | None, cell: Any, photos: Photos
+def _run(
+    session: Session,
+    config: RunConfig,
+    out: Path,
+    echo: Callable[[str], None] | None,
+    cell: Any,
+    photos: Photos,
 ) -> EpisodeResult:
-    """The episode on a served robot: the same loop and trace through `skillpoint.remote`.
+    """The traced episode on ``session``'s robot, in process or served: the same loop and trace.
 
-    A robot fault (`RobotError`) ends the episode with ``ended_by: "error"``, the fault named in the
-    trace, the video and report kept; Ctrl-C or SIGTERM sends the robot a hold (final for this session:
-    a step still on its way is refused), records the same, and re-raises.
+    On a served robot a robot fault (`RobotError`) ends the episode with ``ended_by: "error"``, the
+    fault named in the trace, the video and report kept; Ctrl-C or SIGTERM sends the robot a hold
+    (final for this session: a step still on its way is refused), records the same, and re-raises. In
+    process, Ctrl-C keeps the trace recorded so far and re-raises.
     """
     from skillpoint.errors import RobotError, interruption
-    from skillpoint.remote.loop import RemoteSession, RobotRecorder, fault_result, needs_of, remote_agent
+    from skillpoint.remote.loop import RobotRecorder, fault_result, needs_of
 
-    session = RemoteSession(config.link)
-    try:
-        needs = needs_of(config.stages, config.skills, config.disturb)
-        seed = session.start(task=config.task, scene_size=config.scene_size, needs=needs, seed=config.seed)
-        skills = session.skills(config.skills)
-        served = session.robot.served
-        resolved = replace(config, task=(served.task if served else None) or config.task, seed=seed)
+    served = config.link.remote
+    needs = needs_of(config.stages, config.skills, config.disturb) if served else ()
+    seed = session.start(task=config.task, scene_size=config.scene_size, needs=needs, seed=config.seed)
+    skills = session.skills(config.skills)
+    meta = config.meta()
+    if served:
+        about = session.robot.served  # type: ignore[attr-defined]
+        resolved = replace(config, task=(about.task if about else None) or config.task, seed=seed)
         meta = {**resolved.meta(), "robot": session.meta()}
-        writer = TraceWriter(out, meta, video_size=(config.video_size,) * 2 if config.video_size else None)
-        logged = _logged(_Echo(writer, echo) if echo else writer, config, meta)
-        recorder = RobotRecorder(logged, session.robot, out, session.meta())
-        scorer = "sim" if session.truth is not None else "observed"
+    writer = TraceWriter(out, meta, video_size=(config.video_size,) * 2 if config.video_size else None)
+    logged = _logged(_Echo(writer, echo) if echo else writer, config, meta)
+    recorder = RobotRecorder(logged, session.robot, out, session.meta()) if served else logged  # type: ignore[arg-type]
+    scorer = "sim" if session.truth is not None else "observed"
+    try:
+        torch.manual_seed(seed)  # learned skills' sampling noise: same seed, same episode
+        given = cell is not None or any(
+            x is not None for x in (photos.goal, photos.object, photos.goal_depth)
+        )
+        robot = WithCell(session.robot, cell, photos) if given else session.robot
+        events = session.disturbances(seed, config.disturb)
+        agent = session_agent(session, config.stages, skills, config.agent, recorder, events, seed, robot)
+        if not served:
+            return agent.run()
+        assert isinstance(recorder, RobotRecorder)
         try:
-            torch.manual_seed(seed)  # learned skills' sampling noise: same seed, same episode
-            given = cell is not None or any(
-                x is not None for x in (photos.goal, photos.object, photos.goal_depth)
-            )
-            robot = WithCell(session.robot, cell, photos) if given else session.robot
-            events = session.disturbances(seed, config.disturb)
-            agent = remote_agent(session, config.stages, skills, config.agent, recorder, events, seed, robot)
-            try:
-                return agent.run()
-            except RobotError as exc:  # it escaped the agent: its first motion, or the final look
-                result = fault_result(recorder, f"RobotError: {exc}", scorer)
-                recorder.on_end(result)
-                return result
-            except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (`skillpoint.errors.Terminated`)
-                why = f"{interruption(exc)} in the client"
-                held = session.robot.hold(why)
-                answer = "the server acknowledged a hold" if held else "a hold was sent, with no answer"
-                message = f"RobotError: robot {session.robot.address}: {why}; {answer}"
-                recorder.on_end(fault_result(recorder, message, scorer))
-                raise
-        finally:
-            writer.close()
-            if isinstance(logged, RerunRecorder):
-                logged.close()
+            return agent.run()
+        except RobotError as exc:  # it escaped the agent: its first motion, or the final look
+            result = fault_result(recorder, f"RobotError: {exc}", scorer)
+            recorder.on_end(result)
+            return result
+        except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (`skillpoint.errors.Terminated`)
+            why = f"{interruption(exc)} in the client"
+            held = session.robot.hold(why)  # type: ignore[attr-defined]
+            answer = "the server acknowledged a hold" if held else "a hold was sent, with no answer"
+            message = f"RobotError: robot {session.robot.address}: {why}; {answer}"  # type: ignore[attr-defined]
+            recorder.on_end(fault_result(recorder, message, scorer))
+            raise
     finally:
-        session.close()
+        writer.close()
+        if isinstance(logged, RerunRecorder):
+            logged.close()

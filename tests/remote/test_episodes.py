@@ -20,10 +20,10 @@ from skillpoint.agent import AgentConfig
 from skillpoint.errors import ConfigError
 from skillpoint.remote.link import RobotLink
 from skillpoint.remote.loop import RemoteSession
-from skillpoint.runs import RunConfig, run_episode, sim_agent
+from skillpoint.runs import RunConfig, run_episode
+from skillpoint.session import SimSession, session_agent
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.oracle import SimTruth
-from skillpoint.skills import load_skills
 from skillpoint.stages import StageOptions
 
 SCENE = 128
@@ -108,16 +108,17 @@ def test_learned_skills_through_the_wire_run_the_same_episode_as_in_process(
 @pytest.mark.slow
 def test_the_loop_with_learned_skills_touches_only_the_robot_protocol_of_the_simulator(tiny_skills):
     """The guard (`ProtocolOnly`) around the env itself: the loop path asks for nothing else of it."""
-    env = GearAssemblyEnv(EnvConfig(task="gear-1", scene_size=(SCENE, SCENE), policy_size=(32, 32)))
+    session = SimSession("gear-1", SCENE, tiny_skills)
     try:
-        env.reset(seed=3)
-        robot = ProtocolOnly(env)
-        agent = sim_agent(
-            env, StageOptions(), load_skills(tiny_skills), AgentConfig(max_iterations=2), seed=3, robot=robot
+        seed = session.start(seed=3)
+        robot = ProtocolOnly(session.robot)
+        skills = session.skills(tiny_skills)
+        agent = session_agent(
+            session, StageOptions(), skills, AgentConfig(max_iterations=2), seed=seed, robot=robot
         )
         result = agent.run()
     finally:
-        env.close()
+        session.close()
     assert result.ended_by != "error", result.steps[-1].error
     assert robot.refused == []  # nothing outside the protocol was asked for, even by a probe
     assert {

@@ -38,13 +38,12 @@ from skillpoint.parallel import Job, run_jobs
 from skillpoint.policy.view import checkpoint_image_size
 from skillpoint.remote.link import RobotLink
 from skillpoint.report.rerun_log import RerunRecorder, require_rerun
-from skillpoint.runs import check_disturb, disturbances, sim_agent
 from skillpoint.seeds import Split, check_range, start_of
 from skillpoint.sensor import CAMERA_WHERE_SERVED, CameraSetup
+from skillpoint.session import Session, SimSession, check_disturb, session_agent
 from skillpoint.sim import constants as C
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.tasks import get_task
-from skillpoint.skills import load_skills, skills_image_size, skills_read_cameras
 from skillpoint.stages import JUDGE_LABELS, LEARNED_LABEL, LOCATE_LABELS, StageOptions
 from skillpoint.stats import format_rate, median, wilson_interval
 
@@ -315,21 +314,21 @@ def _median(values: list[float]) -> float | None:
 
 
 class _EpisodeRunner:
-    """Runs one row's episode on a seed; keeps envs (one per image size), skills and policies loaded."""
+    """Runs one row's episode on a seed; keeps its sessions (one env per image size), skills and policies.
+
+    A loop row runs on a `skillpoint.session.Session`: the simulator in this process (one
+    `SimSession` per skills spec, sharing the envs), or the served robot.
+    """
 
     def __init__(self, config: ExecuteConfig) -> None:
         self.config = config
         self.rows = {r.label: r for r in config.row_specs()}
-        self.envs: dict[int, GearAssemblyEnv] = {}
-        self.skills: dict[str, dict[str, Any]] = {}
+        self.envs: dict[int, GearAssemblyEnv] = {}  # policy size -> env, shared by the sessions
+        self.sessions: dict[str, Session] = {}  # skills spec -> its session (one, served)
         self.monolithic: dict[str, MonolithicPolicy] = {}
-        self.session: Any = None  # the served robot (`skillpoint.remote.loop.RemoteSession`), if any
 
-    def _env(self, size: int, cameras: bool = True) -> GearAssemblyEnv:
-        """The env at policy-camera ``size``, rendering its policy cameras only if ``cameras``.
-
-        One env per size serves every row: the row's skills say whether it renders them this episode.
-        """
+    def _env(self, size: int) -> GearAssemblyEnv:
+        """The monolithic policy's env at policy-camera ``size`` (shared with the loop's sessions)."""
         if size not in self.envs:
             self.envs[size] = GearAssemblyEnv(
                 EnvConfig(
@@ -340,32 +339,44 @@ class _EpisodeRunner:
                 )
             )
         env = self.envs[size]
-        env.render_policy_cameras = cameras
+        env.render_policy_cameras = True
         return env
 
+    def _session(self, spec: str) -> Session:
+        """The session of skills ``spec``: the served robot's (one for every spec), or a `SimSession`."""
+        cfg = self.config
+        if cfg.link.remote:
+            from skillpoint.remote.loop import RemoteSession
+
+            if "served" not in self.sessions:
+                self.sessions["served"] = RemoteSession(cfg.link)
+            return self.sessions["served"]
+        if spec not in self.sessions:
+            self.sessions[spec] = SimSession(cfg.task, cfg.scene_size, spec, cfg.camera, envs=self.envs)
+        return self.sessions[spec]
+
     def close(self) -> None:
+        for session in self.sessions.values():
+            session.close()  # a served robot's server holds it
+        self.sessions.clear()
         for env in self.envs.values():
             env.close()
-        if self.session is not None:
-            self.session.close()  # the server holds the robot
-            self.session = None
 
-    def _remote(self, spec: str, stages: StageOptions, seed: int, label: str) -> tuple[Any, Any]:
-        """One loop episode on the served robot: handshake, reset to ``seed``, run; (result, events)."""
-        from skillpoint.remote.loop import RemoteSession, needs_of, remote_agent
+    def _loop(self, spec: str, stages: StageOptions, seed: int, label: str) -> tuple[Any, Any, Session]:
+        """One loop episode on the session of ``spec``, started on ``seed``; (result, events, session)."""
+        from skillpoint.remote.loop import needs_of
 
         cfg = self.config
-        if self.session is None:
-            self.session = RemoteSession(cfg.link)
-        session = self.session
+        session = self._session(spec)
         # the scorer reads the simulator: every bench episode needs the privileged channel
-        needs = ["the bench's scorer", *needs_of(stages, spec, cfg.disturb)]
+        needs = ["the bench's scorer", *needs_of(stages, spec, cfg.disturb)] if cfg.link.remote else ()
         session.start(task=cfg.task, scene_size=cfg.scene_size, needs=needs, seed=seed)
+        skills = session.skills(spec)
         torch.manual_seed(seed)
         events = session.disturbances(seed, cfg.disturb)
         with self._rerun(label, seed) as recorder:
-            agent = remote_agent(session, stages, session.skills(spec), cfg.agent, recorder, events, seed)
-            return agent.run(), events
+            agent = session_agent(session, stages, skills, cfg.agent, recorder, events, seed)
+            return agent.run(), events, session
 
     @contextlib.contextmanager
     def _rerun(self, label: str, seed: int) -> Iterator[RerunRecorder | None]:
@@ -404,18 +415,7 @@ class _EpisodeRunner:
                 return {"success": success, "parts": parts, "steps": steps, "wall_s": time.perf_counter() - t}
             spec = cfg.skills if row.system == "learned" and cfg.skills else "scripted"
             assert row.stages is not None
-            if cfg.link.remote:
-                result, events = self._remote(spec, row.stages, seed, label)
-            else:
-                if spec not in self.skills:
-                    self.skills[spec] = load_skills(spec)
-                env = self._env(skills_image_size(spec), skills_read_cameras(spec))
-                env.reset(seed=seed)
-                torch.manual_seed(seed)
-                events = disturbances(env, seed, cfg.disturb)
-                with self._rerun(label, seed) as recorder:
-                    agent = sim_agent(env, row.stages, self.skills[spec], cfg.agent, recorder, events, seed)
-                    result = agent.run()
+            result, events, session = self._loop(spec, row.stages, seed, label)
         except SkillpointError as exc:
             return {
                 "success": False,
@@ -447,8 +447,8 @@ class _EpisodeRunner:
         }
         if events is not None:
             record["disturbances"] = events.notes()
-        if self.session is not None:
-            record["robot_server"] = self.session.robot.server_id
+        if cfg.link.remote:
+            record["robot_server"] = session.robot.server_id  # type: ignore[attr-defined]
         if result.ended_by == "error" and result.steps:
             record["error"] = result.steps[-1].error
         return record

@@ -307,7 +307,7 @@ CalibErrorOpt = Annotated[
 
 def _disturb_count(value: int) -> int:
     """Typer callback: a number of disturbances per episode `DisturbSchedule` can give (0-5)."""
-    from skillpoint.runs import check_disturb
+    from skillpoint.session import check_disturb
 
     try:
         check_disturb(value)

@@ -1,10 +1,11 @@
 """The loop on a served robot: the session a command holds, the agent it builds, and how a robot fault ends.
 
-`RemoteSession` is what ``skillpoint run --robot`` and ``bench execute --robot`` hold: the
-`RemoteRobot`, its privileged channel when the configuration reads the simulator's truth or the
-server offers it for scoring (never for the decision path of model stages and learned skills), and
-the skills. `remote_agent` is `skillpoint.runs.sim_agent` for a served robot: the same stages and
-judges, with the simulator's judge (a witness and the scorer) on the privileged channel.
+`RemoteSession` (a `skillpoint.session.Session`) is what ``skillpoint run --robot`` and ``bench
+execute --robot`` hold: the `RemoteRobot`, its privileged channel when the configuration reads the
+simulator's truth or the server offers it for scoring (never for the decision path of model stages and
+learned skills), and the skills. `skillpoint.session.session_agent` builds the loop on it as on the
+in-process `SimSession`: the same stages and judges, with the simulator's judge (a witness and the
+scorer) on the privileged channel.
 
 A robot fault (`RobotError`: the server killed, silent, restarted, or refusing a motion) ends the
 episode with ``ended_by: "error"``; the agent records it in the iteration it hit, and `fault_result`
@@ -16,11 +17,11 @@ the step records for that, and writes what the server's safety layer limited int
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from skillpoint.agent import AgentConfig, AssemblyAgent, IterationTrace, Recorder
+from skillpoint.agent import IterationTrace, Recorder
 from skillpoint.errors import ConfigError
 from skillpoint.remote.client import RemoteRobot
 from skillpoint.remote.link import RobotLink
@@ -34,7 +35,7 @@ from skillpoint.remote.privileged import (
 from skillpoint.robot import Robot
 from skillpoint.skills import SKILL_SPECS, load_skills, parse_skills_spec, skills_read_cameras
 from skillpoint.skills.base import Skill
-from skillpoint.stages import StageOptions, build_agent
+from skillpoint.stages import StageOptions
 from skillpoint.types import EpisodeResult, StepRecord
 
 
@@ -129,6 +130,10 @@ class RemoteSession:
             self._skills[spec] = load_skills(spec)  # a missing checkpoint is named with its command
         return self._skills[spec]
 
+    def sim_judge(self) -> PrivilegedSimJudge | None:
+        """The served simulator's judge on the privileged channel (server side), or None without one."""
+        return PrivilegedSimJudge(self.truth) if self.truth is not None else None
+
     def disturbances(self, seed: int, events: int) -> PrivilegedDisturbances | None:
         """The agent's ``events`` hook for ``events`` disturbances (None for none)."""
         if not events:
@@ -152,36 +157,6 @@ class RemoteSession:
         if self.truth is not None:
             self.truth.close()
         self.robot.close()
-
-
-def remote_agent(
-    session: RemoteSession,
-    options: StageOptions,
-    skills: dict[str, Skill],
-    config: AgentConfig,
-    recorder: Recorder | None = None,
-    events: Callable[[int], str | None] | None = None,
-    seed: int = 0,
-    robot: Robot | None = None,
-) -> AssemblyAgent:
-    """The loop on a served robot: `skillpoint.runs.sim_agent`'s stages and judges, through the wire.
-
-    With a privileged channel the simulator's judge witnesses every skill and scores the episode
-    (server side), as in process; without one the observed judge decides and scores. ``robot``: what
-    the loop sees of the served robot (e.g. with a cell file and photos); default the robot itself.
-    """
-    truth = session.truth
-    return build_agent(
-        robot or session.robot,
-        options,
-        skills,
-        config,
-        truth=truth,
-        sim_judge=PrivilegedSimJudge(truth) if truth is not None else None,
-        recorder=recorder,
-        events=events,
-        seed=seed,
-    )
 
 
 class RobotRecorder:
