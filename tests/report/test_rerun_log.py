@@ -1,6 +1,7 @@
 """`--rerun`: an episode logged to a Rerun recording, read back with Rerun's own reader."""
 
 import json
+import re
 import sys
 
 import numpy as np
@@ -60,6 +61,9 @@ def test_a_bench_logs_one_recording_per_episode(tmp_path):
     args = ["bench", "execute", "--task", "gear-1", "--episodes", "2", "--scene-size", "128"]
     result = runner.invoke(app, [*args, "--out", str(tmp_path / "b"), "--rerun", str(tmp_path / "rrd")])
     assert result.exit_code == 0, result.output
+    assert re.search(r"^ran 2 episodes in \d+ min \d+ s on 1 worker$", result.output, re.M)  # the time
+    again = runner.invoke(app, [*args, "--out", str(tmp_path / "b")])  # resumed: nothing left to run
+    assert "ran 0 episodes in 0 min" in again.output
     files = sorted(p.name for p in (tmp_path / "rrd").iterdir())
     assert len(files) == 2 and files[0].endswith("-100000.rrd") and files[1].endswith("-100001.rrd")
     assert files[0].startswith("rule-reasoner-scripted-skills")

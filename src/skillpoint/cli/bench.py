@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Annotated
 
@@ -219,10 +220,20 @@ def bench_execute(
     )
     total = episodes * len(config.rows())
     columns = progress_columns("bench execute")
+    started, ran = time.perf_counter(), 0
     with Progress(*columns) as progress:
         bar = progress.add_task("episodes", total=total)
-        rows = run_execute(config, out, on_episode=lambda *_: progress.advance(bar), workers=workers, ray=ray)
+
+        def finished(*_: object) -> None:
+            nonlocal ran
+            ran += 1
+            progress.advance(bar)
+
+        rows = run_execute(config, out, on_episode=finished, workers=workers, ray=ray)
         progress.update(bar, completed=sum(r.n for r in rows))
+    minutes, seconds = divmod(round(time.perf_counter() - started), 60)
+    where = f"{workers} worker{'s' if workers != 1 else ''}" if ray is None else f"Ray ({ray})"
+    typer.echo(f"ran {ran} episode{'s' if ran != 1 else ''} in {minutes} min {seconds} s on {where}")
     title = (
         f"Experiment 2 ({task}, {config.split} seeds {config.first_seed}..{config.first_seed + episodes - 1})"
     )
