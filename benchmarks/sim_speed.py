@@ -78,8 +78,8 @@ def main() -> None:
         )
     t_depth = timed(lambda: env.render_camera("scene", (512, 512), depth=True), args.repeats)
     rows.append(("render", "scene 512x512 depth", f"{1 / t_depth:,.0f} frames/s", f"{t_depth * 1e3:.2f} ms"))
-    env._vlm_cache.clear()
-    t_vlm = timed(lambda: (env._vlm_cache.clear(), env.scene_images()), max(3, args.repeats // 5))
+    env.views.clear()
+    t_vlm = timed(lambda: (env.views.clear(), env.scene_images()), max(3, args.repeats // 5))
     rows.append(
         (
             "render",

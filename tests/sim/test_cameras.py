@@ -76,3 +76,23 @@ def test_a_step_renders_only_the_selected_policy_cameras_and_the_selection_is_re
         env.select_cameras(["scene"])
     assert env.select_cameras(None) == ()
     assert set(C.POLICY_CAMERAS) <= set(env.step(still)[0])
+
+
+def test_the_scene_views_read_the_env_through_its_public_methods_only():
+    """`SceneViews` owns its scratch states and cache; it reaches into no private of the env."""
+    import ast
+    import inspect
+
+    from skillpoint.sim import views
+
+    tree = ast.parse(inspect.getsource(views))
+    private = sorted(
+        {
+            node.attr
+            for node in ast.walk(tree)
+            if isinstance(node, ast.Attribute)
+            and node.attr.startswith("_")
+            and ast.unparse(node.value) in ("env", "self.env")
+        }
+    )
+    assert private == []

@@ -9,7 +9,6 @@ from skillpoint.sim import constants as C
 from skillpoint.sim import predicates as P
 from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
 from skillpoint.sim.oracle import SimTruth
-from skillpoint.sim.views import part_masks
 
 SPOTS = ("table spot A", "table spot B", "table spot C")
 
@@ -66,10 +65,10 @@ def test_a_spot_mask_is_its_tape_square_on_the_table(misplaced_env):
     misplaced_env.reset(seed=1)
     scene = misplaced_env.scene_images()
     cam = scene.camera
-    masks = part_masks(misplaced_env, "current")
+    masks = misplaced_env.views.part_masks("current")
     assert set(SPOTS) <= set(masks)
-    assert set(part_masks(misplaced_env, "goal", ("table spot B",))) == {"table spot B"}
-    assert not set(SPOTS) & set(part_masks(misplaced_env, "object"))
+    assert set(misplaced_env.views.part_masks("goal", ("table spot B",))) == {"table spot B"}
+    assert not set(SPOTS) & set(misplaced_env.views.part_masks("object"))
     for label, point in misplaced_env.table_spots().items():
         rows, cols = np.nonzero(masks[label])
         # At 128 px the table is ~4 mm a pixel: a 30 mm square covers a few tens of pixels.

@@ -13,9 +13,10 @@ and light jitter, table spots) comes from the seed, as in every other bench. A s
   state once, so a scene may have fewer current images.
 
 Each image carries its labels: the ground-truth pixel of every name asked on it
-(`skillpoint.sim.views.ground_truth_points`; a part hidden under another has none) and the visible
-mask of every name (`skillpoint.sim.views.part_masks`; a table spot's is its tape square). Images are
-rendered at ``image_size`` straight from the scene camera, as the benches render them.
+(`skillpoint.sim.views.SceneViews.ground_truth_points`; a part hidden under another has none) and
+the visible mask of every name (`skillpoint.sim.views.SceneViews.part_masks`; a table spot's is its
+tape square). Images are rendered at ``image_size`` straight from the scene camera, as the benches
+render them.
 """
 
 from __future__ import annotations

@@ -189,9 +189,8 @@ class GearAssemblyEnv(gym.Env):
         self._ids = self._lookup_ids()
         self._spot_bodies = [self.model.body(C.spot_body(i)).id for i in range(self.task.table_spots)]
         self._renderers: dict[tuple[int, int, bool], mujoco.Renderer] = {}
-        self._goal_data = mujoco.MjData(self.model)
-        self._object_data = mujoco.MjData(self.model)
-        self._vlm_cache: dict[str, np.ndarray] = {}
+        self.views = views.SceneViews(self)
+        """The Stage-1 images, their ground truth and masks, with their scratch states and renders."""
         self.rgbd = RGBDCamera(self.config.camera, None)
         self._wrist_rgbd = RGBDCamera(CameraSetup(D405), None)
         """The scene camera as the robot's driver returns it (noise, calibration error); per episode."""
@@ -227,8 +226,7 @@ class GearAssemblyEnv(gym.Env):
     # ------------------------------------------------------------------ set-up
     def _state_changed(self) -> None:
         """Forget the renders of the state before (the current image and its depth)."""
-        for key in ("current", "depth", "current_exact", "depth_exact"):
-            self._vlm_cache.pop(key, None)
+        self.views.forget_current()
 
     def _lookup_ids(self) -> _Ids:
         m = self.model
@@ -312,7 +310,7 @@ class GearAssemblyEnv(gym.Env):
             self._settle(SETTLE_SEATED_S)
         self._check_stable(warnings, "while settling the reset")
         self._tare = self._raw_wrench()
-        self._vlm_cache.clear()
+        self.views.clear()
         self.rgbd = RGBDCamera(self.config.camera, seed)
         self._wrist_rgbd = RGBDCamera(CameraSetup(D405), None if seed is None else seed + WRIST_STREAM)
         self._steps = 0
@@ -442,6 +440,19 @@ class GearAssemblyEnv(gym.Env):
     def _set_gripper(self, d: mujoco.MjData, pose: np.ndarray, opening: float) -> None:
         d.qpos[self._ids.arm_qpos] = pose
         d.qpos[self._ids.finger_qpos] = opening / 2
+
+    # scratch states (the goal and object images, `skillpoint.sim.views`): never the live `data`
+    def pose_part(self, d: mujoco.MjData, part: str, pos: tuple[float, float, float], yaw: float) -> None:
+        """Put ``part`` (a `constants.PARTS` key) at ``pos``, upright with ``yaw``, in scratch data ``d``."""
+        self._set_free(d, self._ids.gear_qpos[part], pos, yaw)
+
+    def pose_gripper(self, d: mujoco.MjData, pose: np.ndarray, opening: float) -> None:
+        """Put the gripper at ``pose`` (x, y, z, yaw), fingers ``opening`` apart, in scratch data ``d``."""
+        self._set_gripper(d, pose, opening)
+
+    def part_bodies(self) -> dict[str, int]:
+        """Part key -> its body id in the model."""
+        return dict(self._ids.gear_body)
 
     def _apply_ctrl(self) -> None:
         d = self.data
@@ -649,11 +660,11 @@ class GearAssemblyEnv(gym.Env):
     # ------------------------------------------------------------------ the three VLM images
     def scene_images(self) -> SceneImages:
         """The Stage-1 images: parts (object), now (current), goal (`skillpoint.sim.views`)."""
-        return views.scene_images(self)
+        return self.views.scene_images()
 
     def ground_truth_points(self) -> dict[ImageName, dict[str, tuple[float, float]]]:
         """Pixel of every named part and shaft in each Stage-1 image (privileged: `SimTruth`; `sim.views`)."""
-        return views.ground_truth_points(self)
+        return self.views.ground_truth_points()
 
     def camera_view(self, camera: str, size: tuple[int, int]) -> CameraView:
         """One camera's RGB image, metric depth and model at ``size`` (e.g. a close-up wrist view).
@@ -664,7 +675,7 @@ class GearAssemblyEnv(gym.Env):
         # a cell with a real scene camera has a real wrist camera too: a close-range one (D405) with
         # its own noise stream (its hand-eye calibration is not modelled: it reports its true model)
         real = None if self.rgbd.ideal else {C.SCENE_CAMERA: self.rgbd, "wrist": self._wrist_rgbd}.get(camera)
-        cache = self._vlm_cache
+        cache = self.views.cache
         if (
             real is not None
             and camera == C.SCENE_CAMERA

@@ -26,7 +26,6 @@ from skillpoint.control import closed_on_part
 from skillpoint.sim import constants as C
 from skillpoint.sim import predicates as P
 from skillpoint.sim.env import GearAssemblyEnv
-from skillpoint.sim.views import ground_truth_points, part_masks
 from skillpoint.types import DecisionContext, ImageName
 
 
@@ -198,11 +197,11 @@ class SimTruth:
     # ------------------------------------------------------------------ oracles
     def ground_truth_points(self) -> dict[ImageName, dict[str, tuple[float, float]]]:
         """Pixel of every part and shaft in each Stage-1 image (the ``oracle`` pointer's table)."""
-        return ground_truth_points(self.env)
+        return self.env.views.ground_truth_points()
 
     def part_masks(self, image: str, labels: Sequence[str] = ()) -> dict[str, np.ndarray]:
         """Label -> (H, W) bool visible mask of each part and shaft in a Stage-1 image."""
-        return part_masks(self.env, image, tuple(labels) or None)
+        return self.env.views.part_masks(image, tuple(labels) or None)
 
     def true_point(self, label: str) -> np.ndarray:
         """(3,) where a named thing really is now: a part's top, a shaft's tip, a table spot (z = 0)."""
