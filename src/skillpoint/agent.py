@@ -486,14 +486,16 @@ class AssemblyAgent:
         )
 
     def _context(self) -> DecisionContext:
+        """The Stage-2 context: the task in words, the cell's names, what is held, the history."""
+        cell = self.cell
         return DecisionContext(
             instruction=self.robot.instruction(),
-            objects=self.robot.object_labels(),
-            locations=self.robot.location_labels(),
+            objects=tuple(cell.parts),
+            locations=(*cell.shafts, *cell.spots),
             holding=self.holding,
             history=tuple(self.history),
-            spots=self.robot.spot_labels(),
-            under=self.robot.stack_order(),
+            spots=tuple(cell.spots),
+            under=tuple(cell.stack_levels.items()),
         )
 
     def _finish(

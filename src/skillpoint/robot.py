@@ -89,27 +89,15 @@ class Robot(Protocol):
         ...
 
     def instruction(self) -> str:
-        """The task in words."""
-        ...
-
-    def object_labels(self) -> tuple[str, ...]:
-        """The names of the task's parts (what Stage 1 is asked to point at)."""
-        ...
-
-    def location_labels(self) -> tuple[str, ...]:
-        """The names of the places parts go (fixtures, then free table spots)."""
-        ...
-
-    def spot_labels(self) -> tuple[str, ...]:
-        """The locations that are free table spots (targets of ``place``)."""
-        ...
-
-    def stack_order(self) -> tuple[tuple[str, str], ...]:
-        """(lower part, the part on top of it) label pairs: the lower one goes onto that shaft first."""
+        """The task in words (the names of its parts and places are the cell's: `cell`)."""
         ...
 
     def cell(self) -> Cell:
-        """The cell's geometry: parts, shafts, table spots, heights, home, workspace (a cell file's data)."""
+        """The cell's geometry: parts, shafts, table spots, heights, home, workspace (a cell file's data).
+
+        Its names are the task's: the parts (in assembly order), the shafts then the table spots (the
+        locations), the spots (the targets of ``place``) and which part stacks under which.
+        """
         ...
 
     def connect(self) -> None:

@@ -115,7 +115,7 @@ def test_the_robot_channel_serves_the_protocol_and_refuses_everything_else():
                 RobotError, match=f"'{name}' is not part of the Robot protocol this server serves"
             ):
                 channel.request(name)
-        assert robot.object_labels() == ("medium gear",)  # the channel is still usable
+        assert tuple(robot.cell().parts) == ("medium gear",)  # the channel is still usable
         robot.close()
 
 

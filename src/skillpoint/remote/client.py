@@ -253,22 +253,6 @@ class RemoteRobot:
         """The task in words."""
         return str(self._call("instruction"))
 
-    def object_labels(self) -> tuple[str, ...]:
-        """The names of the task's parts."""
-        return tuple(self._call("object_labels"))
-
-    def location_labels(self) -> tuple[str, ...]:
-        """The names of the places parts go."""
-        return tuple(self._call("location_labels"))
-
-    def spot_labels(self) -> tuple[str, ...]:
-        """The free table spots."""
-        return tuple(self._call("spot_labels"))
-
-    def stack_order(self) -> tuple[tuple[str, str], ...]:
-        """(lower part, the part on top of it) label pairs."""
-        return tuple((str(lo), str(up)) for lo, up in self._call("stack_order"))
-
     def cell(self) -> Cell:
         """The served cell's geometry."""
         return self._call("cell")
