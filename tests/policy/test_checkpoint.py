@@ -5,6 +5,7 @@ import torch
 
 from skillpoint.errors import CheckpointError
 from skillpoint.policy import DiffusionPolicy, load_policy
+from skillpoint.policy.checkpoint import save_policy
 
 
 @pytest.fixture
@@ -14,14 +15,14 @@ def saved(tmp_path, policy_config, reaching_store, store_stats):
     with torch.no_grad():  # move off the adaLN-Zero start so the weights matter
         for p in policy.parameters():
             p.add_(0.05 * torch.randn_like(p))
-    policy.save_pretrained(tmp_path / "ckpt")
+    save_policy(policy, tmp_path / "ckpt")
     return policy, tmp_path / "ckpt"
 
 
 def test_save_load_gives_identical_actions_for_fixed_noise(saved, reaching_store, make_obs):
     policy, path = saved
     assert sorted(p.name for p in path.iterdir()) == ["config.json", "model.safetensors"]
-    loaded = DiffusionPolicy.from_pretrained(path)
+    loaded = load_policy(path)
     assert not loaded.training
     assert loaded.config == policy.config
     obs = make_obs(reaching_store)

@@ -8,6 +8,7 @@ import torch
 transformers = pytest.importorskip("transformers")
 
 from skillpoint.policy import DiffusionPolicy, load_policy  # noqa: E402
+from skillpoint.policy.checkpoint import save_policy  # noqa: E402
 from skillpoint.policy.encoders import DinoTrunk  # noqa: E402
 
 TINY = dict(
@@ -56,7 +57,7 @@ def test_frozen_dino_encoder_trains_saves_and_loads_without_the_source(
     assert all(torch.equal(frozen[k], v) for k, v in trunk.model.state_dict().items())  # frozen
     assert all(p.grad is None for p in trunk.model.parameters())
 
-    policy.eval().save_pretrained(tmp_path / "ckpt")
+    save_policy(policy.eval(), tmp_path / "ckpt")
     shutil.rmtree(source)  # the checkpoint carries the backbone: no hub, no cache, no source dir
     loaded = load_policy(tmp_path / "ckpt")
     noise = torch.randn(2, cfg.horizon, 5, generator=torch.Generator().manual_seed(0))

@@ -12,13 +12,47 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 from skillpoint.primitives import PRIMITIVES
 from skillpoint.stats import format_rate, median, wilson_interval
 
-if TYPE_CHECKING:
-    from skillpoint.bench.select import Column, PackRef
+
+class TableColumn(Protocol):
+    """What the table reads of a column group (`skillpoint.bench.select.Column`)."""
+
+    @property
+    def id(self) -> str:
+        """The column group's name."""
+        ...
+
+    @property
+    def description(self) -> str:
+        """What it is, in words."""
+        ...
+
+    def header(self) -> str:
+        """Its name as the table prints it."""
+        ...
+
+    def to_json(self) -> dict[str, Any]:
+        """Its ``results.json`` entry."""
+        ...
+
+
+class TablePack(Protocol):
+    """What the table reads of a pack (`skillpoint.bench.select.PackRef`)."""
+
+    @property
+    def environment(self) -> str:
+        """The pack's row (``sim``, ``real-1``, ...)."""
+        ...
+
+    @property
+    def question(self) -> str:
+        """The decision point's primitive."""
+        ...
+
 
 FORMAT = 1
 """Version of ``bench.json``, ``trials.jsonl`` and ``results.json``."""
@@ -97,8 +131,8 @@ class SelectResults:
         config: the request as JSON.
     """
 
-    columns: tuple[Column, ...]
-    packs: tuple[PackRef, ...]
+    columns: tuple[TableColumn, ...]
+    packs: tuple[TablePack, ...]
     trials_per_pack: int
     records: tuple[dict[str, Any], ...]
     unavailable: Mapping[str, str] = field(default_factory=dict)

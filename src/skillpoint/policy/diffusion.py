@@ -21,7 +21,6 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Mapping
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -203,7 +202,7 @@ class DiffusionPolicy(nn.Module):
 
         Re-plans (one `predict_action_chunk`) when the action queue is empty, i.e. every
         n_action_steps calls. At the first call after `reset` the observation queue is filled with
-        copies of the first observation. Call ``policy.eval()`` first (`from_pretrained` does).
+        copies of the first observation. Call ``policy.eval()`` first (`skillpoint.policy.load_policy` does).
 
         Args:
             obs: one observation: image keys uint8 (H, W, 3), low-dim keys (D,) or float; numpy or torch.
@@ -263,18 +262,3 @@ class DiffusionPolicy(nn.Module):
                 raise ValueError(f"{key!r} must have {dim} values, got {value.numel()}")
             step[key] = value.to(device)  # (D,)
         return step
-
-    # ---- checkpoints -----------------------------------------------------------------------------
-
-    def save_pretrained(self, directory: str | Path, extra: Mapping[str, Any] | None = None) -> Path:
-        """Write ``model.safetensors`` and ``config.json`` into ``directory`` (see `save_policy`)."""
-        from skillpoint.policy.checkpoint import save_policy
-
-        return save_policy(self, directory, extra=extra)
-
-    @classmethod
-    def from_pretrained(cls, directory: str | Path, device: str | torch.device = "cpu") -> DiffusionPolicy:
-        """Load a checkpoint directory, in eval mode (see `skillpoint.policy.checkpoint.load_policy`)."""
-        from skillpoint.policy.checkpoint import load_policy
-
-        return load_policy(directory, device=device)

@@ -34,7 +34,13 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from skillpoint.data.dataset import DemoSource, SequenceDataset, open_demos, split_episodes
 from skillpoint.data.store import ACTION_KEY
 from skillpoint.errors import CheckpointError, ConfigError
-from skillpoint.policy.checkpoint import CONFIG_NAME, WEIGHTS_NAME, read_checkpoint_config, save_policy
+from skillpoint.policy.checkpoint import (
+    CONFIG_NAME,
+    WEIGHTS_NAME,
+    load_policy,
+    read_checkpoint_config,
+    save_policy,
+)
 from skillpoint.policy.config import DiffusionPolicyConfig, TrainConfig
 from skillpoint.policy.diffusion import DiffusionPolicy
 from skillpoint.policy.ema import EMA
@@ -332,7 +338,7 @@ def _restore(
         )
     try:
         state = torch.load(directory / STATE_NAME, map_location=device, weights_only=True)
-        ema.averaged.load_state_dict(DiffusionPolicy.from_pretrained(directory, device=device).state_dict())
+        ema.averaged.load_state_dict(load_policy(directory, device=device).state_dict())
         policy.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
         lr_schedule.load_state_dict(state["lr_schedule"])

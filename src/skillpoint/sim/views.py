@@ -11,18 +11,61 @@ current and goal images; their ground-truth pixel is the square's centre and the
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import mujoco
 import numpy as np
 
-from skillpoint.geometry import fuse_depth
+from skillpoint.geometry import CameraModel, fuse_depth
 from skillpoint.sim import constants as C
 from skillpoint.sim import predicates as P
+from skillpoint.sim.rgbd import RGBDCamera
+from skillpoint.sim.tasks import EpisodeLayout
 from skillpoint.types import ImageName, SceneImages
 
-if TYPE_CHECKING:
-    from skillpoint.sim.env import GearAssemblyEnv
+
+class SceneSource(Protocol):
+    """What the views read of the simulated cell (`skillpoint.sim.env.GearAssemblyEnv` is one)."""
+
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    layout: EpisodeLayout | None
+    config: Any  # its scene_size
+    rgbd: RGBDCamera
+
+    def render_camera(
+        self, camera: str, size: tuple[int, int], data: mujoco.MjData | None = None, **kw: Any
+    ) -> Any:
+        """One camera's RGB (or depth, or geom ids) of ``data`` (default: the live state)."""
+        ...
+
+    def camera_model(self, camera: str, size: tuple[int, int] | None = None) -> CameraModel:
+        """The camera's true model."""
+        ...
+
+    def gear_states(self) -> dict[str, P.GearState]:
+        """Every part's true pose."""
+        ...
+
+    def shaft_tip(self, shaft: str) -> np.ndarray:
+        """(3,) the shaft's tip."""
+        ...
+
+    def table_spots(self) -> dict[str, np.ndarray]:
+        """Spot label -> its point on the table."""
+        ...
+
+    def pose_part(self, d: mujoco.MjData, part: str, pos: tuple[float, float, float], yaw: float) -> None:
+        """Put a part in scratch data."""
+        ...
+
+    def pose_gripper(self, d: mujoco.MjData, pose: np.ndarray, opening: float) -> None:
+        """Put the gripper in scratch data."""
+        ...
+
+    def part_bodies(self) -> dict[str, int]:
+        """Part key -> body id."""
+        ...
 
 
 GOAL_DEPTH_FRAMES = 5
@@ -39,7 +82,7 @@ class SceneViews:
         env: the env whose scene camera it renders.
     """
 
-    def __init__(self, env: GearAssemblyEnv) -> None:
+    def __init__(self, env: SceneSource) -> None:
         self.env = env
         self._goal = mujoco.MjData(env.model)
         self._object = mujoco.MjData(env.model)
