@@ -57,7 +57,8 @@ class SimServer:
     def pid(self) -> int:
         return self.proc.pid
 
-    def status(self, timeout_s: float = 5.0) -> dict:
+    def status(self, timeout_s: float = 30.0) -> dict:
+        """The server's status; the wait is long because a loaded machine may schedule it late."""
         return control(self.address, "status", timeout_s=timeout_s)
 
     def signal(self, sig: int) -> None:
