@@ -10,7 +10,7 @@ import platform
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import torch
 
@@ -28,9 +28,6 @@ from skillpoint.sensor import CAMERA_WHERE_SERVED, CameraSetup
 from skillpoint.session import Session, SimSession, check_disturb, session_agent
 from skillpoint.stages import StageOptions
 from skillpoint.types import EpisodeResult
-
-if TYPE_CHECKING:
-    from skillpoint.photos import Photos
 
 
 @dataclass(frozen=True)
