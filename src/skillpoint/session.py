@@ -8,7 +8,7 @@ A session is what ``skillpoint run``, ``bench execute`` and ``demo`` hold for th
 - `Session.truth` is what there is of the simulator's truth (None on a real cell), for the oracles
   and the scorer, and `Session.sim_judge` the simulator's judge on it;
 - `Session.skills` loads a skills spec, `Session.disturbances` the seeded disturbance hook;
-- `Session.close` lets the robot go.
+- `Session.meta` says what a run's records say about the robot, `Session.close` lets it go.
 
 `SimSession` calls the simulator directly; `skillpoint.remote.loop.RemoteSession` speaks the wire to
 a served one. `session_agent` builds the loop on either, so the two paths share every line but the
@@ -67,6 +67,10 @@ class Session(Protocol):
 
     def disturbances(self, seed: int, events: int) -> Callable[[int], str | None] | None:
         """The agent's hook for ``events`` seeded disturbances (None for none)."""
+        ...
+
+    def meta(self) -> dict[str, Any]:
+        """What a run's records say about the robot (a served one's address and server; {} in process)."""
         ...
 
     def close(self) -> None:
