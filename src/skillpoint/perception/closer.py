@@ -15,7 +15,7 @@ wrist-mounted RGB-D camera (e.g. a RealSense D405) has.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -108,6 +108,5 @@ def relocate(
         return CloserLook(
             None, before, f"the {cfg.camera} camera saw no part within {cfg.max_shift_m * 1000:.0f} mm: kept"
         )
-    best = snap_to_fixture(best, cell, segment)
-    shift_mm = float(np.linalg.norm(best[:2] - before[:2]) * 1000)
-    return CloserLook(best, before, f"re-located from the {cfg.camera} camera, {shift_mm:.1f} mm away")
+    found = CloserLook(snap_to_fixture(best, cell, segment), before, "")
+    return replace(found, note=f"re-located from the {cfg.camera} camera, {found.shift_mm:.1f} mm away")
