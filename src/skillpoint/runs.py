@@ -12,8 +12,6 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-import torch
-
 from skillpoint import __version__
 from skillpoint.agent import AgentConfig, IterationTrace, Recorder
 from skillpoint.cell import load_cell
@@ -25,7 +23,7 @@ from skillpoint.report.trace import RUN_FILES, TraceWriter, held_run
 from skillpoint.robot import Robot, WithCell
 from skillpoint.seeds import DEV_SEED, split_of
 from skillpoint.sensor import CAMERA_WHERE_SERVED, CameraSetup
-from skillpoint.session import Session, SimSession, check_disturb, session_agent
+from skillpoint.session import Session, SimSession, begin_episode, check_disturb, session_agent
 from skillpoint.stages import StageOptions
 from skillpoint.types import EpisodeResult
 
@@ -212,8 +210,15 @@ def _run(
 
     served = config.link.remote
     needs = needs_of(config.stages, config.skills, config.disturb) if served else ()
-    seed = session.start(task=config.task, scene_size=config.scene_size, needs=needs, seed=config.seed)
-    skills = session.skills(config.skills)
+    seed, skills, events = begin_episode(
+        session,
+        config.skills,
+        seed=config.seed,
+        disturb=config.disturb,
+        task=config.task,
+        scene_size=config.scene_size,
+        needs=needs,
+    )
     meta = config.meta()
     if served:
         about = session.robot.served  # type: ignore[attr-defined]
@@ -224,12 +229,10 @@ def _run(
     recorder = RobotRecorder(logged, session.robot, out, session.meta()) if served else logged  # type: ignore[arg-type]
     scorer = "sim" if session.truth is not None else "observed"
     try:
-        torch.manual_seed(seed)  # learned skills' sampling noise: same seed, same episode
         given = cell is not None or any(
             x is not None for x in (photos.goal, photos.object, photos.goal_depth)
         )
         robot = WithCell(session.robot, cell, photos) if given else session.robot
-        events = session.disturbances(seed, config.disturb)
         agent = session_agent(session, config.stages, skills, config.agent, recorder, events, seed, robot)
         if not served:
             return agent.run()

@@ -78,6 +78,42 @@ class Session(Protocol):
         ...
 
 
+def shared_env(
+    envs: dict[int, Any], task: str, scene_size: int, policy_size: int, camera: CameraSetup
+) -> GearAssemblyEnv:
+    """The env of ``envs`` at ``policy_size``, built the first time (one env per size, shared)."""
+    if policy_size not in envs:
+        from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
+
+        envs[policy_size] = GearAssemblyEnv(
+            EnvConfig(
+                task=task,
+                scene_size=(scene_size, scene_size),
+                policy_size=(policy_size, policy_size),
+                camera=camera,
+            )
+        )
+    return envs[policy_size]
+
+
+def begin_episode(
+    session: Session, skills: str, *, seed: int | None, disturb: int, **start: Any
+) -> tuple[int, dict[str, Skill], Callable[[int], str | None] | None]:
+    """Start ``session``'s robot for an episode: (its seed, the skills, the disturbance hook).
+
+    The one order every episode keeps, in process and served: start (a simulator resets), the skills,
+    torch's RNG seeded from the episode's seed (a learned skill's sampling noise: same seed, same
+    episode), then the seeded disturbances. ``start``: `Session.start`'s ``task``, ``scene_size`` and
+    ``needs``.
+    """
+    import torch
+
+    seed = session.start(seed=seed, **start)
+    loaded = session.skills(skills)
+    torch.manual_seed(seed)
+    return seed, loaded, session.disturbances(seed, disturb)
+
+
 class SimSession:
     """The simulated cell in this process, for the episodes of one skills spec.
 
@@ -118,19 +154,7 @@ class SimSession:
     @property
     def env(self) -> Any:
         """The env (`skillpoint.sim.env.GearAssemblyEnv`) at the skills' policy size, built once."""
-        size = self.policy_size
-        if size not in self._envs:
-            from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
-
-            self._envs[size] = GearAssemblyEnv(
-                EnvConfig(
-                    task=self.task,
-                    scene_size=(self.scene_size, self.scene_size),
-                    policy_size=(size, size),
-                    camera=self.camera,
-                )
-            )
-        return self._envs[size]
+        return shared_env(self._envs, self.task, self.scene_size, self.policy_size, self.camera)
 
     @property
     def robot(self) -> Robot:
@@ -142,7 +166,7 @@ class SimSession:
         """The env's `skillpoint.sim.oracle.SimTruth`."""
         from skillpoint.sim.oracle import SimTruth
 
-        if self._truth is None or self._truth.env is not self.env:
+        if self._truth is None:  # the env is built once, at the session's one policy size
             self._truth = SimTruth(self.env)
         return self._truth
 

@@ -40,9 +40,9 @@ from skillpoint.remote.link import RobotLink
 from skillpoint.report.rerun_log import RerunRecorder, require_rerun
 from skillpoint.seeds import Split, check_range, start_of
 from skillpoint.sensor import CAMERA_WHERE_SERVED, CameraSetup
-from skillpoint.session import Session, SimSession, check_disturb, session_agent
+from skillpoint.session import Session, SimSession, begin_episode, check_disturb, session_agent, shared_env
 from skillpoint.sim import constants as C
-from skillpoint.sim.env import EnvConfig, GearAssemblyEnv
+from skillpoint.sim.env import GearAssemblyEnv
 from skillpoint.sim.tasks import get_task
 from skillpoint.stages import JUDGE_LABELS, LEARNED_LABEL, LOCATE_LABELS, StageOptions
 from skillpoint.stats import format_rate, median, wilson_interval
@@ -329,16 +329,8 @@ class _EpisodeRunner:
 
     def _env(self, size: int) -> GearAssemblyEnv:
         """The monolithic policy's env at policy-camera ``size`` (shared with the loop's sessions)."""
-        if size not in self.envs:
-            self.envs[size] = GearAssemblyEnv(
-                EnvConfig(
-                    task=self.config.task,
-                    scene_size=(self.config.scene_size,) * 2,
-                    policy_size=(size, size),
-                    camera=self.config.camera,
-                )
-            )
-        env = self.envs[size]
+        cfg = self.config
+        env = shared_env(self.envs, cfg.task, cfg.scene_size, size, cfg.camera)
         env.render_policy_cameras = True
         return env
 
@@ -370,10 +362,15 @@ class _EpisodeRunner:
         session = self._session(spec)
         # the scorer reads the simulator: every bench episode needs the privileged channel
         needs = ["the bench's scorer", *needs_of(stages, spec, cfg.disturb)] if cfg.link.remote else ()
-        session.start(task=cfg.task, scene_size=cfg.scene_size, needs=needs, seed=seed)
-        skills = session.skills(spec)
-        torch.manual_seed(seed)
-        events = session.disturbances(seed, cfg.disturb)
+        seed, skills, events = begin_episode(
+            session,
+            spec,
+            seed=seed,
+            disturb=cfg.disturb,
+            task=cfg.task,
+            scene_size=cfg.scene_size,
+            needs=needs,
+        )
         with self._rerun(label, seed) as recorder:
             agent = session_agent(session, stages, skills, cfg.agent, recorder, events, seed)
             return agent.run(), events, session
