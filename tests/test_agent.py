@@ -26,7 +26,7 @@ def env(gear1_env):
 
 
 class FakeClock:
-    """The agent's ``time.perf_counter``: it stands still except when a skill advances it."""
+    """The stage timer's ``time.perf_counter``: it stands still except when a skill advances it."""
 
     def __init__(self):
         self.now = 100.0
@@ -37,7 +37,8 @@ class FakeClock:
 
 def test_oracle_stages_and_scripted_skills_assemble_and_end_on_done(env, monkeypatch):
     clock = FakeClock()
-    monkeypatch.setattr("skillpoint.agent.time", clock)  # the agent's stage timings read this clock
+    # the agent's stage timings (`decision_point.timing_into`) read this clock
+    monkeypatch.setattr("skillpoint.decision_point.time", clock)
     skills = load_skills("scripted")
     for name, seconds in (("pick", 2.5), ("insert", 0.75)):  # each skill's run "takes" this long
 

@@ -24,16 +24,15 @@ the decision judge's, never used to decide, and one of them may score the episod
 from __future__ import annotations
 
 import dataclasses
-import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Mapping, Sequence
+from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol
 
 import numpy as np
 
 from skillpoint.control import CLOSE, OPEN, StepCallback, drive, hold, move_to
-from skillpoint.decision_point import IdentityChecker, decide, perceive
+from skillpoint.decision_point import IdentityChecker, decide, perceive, timing_into
 from skillpoint.errors import BackendUnavailableError, DecisionError, SkillpointError, WorkspaceError
 from skillpoint.perception.calibration import CameraCorrection, register_camera
 from skillpoint.perception.closer import CloserConfig, CloserLook, hover_pose, relocate
@@ -253,14 +252,9 @@ class _Iteration:
         self.target_label: str | None = None
         self.skill = "(invalid)"
 
-    @contextmanager
-    def timed(self, stage: str) -> Iterator[None]:
+    def timed(self, stage: str) -> AbstractContextManager[None]:
         """Add the wall time of the ``with`` block to this iteration's ``stage``."""
-        t = time.perf_counter()
-        try:
-            yield
-        finally:
-            self.timings[stage] = self.timings.get(stage, 0.0) + time.perf_counter() - t
+        return timing_into(self.timings)(stage)
 
     def decided(self, decision: Decision, scene: MarkedScene) -> None:
         """Record Stage 2's answer and the labels of the markers it names."""

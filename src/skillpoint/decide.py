@@ -17,15 +17,13 @@ trial's own answer instead of serving trial 0's answer ten times.
 
 from __future__ import annotations
 
-import contextlib
-import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from skillpoint.cell import Cell
-from skillpoint.decision_point import IdentityChecker, decide, perceive
+from skillpoint.decision_point import IdentityChecker, decide, perceive, timing_into
 from skillpoint.errors import DecisionError
 from skillpoint.perception.identity import IdentityCheck
 from skillpoint.perception.pointing import Pointer
@@ -176,15 +174,7 @@ def decide_pack(
     """
     context = spec.context()
     timings: dict[str, float] = {}
-
-    @contextlib.contextmanager
-    def timed(stage: str) -> Iterator[None]:
-        t = time.monotonic()
-        try:
-            yield
-        finally:
-            timings[stage] = round(timings.get(stage, 0.0) + time.monotonic() - t, 4)
-
+    timed = timing_into(timings)
     seen = perceive(images, context, pointer, None if cell is None else IdentityChecker(cell), timed)
     marked = seen.scene
     decision, error, attempts, failed_calls = None, None, (), ()
@@ -206,7 +196,7 @@ def decide_pack(
         prompt=prompt,
         prompt_sent=bool(calls),
         correct=score_decision(decision, marked, spec) if decision is not None else False,
-        timings_s=timings,
+        timings_s={stage: round(t, 4) for stage, t in timings.items()},
         tokens={k: sum(int(c.usage.get(k, 0)) for c in (*seen.pointed.calls, *calls)) for k in TOKEN_KEYS},
     )
 

@@ -15,6 +15,7 @@ which ``skillpoint decide`` runs once and ``bench select`` per trial) both go th
 from __future__ import annotations
 
 import contextlib
+import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
@@ -34,6 +35,20 @@ Timer = Callable[[str], contextlib.AbstractContextManager[None]]
 def untimed(_stage: str) -> Iterator[None]:
     """A `Timer` that records nothing."""
     yield
+
+
+def timing_into(timings: dict[str, float]) -> Timer:
+    """A `Timer` that adds each block's wall time (seconds) to ``timings[stage]``."""
+
+    @contextlib.contextmanager
+    def timed(stage: str) -> Iterator[None]:
+        t = time.perf_counter()
+        try:
+            yield
+        finally:
+            timings[stage] = timings.get(stage, 0.0) + time.perf_counter() - t
+
+    return timed
 
 
 @dataclass(frozen=True, eq=False)
